@@ -1,0 +1,305 @@
+"""The quasi-linearization estimator (paper Eq. 17, with prior information) and its error bars.
+
+Each iteration integrates the kinematic equations from the current parameters, forms the weighted
+residuals eps = s' - s - s_b of every measured component at its own time and the influence functions
+A = d(s + s_b)/d(gamma), and takes the step
+
+    gamma_new = gamma_old + [Q + sum A^T W A + lambda D]^-1 [Q (gamma_0 - gamma_old) + sum A^T W eps]
+
+The paper's step is lambda = 0. A Levenberg-Marquardt damping lambda D (D the diagonal of the normal
+matrix) is added only when a full step would not lower the cost, so a poor first guess still converges
+while a good one converges like the paper's method. Stops when a step changes no parameter by more than
+``step_tolerance`` of its standard error, or the cost no longer decreases (``cost_tolerance``).
+
+Error bars. [Q + sum A^T W A]^-1 (the Cramer-Rao bound, reported as ``std_error_cramer_rao``) assumes
+the residuals are white measurement noise. With a real IMU they are not: the white noise of the gyros
+and accelerometers integrates into a random walk of the states that no constant parameter can follow,
+and a 40-s flight shows it as slowly wandering residuals. The default ``process_noise`` uncertainty
+models that integrated noise exactly for the linearised problem: with M = Q + sum A^T W A and F the
+gradient of the normal equations with respect to the IMU noise (an adjoint pass of the kinematics),
+
+    Cov(gamma) = M^-1 + M^-1 F^T S_w F M^-1,      S_w = noise density^2 dt per interval,
+
+the covariance of exactly this estimator under measurement plus IMU noise (a sandwich estimator).
+State covariances for the odometry use the same decomposition, including the random walk itself and
+its correlation with the parameter errors.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import EstimationError
+from .kinematics import (
+    KIN_ATTITUDE0,
+    N_KINEMATIC,
+    Trajectory,
+    imu_noise_gradients,
+    noise_covariance,
+    propagate,
+    propagate_noise_inputs,
+    states_at,
+)
+from .options import EstimatorOptions
+from .parameters import BLOCK_INDEX, N_FULL, ParameterValues, heading_basis
+from .problem import Problem, build_problem, initial_values
+from .records import FlightRecord
+
+__all__ = ['Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
+
+log = logging.getLogger('flight_state_estimator')
+
+
+@dataclass
+class IterationReport:
+    """Progress of one iteration: cost = 1/2 sum eps^T W eps (+ prior term)."""
+
+    iteration: int
+    cost: float
+    max_step_sigma: float  # largest |step| / standard error over the parameters
+    largest_step: str  # the parameter that moved most (in standard errors)
+    damping: float
+
+
+@dataclass
+class MeasurementTerms:
+    """Per-source pieces kept for the error bars: residual, weight, state Jacobian, free Jacobian."""
+
+    r: np.ndarray  # (M, 3)
+    weight: np.ndarray  # (M, 3)
+    H: np.ndarray  # (M, 3, 9)
+    J: np.ndarray | None  # (M, 3, n_free)
+    index: np.ndarray
+    alpha: np.ndarray
+
+
+@dataclass
+class Evaluation:
+    """The problem evaluated at one parameter point: whitened residual vector and its Jacobian."""
+
+    values: ParameterValues
+    traj: Trajectory
+    r: np.ndarray  # whitened residuals, measurement rows then prior rows
+    J: np.ndarray | None  # (rows, n_free) d r / d(free coordinates)
+    terms: list[MeasurementTerms]
+    n_prior: int
+
+    @property
+    def cost(self) -> float:
+        return 0.5 * float(self.r @ self.r)
+
+
+def _kinematic_jacobian(problem: Problem, values: ParameterValues, st) -> np.ndarray:
+    """(M, 9, N_FULL) d(phi, v, p at the measurement times) / d(internal coordinates)."""
+    S = np.concatenate([st.dphi, st.dv, st.dp], axis=1)
+    S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(values.R0)
+    full = np.zeros(S.shape[:2] + (N_FULL,))
+    full[:, :, :N_KINEMATIC] = S
+    return full
+
+
+def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -> Evaluation:
+    """Propagate, then residuals (and Jacobians) of every weighted source and of the priors."""
+    traj = propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
+                     accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
+                     gravity=problem.options.gravity, sensitivities=jacobian)
+    free = problem.layout.free
+    rows_r, rows_J, terms = [], [], []
+    for m in problem.measurements:
+        st = states_at(traj, m.t)
+        bias = values.block(m.bias_block)
+        r, H, Hb = m.residuals(st, bias)
+        J = None
+        if jacobian:
+            J_full = np.einsum('mij,mjk->mik', H, _kinematic_jacobian(problem, values, st))
+            i = 3 * BLOCK_INDEX[m.bias_block]
+            J_full[:, :, i:i + 3] += Hb
+            J = J_full[:, :, free]
+        terms.append(MeasurementTerms(r, m.weight, H, J, st.index, st.alpha))
+        mask = m.weight > 0
+        sw = np.sqrt(m.weight)
+        rows_r.append((sw * r)[mask])
+        if jacobian:
+            rows_J.append((sw[:, :, None] * J)[mask])
+    r_prior, J_prior = problem.layout.prior_residuals(values, problem.options.prior)
+    r_all = np.concatenate(rows_r + [r_prior])
+    J_all = np.concatenate(rows_J + [J_prior]) if jacobian else None
+    return Evaluation(values, traj, r_all, J_all, terms, r_prior.size)
+
+
+def check_identifiable(problem: Problem, info: np.ndarray) -> None:
+    """Raise EstimationError naming the free parameters the information matrix cannot determine."""
+    names = problem.layout.free_names
+    d = np.diag(info)
+    if not np.isfinite(info).all():
+        raise EstimationError('the information matrix is not finite; check the data for extreme values')
+    zero = [names[i] for i in np.flatnonzero(d <= 0.0)]
+    if zero:
+        raise EstimationError(f'no measurement depends on {", ".join(zero)}: fix them (parameters.fixed) or '
+                              'give a prior (prior.<name>: [value, sigma])')
+    scale = 1.0 / np.sqrt(d)
+    corr = info * scale[:, None] * scale[None, :]
+    eigval, eigvec = np.linalg.eigh(corr)
+    limit = eigval[-1] / problem.options.solver.condition_limit
+    weak = eigval < limit
+    if weak.any():
+        groups = []
+        for j in np.flatnonzero(weak):
+            v = np.abs(eigvec[:, j])
+            groups.append(' + '.join(names[i] for i in np.flatnonzero(v > 0.25 * v.max())))
+        raise EstimationError(
+            'parameters cannot be identified from this data (condition number '
+            f'{eigval[-1] / max(eigval[0], 1e-300):.1e});'
+            f' linearly dependent: {"; ".join(groups)}. Fix one of each group (parameters.fixed) or give a '
+            'prior (prior.<name>: [value, sigma]) - e.g. initial position with no position measured')
+
+
+@dataclass
+class Solution:
+    """Where the iteration ended and why."""
+
+    evaluation: Evaluation
+    converged: bool
+    message: str
+    history: list[IterationReport] = field(default_factory=list)
+
+
+def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
+    """Gauss-Newton / LM step solving (J^T J + damping diag(J^T J)) d = -J^T r."""
+    info = J.T @ J
+    A = info + damping * np.diag(np.diag(info))
+    try:
+        return np.linalg.solve(A, -J.T @ r)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, -J.T @ r, rcond=None)[0]
+
+
+def solve(problem: Problem, values: ParameterValues,
+          progress: Callable[[IterationReport], None] | None = None) -> Solution:
+    """Iterate Eq. 17 (with damping when needed) from ``values`` to convergence."""
+    opts = problem.options.solver
+    names = problem.layout.free_names
+    ev = evaluate(problem, values)
+    info = ev.J.T @ ev.J
+    check_identifiable(problem, info)
+    damping = 0.0
+    history: list[IterationReport] = []
+    for iteration in range(1, opts.max_iterations + 1):
+        info = ev.J.T @ ev.J
+        se = np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 1e-300))
+        while True:
+            step = _step(ev.J, ev.r, damping)
+            candidate = evaluate(problem, ev.values.stepped(problem.layout.free, step), jacobian=False)
+            if np.isfinite(candidate.cost) and candidate.cost <= ev.cost:
+                break
+            predicted = -(ev.J.T @ ev.r) @ step - 0.5 * step @ info @ step
+            if predicted <= opts.cost_tolerance * max(ev.cost, 1e-300):
+                msg = f'converged: no step lowers the cost (iteration {iteration})'
+                return Solution(ev, True, msg, history)
+            damping = max(10.0 * damping, opts.initial_damping)
+            if damping > 1e10:
+                msg = (f'diverged: no damped step lowers the cost {ev.cost:.6g} at iteration {iteration}; '
+                       'improve the initial guess (initial_guess.<name>) or check the sigmas')
+                return Solution(ev, False, msg, history)
+        old_cost = ev.cost
+        ev = evaluate(problem, candidate.values)
+        sigma_steps = np.abs(step) / se
+        worst = int(np.argmax(sigma_steps))
+        report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], damping)
+        history.append(report)
+        log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e',
+                 iteration, ev.cost, report.max_step_sigma, report.largest_step, damping)
+        if progress is not None:
+            progress(report)
+        damping = damping / 10.0 if damping > opts.initial_damping else 0.0
+        rel = (old_cost - ev.cost) / max(old_cost, 1e-300)
+        if report.max_step_sigma < opts.step_tolerance or rel < opts.cost_tolerance:
+            return Solution(ev, True, f'converged after {iteration} iterations', history)
+    return Solution(ev, False, f'not converged after {opts.max_iterations} iterations '
+                               '(solver.max_iterations); the last estimate is reported', history)
+
+
+@dataclass
+class Uncertainty:
+    """Parameter covariances over the free coordinates and the pieces for state covariances."""
+
+    cramer_rao: np.ndarray  # M^-1
+    covariance: np.ndarray  # honest: M^-1 + M^-1 F^T S_w F M^-1 (equal to M^-1 for 'cramer_rao')
+    noise_cross: np.ndarray | None  # (N, 9, n_free): Cov(state noise, F), for state covariances
+    noise_states: np.ndarray | None  # (N, 9, 9): covariance of the integrated IMU noise
+
+
+def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
+    """Error bars of the converged estimate (see the module docstring)."""
+    info = ev.J.T @ ev.J
+    try:
+        m_inv = np.linalg.inv(info)
+    except np.linalg.LinAlgError as err:
+        raise EstimationError(f'the information matrix is singular at the solution: {err}') from err
+    m_inv = 0.5 * (m_inv + m_inv.T)
+    io = problem.options.imu
+    gyro_psd, accel_psd = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
+    if problem.options.solver.uncertainty == 'cramer_rao' or (gyro_psd == 0 and accel_psd == 0):
+        return Uncertainty(m_inv, m_inv, None, None)
+    n, nf = problem.t.size, m_inv.shape[0]
+    lam = np.zeros((n, 9, nf))
+    for term in ev.terms:
+        wj = term.weight[:, :, None] * term.J
+        lam_m = np.einsum('mji,mjc->mic', term.H, wj)
+        np.add.at(lam, term.index, (1.0 - term.alpha)[:, None, None] * lam_m)
+        np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
+    g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
+    dt = np.diff(problem.t)
+    extra = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
+             + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+    cov = m_inv + m_inv @ extra @ m_inv
+    cross = propagate_noise_inputs(ev.traj, gyro_psd * dt[:, None, None] * g_gyro,
+                                   accel_psd * dt[:, None, None] * g_accel)
+    states = noise_covariance(ev.traj, gyro_psd, accel_psd)
+    return Uncertainty(m_inv, 0.5 * (cov + cov.T), cross, states)
+
+
+def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.ndarray:
+    """(N, 9, 9) covariance of the smoothed state error over (phi, v, p), NED, at the IMU samples.
+
+    e_k = S_k (gamma_hat - gamma) - dx_k with dx the integrated IMU noise; gamma_hat - gamma depends on
+    dx through the normal equations, hence the cross term.
+    """
+    traj = ev.traj
+    S = np.concatenate([traj.dphi, traj.dv, traj.dp], axis=1)
+    S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(ev.values.R0)
+    full = np.zeros(S.shape[:2] + (N_FULL,))
+    full[:, :, :N_KINEMATIC] = S
+    S = full[:, :, problem.layout.free]
+    P = S @ unc.covariance @ np.swapaxes(S, 1, 2)
+    if unc.noise_cross is not None:
+        cross = S @ unc.cramer_rao @ np.swapaxes(unc.noise_cross, 1, 2)
+        P = P + unc.noise_states - cross - np.swapaxes(cross, 1, 2)
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    # Clip rounding-level negative eigenvalues so the covariances published are valid.
+    w, V = np.linalg.eigh(P)
+    return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+
+
+def estimate(record: FlightRecord, options: EstimatorOptions,
+             progress: Callable[[IterationReport], None] | None = None):
+    """Estimate states, biases and wind from one recorded flight.
+
+    Returns an ``results.Estimate``. Raises InputError for unusable data and EstimationError for
+    unidentifiable parameters; non-convergence is reported in the result (``converged``, ``message``).
+    """
+    from .results import Estimate  # results imports this module's types
+
+    problem = build_problem(record, options)
+    values = initial_values(problem)
+    log.info('estimating %d free parameters from %d IMU samples (%.1f s at %.0f Hz): %s',
+             problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
+             ', '.join(problem.layout.free_names))
+    solution = solve(problem, values, progress)
+    log.info(solution.message)
+    unc = uncertainty(problem, solution.evaluation)
+    return Estimate(problem, solution, unc)

@@ -1,0 +1,124 @@
+"""What the estimator is asked to do: the core's view of the configuration (no file formats here).
+
+``flight_state_estimator.config`` turns the YAML / ROS parameters into an ``EstimatorOptions`` after
+validating every key; the core only reads these dataclasses. Units and frames are ROS ones (FLU body,
+ENU world, rad, m, s); attitude sigmas and biases are ROS roll, pitch, yaw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = [
+    'AirDataOptions',
+    'EstimatorOptions',
+    'ImuOptions',
+    'PoseOptions',
+    'SolverOptions',
+    'PARAMETER_NAMES',
+    'PARAMETER_UNITS',
+    'parameter_names_help',
+]
+
+Vec3 = tuple[float, float, float]
+Flags3 = tuple[bool, bool, bool]
+Windows = tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class ImuOptions:
+    """The IMU: which input biases are estimated and how noisy it is (for honest error bars).
+
+    Noise densities are of the white noise on each sample: accel in m/s^2/sqrt(Hz), gyro in
+    rad/s/sqrt(Hz) (datasheet 'velocity / angle random walk'). Zero means: assume a perfect IMU and
+    report the paper's Cramer-Rao bound only.
+    """
+
+    estimate_accel_bias: Flags3 = (True, True, True)
+    estimate_gyro_bias: Flags3 = (True, True, True)
+    accel_noise_density: float = 0.0
+    gyro_noise_density: float = 0.0
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """The PoseStamped source: position (ENU) and attitude (roll, pitch, yaw) components.
+
+    A sigma of 0 means the component is not measured. ``attitude_model`` is ``euler`` (vertical gyro:
+    constant offsets on roll, pitch, yaw) or ``misalignment`` (AHRS: a constant small rotation between
+    sensor and body; residuals are body-axis rotation vectors, valid at any pitch).
+    ``zero_weight_windows`` are (start, end) in seconds from the first IMU sample.
+    """
+
+    position_sigma: Vec3 = (0.0, 0.0, 0.0)
+    estimate_position_bias: Flags3 = (False, False, False)
+    attitude_sigma: Vec3 = (0.0, 0.0, 0.0)
+    attitude_model: str = 'euler'
+    estimate_attitude_bias: Flags3 = (True, True, True)
+    zero_weight_windows: Windows = ()
+
+
+@dataclass(frozen=True)
+class AirDataOptions:
+    """The air-data source (body FLU velocity relative to the air mass).
+
+    sigma 0 = the component is not used in the fit (it still gives the wind output).
+    """
+
+    sigma: Vec3 = (0.0, 0.0, 0.0)
+    estimate_bias: Flags3 = (False, False, False)
+    zero_weight_windows: Windows = ()
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Gauss-Newton / quasi-linearization control (paper Eq. 17 with Levenberg-Marquardt damping)."""
+
+    max_iterations: int = 30
+    cost_tolerance: float = 1e-9  # stop when the relative cost decrease is below this ...
+    step_tolerance: float = 1e-6  # ... and every step is below this many of its standard errors
+    initial_damping: float = 1e-3  # Levenberg-Marquardt lambda, relative to diag of the information
+    condition_limit: float = 1e12  # information matrix condition number above which we refuse
+    uncertainty: str = 'process_noise'  # 'process_noise' (honest, default) or 'cramer_rao' (paper)
+
+
+@dataclass(frozen=True)
+class EstimatorOptions:
+    """All the estimator needs to know besides the data.
+
+    fixed: public parameter names held at their initial guess. initial_guess: public name -> value,
+    overriding the guess derived from the data. prior: public name -> (value, sigma) (paper's Q, gamma_0).
+    window: (start, end) s from the first IMU sample, or None for the whole record.
+    """
+
+    imu: ImuOptions = field(default_factory=ImuOptions)
+    pose: PoseOptions = field(default_factory=PoseOptions)
+    air_data: AirDataOptions = field(default_factory=AirDataOptions)
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    fixed: tuple[str, ...] = ()
+    initial_guess: dict[str, float] = field(default_factory=dict)
+    prior: dict[str, tuple[float, float]] = field(default_factory=dict)
+    window: tuple[float, float] | None = None
+    gravity: float = 9.80665  # m/s^2
+
+
+#: Every public parameter name with its unit. Initial conditions are at the first IMU sample of the
+#: window; biases follow bias = measured - true. Which of the pose attitude names exist depends on the
+#: attitude model: roll/pitch/yaw_bias for ``euler``, misalignment_x/y/z for ``misalignment``.
+PARAMETER_UNITS: dict[str, str] = {
+    'x0': 'm', 'y0': 'm', 'z0': 'm',  # ENU position
+    'vx0': 'm/s', 'vy0': 'm/s', 'vz0': 'm/s',  # inertial velocity, body FLU
+    'roll0': 'rad', 'pitch0': 'rad', 'yaw0': 'rad',  # ROS roll, pitch, yaw (Z-Y-X of FLU in ENU)
+    'accel_bias_x': 'm/s^2', 'accel_bias_y': 'm/s^2', 'accel_bias_z': 'm/s^2',  # body FLU
+    'gyro_bias_x': 'rad/s', 'gyro_bias_y': 'rad/s', 'gyro_bias_z': 'rad/s',  # body FLU
+    'pose_position_bias_x': 'm', 'pose_position_bias_y': 'm', 'pose_position_bias_z': 'm',  # ENU
+    'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
+    'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec
+    'air_data_bias_x': 'm/s', 'air_data_bias_y': 'm/s', 'air_data_bias_z': 'm/s',  # body FLU
+}
+PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETER_UNITS)
+
+
+def parameter_names_help() -> str:
+    """The public parameter names, for error messages and the README."""
+    return ', '.join(PARAMETER_NAMES)

@@ -1,0 +1,225 @@
+"""From a FlightRecord and the options to the estimation problem: data in the paper's axes, the
+parameter layout, and the initial guess derived from the data.
+
+Times inside the problem are seconds from the first IMU sample of the estimated window; every
+user-facing time (window, zero-weight windows) is seconds from the first IMU sample of the record.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .frames import FLU_FROM_FRD, R_from_euler, euler_from_R, wrap_angle
+from .measurements import (
+    MAX_EULER_PITCH,
+    Measurement,
+    air_data_measurement,
+    attitude_measurement,
+    position_measurement,
+)
+from .options import EstimatorOptions
+from .parameters import ParameterLayout, ParameterValues
+from .records import FlightRecord
+
+__all__ = ['Problem', 'build_problem', 'initial_values']
+
+log = logging.getLogger('flight_state_estimator')
+
+MIN_IMU_SAMPLES = 10
+
+
+@dataclass
+class Problem:
+    """Everything the iteration needs. t (N,) s from ``t_origin`` (absolute s of the first sample);
+    gyro, accel (N, 3) measured, body FRD; measurements: the weighted sources; air_data: the air-data
+    source also when it has no weight (it still gives the wind)."""
+
+    t: np.ndarray
+    t_origin: float
+    gyro: np.ndarray
+    accel: np.ndarray
+    measurements: list[Measurement]
+    air_data: Measurement | None
+    layout: ParameterLayout
+    options: EstimatorOptions
+
+    @property
+    def imu_rate(self) -> float:
+        """Mean IMU sample rate, Hz."""
+        return (self.t.size - 1) / (self.t[-1] - self.t[0])
+
+
+def _check_series(name: str, t: np.ndarray, arrays: dict[str, np.ndarray], t0: float) -> None:
+    """Finite values and strictly increasing stamps, or an InputError naming the sample."""
+    for field, a in {'stamp': t, **arrays}.items():
+        bad = ~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputError(f'{name}: non-finite {field} in sample {i} (t = {t[i] - t0:.6f} s from the '
+                             'first IMU sample); remove or repair it in the bag')
+    steps = np.diff(t)
+    if (steps <= 0).any():
+        i = int(np.argmax(steps <= 0)) + 1
+        what = 'duplicate' if steps[i - 1] == 0 else 'backwards'
+        raise InputError(f'{name}: {what} stamp at sample {i} (t = {t[i] - t0:.6f} s); stamps must increase')
+
+
+def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
+    """Validate the record against the options and convert it into the paper's axes."""
+    imu = record.imu
+    if imu is None or imu.t.size < MIN_IMU_SAMPLES:
+        n = 0 if imu is None else imu.t.size
+        raise InputError(f'imu: {n} samples; at least {MIN_IMU_SAMPLES} are needed')
+    t_rec0 = float(imu.t[0])
+    _check_series('imu', imu.t, {'angular_velocity': imu.angular_velocity,
+                                 'linear_acceleration': imu.linear_acceleration}, t_rec0)
+    keep = np.ones(imu.t.size, dtype=bool)
+    if options.window is not None:
+        start, end = options.window
+        rel = imu.t - t_rec0
+        keep = (rel >= start) & ((rel <= end) if end > start else True)
+        if keep.sum() < MIN_IMU_SAMPLES:
+            raise InputError(f'window [{start}, {end}] s holds {int(keep.sum())} IMU samples; the record '
+                             f'spans 0 to {rel[-1]:.3f} s')
+    t_abs = imu.t[keep]
+    t_origin = float(t_abs[0])
+    t = t_abs - t_origin
+    shift = t_origin - t_rec0  # user times are from the first IMU sample of the record
+    gyro = imu.angular_velocity[keep] @ FLU_FROM_FRD.T
+    accel = imu.linear_acceleration[keep] @ FLU_FROM_FRD.T
+
+    def rel_windows(windows):
+        return tuple((a - shift, b - shift) for a, b in windows)
+
+    def inside(ts: np.ndarray) -> np.ndarray:
+        return (ts >= t[0]) & (ts <= t[-1])
+
+    po, ao = options.pose, options.air_data
+    measurements: list[Measurement] = []
+    wants_position = any(s > 0 for s in po.position_sigma)
+    wants_attitude = any(s > 0 for s in po.attitude_sigma)
+    if wants_position or wants_attitude:
+        pose = record.pose
+        if pose is None:
+            raise InputError('the config measures pose components (pose.position_sigma / pose.attitude_sigma '
+                             '> 0) but the record has no pose topic (topics.pose); set the sigmas to 0 or '
+                             'remap the topic')
+        _check_series('pose', pose.t, {'position': pose.position, 'orientation': pose.orientation}, t_rec0)
+        sel = inside(pose.t - t_origin)
+        if not sel.any():
+            raise InputError(f'pose: no samples inside the estimated window ({t_origin - t_rec0:.3f} to '
+                             f'{t_abs[-1] - t_rec0:.3f} s); check the window and the stamps')
+        tp = pose.t[sel] - t_origin
+        if wants_position:
+            measurements.append(position_measurement(tp, pose.position[sel], po.position_sigma,
+                                                     rel_windows(po.zero_weight_windows), 'pose'))
+        if wants_attitude:
+            m = attitude_measurement(tp, pose.orientation[sel], po.attitude_sigma, po.attitude_model,
+                                     rel_windows(po.zero_weight_windows), 'pose')
+            if m.kind == 'euler':
+                steep = int((np.abs(m.value[:, 0]) > MAX_EULER_PITCH).sum())
+                if steep:
+                    log.warning('pose: %d attitude samples beyond 85 deg pitch get no weight in the euler '
+                                'model; use pose.attitude_model: misalignment for such flights', steep)
+            measurements.append(m)
+    air = None
+    if record.air_data is not None and record.air_data.t.size:
+        ad = record.air_data
+        _check_series('air_data', ad.t, {'velocity': ad.velocity}, t_rec0)
+        sel = inside(ad.t - t_origin)
+        if sel.any():
+            air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
+                                       rel_windows(ao.zero_weight_windows), 'air_data')
+    if any(s > 0 for s in ao.sigma):
+        if air is None:
+            raise InputError('the config measures air data (air_data.sigma > 0) but the record has no '
+                             'air-data samples in the window (topics.air_data); set air_data.sigma to 0 or '
+                             'remap the topic')
+        if not air.weight.any():
+            log.warning('air_data: every sample is inside a zero-weight window')
+        measurements.append(air)
+    if not any(m.weight.any() for m in measurements):
+        raise InputError('nothing is measured: every sigma is 0 (pose.position_sigma, pose.attitude_sigma, '
+                         'air_data.sigma); give at least one measured component')
+    layout = _layout(options)
+    return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
+                   air_data=air, layout=layout, options=options)
+
+
+def _measured_and(sigma, flags) -> tuple[bool, bool, bool]:
+    """Per component: measured (sigma > 0) and the flag set."""
+    return tuple(bool(s > 0 and e) for s, e in zip(sigma, flags))
+
+
+def _layout(options: EstimatorOptions) -> ParameterLayout:
+    po, ao, io = options.pose, options.air_data, options.imu
+    exists = {
+        'position0': (True,) * 3,
+        'velocity0': (True,) * 3,
+        'attitude0': (True,) * 3,
+        'accel_bias': (True,) * 3,
+        'gyro_bias': (True,) * 3,
+        'pose_position_bias': _measured_and(po.position_sigma, po.estimate_position_bias),
+        'pose_attitude_bias': _measured_and(po.attitude_sigma, po.estimate_attitude_bias),
+        'air_data_bias': _measured_and(ao.sigma, ao.estimate_bias),
+    }
+    fixed = set(options.fixed)
+    fixed |= {f'accel_bias_{a}' for a, e in zip('xyz', io.estimate_accel_bias) if not e}
+    fixed |= {f'gyro_bias_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
+    layout = ParameterLayout.build(exists, fixed, po.attitude_model)
+    for name in set(options.prior) | set(options.initial_guess):
+        if name not in layout.by_name:
+            log.warning('parameter %s is not part of this estimate (its component is not measured or its '
+                        'bias is not estimated); its prior / initial guess is ignored', name)
+    return layout
+
+
+def _line_fit(t: np.ndarray, y: np.ndarray, span: float) -> tuple[np.ndarray, np.ndarray]:
+    """Value and slope at t = 0 of a straight line through the samples of the first ``span`` s."""
+    sel = t <= t[0] + span
+    if sel.sum() < 2:
+        sel = np.arange(t.size) < 2
+    ts, ys = t[sel], y[sel]
+    if ts.size < 2 or np.ptp(ts) == 0:
+        return ys[0], np.zeros(y.shape[1])
+    A = np.column_stack([np.ones_like(ts), ts])
+    coef, *_ = np.linalg.lstsq(A, ys, rcond=None)
+    return coef[0], coef[1]
+
+
+def initial_values(problem: Problem) -> ParameterValues:
+    """First guess from the data: first pose, attitude from the measurement or from levelled
+    accelerometers, heading from the measurement or the ground track, velocity from the position
+    track or the air data; biases zero; then the user's initial_guess entries on top."""
+    po = problem.options.pose
+    by_kind = {m.kind: m for m in problem.measurements}
+    f0 = problem.accel[problem.t <= 0.2].mean(axis=0)
+    theta = np.arctan2(f0[0], np.hypot(f0[1], f0[2]))
+    phi = np.arctan2(-f0[1], -f0[2])
+    psi = 0.0
+    att = by_kind.get('euler') or by_kind.get('misalignment')
+    if att is not None:
+        e = euler_from_R(att.value[0]) if att.kind == 'misalignment' else att.value[0]
+        sr, sp, sy = po.attitude_sigma
+        theta = e[0] if sp > 0 else theta
+        phi = e[1] if sr > 0 else phi
+        psi = e[2] if sy > 0 else psi
+    p0, u0 = np.zeros(3), np.zeros(3)
+    pos = by_kind.get('position')
+    v_n = None
+    if pos is not None:
+        p0, v_n = _line_fit(pos.t, pos.value, 1.0)
+        p0 = np.where(pos.weight[0] > 0, p0, 0.0)
+        if (att is None or po.attitude_sigma[2] == 0) and np.hypot(v_n[0], v_n[1]) > 1.0:
+            psi = np.arctan2(v_n[1], v_n[0])  # ground track: small sideslip assumed
+    R0 = R_from_euler(theta, phi, wrap_angle(psi))
+    if v_n is not None:
+        u0 = R0.T @ v_n
+    elif problem.air_data is not None:
+        u0 = problem.air_data.value[0].copy()  # calm air assumed for the first guess
+    values = ParameterValues(p0=np.asarray(p0, float), u0=np.asarray(u0, float), R0=R0)
+    return problem.layout.apply_public(values, problem.options.initial_guess)

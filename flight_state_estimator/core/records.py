@@ -1,0 +1,141 @@
+"""Plain arrays that cross the boundary between the core and its adapters.
+
+Everything here is in ROS conventions (REP-103/REP-105): body ``base_link`` FLU, world ``map`` local
+ENU, metres, seconds, radians, quaternions as (x, y, z, w) rotating body FLU into ENU. Times are float
+seconds on the bag's header-stamp clock. The core converts to the paper's axes internally
+(``core.frames``); adapters (bag I/O, node, simulator) only ever see these types.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    'AirDataSeries',
+    'BiasEstimate',
+    'FlightRecord',
+    'ImuSeries',
+    'OdometrySeries',
+    'OutputSeries',
+    'ParameterRow',
+    'PoseSeries',
+    'WindSeries',
+]
+
+
+@dataclass
+class ImuSeries:
+    """sensor_msgs/Imu samples.
+
+    t: (N,) s. angular_velocity: (N, 3) rad/s, body FLU. linear_acceleration: (N, 3) m/s^2 specific
+    force, body FLU (+9.81 on z at rest, level). orientation: (N, 4) xyzw or None when the IMU gives none.
+    """
+
+    t: np.ndarray
+    angular_velocity: np.ndarray
+    linear_acceleration: np.ndarray
+    orientation: np.ndarray | None = None
+
+
+@dataclass
+class PoseSeries:
+    """geometry_msgs/PoseStamped samples in frame ``map``.
+
+    t: (M,) s. position: (M, 3) m ENU. orientation: (M, 4) xyzw, body FLU -> ENU.
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+
+
+@dataclass
+class AirDataSeries:
+    """geometry_msgs/Vector3Stamped samples in frame ``base_link``.
+
+    t: (K,) s. velocity: (K, 3) m/s, vehicle velocity relative to the air mass, body FLU.
+    """
+
+    t: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass
+class FlightRecord:
+    """One recorded flight as read from a bag or topics; any source but the IMU may be missing."""
+
+    imu: ImuSeries
+    pose: PoseSeries | None = None
+    air_data: AirDataSeries | None = None
+    source: str = ''  # where it came from, for messages (bag path or 'live')
+
+
+@dataclass
+class OdometrySeries:
+    """Smoothed states at IMU sample times (nav_msgs/Odometry, frame map, child base_link).
+
+    position: (N, 3) m ENU; orientation: (N, 4) xyzw FLU -> ENU; velocity: (N, 3) m/s inertial velocity
+    in body FLU; angular_velocity: (N, 3) rad/s bias-corrected body rates FLU. pose_covariance: (N, 6, 6)
+    over (x, y, z, rot_x, rot_y, rot_z) with rotations about the fixed ENU axes; twist_covariance:
+    (N, 6, 6) over body FLU (vx, vy, vz, wx, wy, wz).
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+    velocity: np.ndarray
+    angular_velocity: np.ndarray
+    pose_covariance: np.ndarray
+    twist_covariance: np.ndarray
+
+
+@dataclass
+class WindSeries:
+    """Air-mass velocity over ground at air-data sample times: t (K,) s, velocity (K, 3) m/s ENU."""
+
+    t: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass
+class BiasEstimate:
+    """Instrument biases (bias = measured - true) with standard errors, stamped at window end.
+
+    accel: m/s^2 body FLU; gyro: rad/s body FLU; attitude: rad (roll, pitch, yaw) of the attitude source
+    (for the ``misalignment`` model: the body-FLU rotation vector of the sensor misalignment).
+    Components that were not estimated are 0 with standard error 0.
+    """
+
+    t: float
+    accel: np.ndarray
+    accel_std: np.ndarray
+    gyro: np.ndarray
+    gyro_std: np.ndarray
+    attitude: np.ndarray
+    attitude_std: np.ndarray
+
+
+@dataclass
+class ParameterRow:
+    """One estimated or fixed parameter as the user sees it (ROS frames and units)."""
+
+    name: str
+    value: float
+    std_error: float  # honest standard error (see README: uncertainty); 0 for fixed
+    unit: str
+    free: bool = True
+    std_error_cramer_rao: float = 0.0  # the paper's [Q + sum A^T W A]^-1 bound
+    true_value: float | None = None  # known only for simulated flights
+
+
+@dataclass
+class OutputSeries:
+    """Everything the adapters publish or write after one estimate."""
+
+    odometry: OdometrySeries
+    wind: WindSeries | None
+    biases: BiasEstimate
+    parameters: list[ParameterRow] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)  # cost, iterations, converged, rms per component ...

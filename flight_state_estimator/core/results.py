@@ -1,0 +1,220 @@
+"""What an estimate gives back: smoothed states, parameters with error bars, residuals, wind.
+
+``Estimate`` holds the converged problem in internal axes and converts to ROS frames on the way out
+(``outputs()`` -> ``records.OutputSeries``); nothing here imports ROS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .estimator import Solution, Uncertainty, state_covariance
+from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
+from .kinematics import states_at
+from .problem import Problem
+from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
+
+__all__ = ['Estimate', 'format_parameter_table']
+
+_BLOCK_TO_ENU = np.zeros((6, 9))
+_BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
+_BLOCK_TO_ENU[3:6, 0:3] = ENU_FROM_NED  # rotation about the fixed axes
+
+
+class Estimate:
+    """The result of ``core.estimator.estimate``."""
+
+    def __init__(self, problem: Problem, solution: Solution, unc: Uncertainty):
+        self.problem = problem
+        self.solution = solution
+        self.uncertainty = unc
+        ev = solution.evaluation
+        self.values = ev.values
+        self.trajectory = ev.traj
+        T = problem.layout.public_jacobian(self.values)[:, problem.layout.free]
+        self.public_covariance = T @ unc.covariance @ T.T
+        self.public_covariance_cramer_rao = T @ unc.cramer_rao @ T.T
+
+    @property
+    def converged(self) -> bool:
+        return self.solution.converged
+
+    @property
+    def message(self) -> str:
+        return self.solution.message
+
+    @property
+    def t(self) -> np.ndarray:
+        """Absolute IMU sample times (s) of the estimated window."""
+        return self.problem.t + self.problem.t_origin
+
+    def parameter_values(self) -> dict[str, float]:
+        """Public value of every parameter (ROS frames and units)."""
+        return self.problem.layout.public_values(self.values)
+
+    def standard_errors(self, cramer_rao: bool = False) -> dict[str, float]:
+        """Public standard error of every parameter; 0 for fixed ones."""
+        cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance
+        free = set(self.problem.layout.free_names)
+        return {s.name: (float(math.sqrt(max(cov[i, i], 0.0))) if s.name in free else 0.0)
+                for i, s in enumerate(self.problem.layout.specs)}
+
+    def correlation(self) -> tuple[list[str], np.ndarray]:
+        """Names and correlation matrix of the free parameters."""
+        layout = self.problem.layout
+        rows = [i for i, s in enumerate(layout.specs) if s.name in set(layout.free_names)]
+        cov = self.public_covariance[np.ix_(rows, rows)]
+        d = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        return [layout.specs[i].name for i in rows], cov / d[:, None] / d[None, :]
+
+    def parameter_rows(self, truth: dict[str, float] | None = None) -> list[ParameterRow]:
+        values, se, se_cr = self.parameter_values(), self.standard_errors(), self.standard_errors(True)
+        free = set(self.problem.layout.free_names)
+        return [ParameterRow(s.name, values[s.name], se[s.name], s.unit, s.name in free, se_cr[s.name],
+                             None if truth is None else truth.get(s.name))
+                for s in self.problem.layout.specs]
+
+    def residual_statistics(self) -> dict[str, dict[str, float]]:
+        """Per measured component: rms residual, its sigma and the number of weighted samples."""
+        out = {}
+        for m, term in zip(self.problem.measurements, self.solution.evaluation.terms):
+            for j, label in enumerate(m.labels):
+                w = term.weight[:, j]
+                if not (w > 0).any():
+                    continue
+                r = term.r[w > 0, j]
+                out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
+                              'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
+        return out
+
+    # --- outputs in ROS frames -------------------------------------------------------------------
+    def odometry(self) -> OdometrySeries:
+        traj = self.trajectory
+        P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
+        pose_cov = _BLOCK_TO_ENU @ P @ _BLOCK_TO_ENU.T
+        Rt = np.swapaxes(traj.R, 1, 2)
+        u = np.einsum('nij,nj->ni', Rt, traj.v)
+        J_u = np.zeros((traj.t.size, 3, 9))
+        J_u[:, :, 0:3] = Rt @ skew(traj.v)
+        J_u[:, :, 3:6] = Rt
+        J_u = FLU_FROM_FRD @ J_u
+        twist_cov = np.zeros((traj.t.size, 6, 6))
+        twist_cov[:, 0:3, 0:3] = J_u @ P @ np.swapaxes(J_u, 1, 2)
+        twist_cov[:, 3:6, 3:6] = self._rate_covariance()
+        return OdometrySeries(
+            t=self.t,
+            position=traj.p @ ENU_FROM_NED.T,
+            orientation=ros_quaternion_from_R_nb(traj.R),
+            velocity=u @ FLU_FROM_FRD.T,
+            angular_velocity=traj.omega @ FLU_FROM_FRD.T,
+            pose_covariance=pose_cov,
+            twist_covariance=twist_cov,
+        )
+
+    def _rate_covariance(self) -> np.ndarray:
+        """3x3 covariance of a bias-corrected rate sample, FLU: gyro bias error plus sample noise."""
+        cov = np.zeros((3, 3))
+        layout = self.problem.layout
+        free = set(layout.free_names)
+        idx = [i for i, s in enumerate(layout.specs) if s.block == 'gyro_bias' and s.name in free]
+        if idx:
+            comps = [layout.specs[i].component for i in idx]
+            sub = self.public_covariance[np.ix_(idx, idx)]
+            cov_frd = np.zeros((3, 3))
+            cov_frd[np.ix_(comps, comps)] = sub  # sign flips cancel on the diagonal; FLU below
+            cov = FLU_FROM_FRD @ cov_frd @ FLU_FROM_FRD
+        noise = self.problem.options.imu.gyro_noise_density ** 2 * self.problem.imu_rate
+        return cov + noise * np.eye(3)
+
+    def wind(self) -> WindSeries | None:
+        """Air-mass velocity over ground (ENU) at the air-data times: v - R (air data - bias)."""
+        air = self.problem.air_data
+        if air is None:
+            return None
+        st = states_at(self.trajectory, air.t)
+        va = air.value - self.values.air_data_bias
+        w = st.v - np.einsum('mij,mj->mi', st.R, va)
+        return WindSeries(t=air.t + self.problem.t_origin, velocity=w @ ENU_FROM_NED.T)
+
+    def euler(self) -> np.ndarray:
+        """(N, 3) the paper's (theta, phi, psi) in rad at the IMU samples."""
+        return euler_from_R(self.trajectory.R)
+
+    def biases(self) -> BiasEstimate:
+        values, se = self.parameter_values(), self.standard_errors()
+
+        def vec(names):
+            return (np.array([values.get(n, 0.0) for n in names]), np.array([se.get(n, 0.0) for n in names]))
+
+        accel, accel_se = vec([f'accel_bias_{a}' for a in 'xyz'])
+        gyro, gyro_se = vec([f'gyro_bias_{a}' for a in 'xyz'])
+        if self.problem.layout.attitude_model == 'misalignment':
+            att, att_se = vec([f'pose_misalignment_{a}' for a in 'xyz'])
+        else:
+            att, att_se = vec(['pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'])
+        return BiasEstimate(float(self.t[-1]), accel, accel_se, gyro, gyro_se, att, att_se)
+
+    def summary(self) -> dict:
+        sol = self.solution
+        return {
+            'converged': sol.converged,
+            'message': sol.message,
+            'iterations': len(sol.history),
+            'cost': sol.evaluation.cost,
+            'cost_history': [h.cost for h in sol.history],
+            'free_parameters': len(self.problem.layout.free_names),
+            'imu_samples': int(self.problem.t.size),
+            'duration': float(self.problem.t[-1]),
+            't_start': float(self.t[0]),
+            't_end': float(self.t[-1]),
+            'uncertainty': self.problem.options.solver.uncertainty,
+            'residuals': self.residual_statistics(),
+        }
+
+    def outputs(self, truth: dict[str, float] | None = None) -> OutputSeries:
+        """Everything the adapters publish, in ROS frames."""
+        return OutputSeries(odometry=self.odometry(), wind=self.wind(), biases=self.biases(),
+                            parameters=self.parameter_rows(truth), summary=self.summary())
+
+
+def _fmt(value: float, unit: str) -> tuple[str, str]:
+    """Value in display units: angles in deg, rates in deg/s."""
+    if unit == 'rad':
+        return f'{math.degrees(value):.4g}', 'deg'
+    if unit == 'rad/s':
+        return f'{math.degrees(value):.4g}', 'deg/s'
+    return f'{value:.4g}', unit
+
+
+def format_parameter_table(rows: list[ParameterRow], truth: dict[str, float] | None = None) -> str:
+    """A plain-text table: name, value, standard error (and Cramer-Rao bound), unit, truth if known.
+
+    Angles are shown in degrees; the stored values stay in SI units.
+    """
+    show_truth = truth is not None or any(r.true_value is not None for r in rows)
+    head = ['parameter', 'value', 'std error', 'cramer-rao', 'unit']
+    head += ['true', 'error/se'] if show_truth else []
+    lines = [head]
+    for r in rows:
+        val, unit = _fmt(r.value, r.unit)
+        se = _fmt(r.std_error, r.unit)[0] if r.free else 'fixed'
+        cr = _fmt(r.std_error_cramer_rao, r.unit)[0] if r.free else ''
+        row = [r.name, val, se, cr, unit]
+        if show_truth:
+            tv = r.true_value if r.true_value is not None else (truth or {}).get(r.name)
+            if tv is None:
+                row += ['', '']
+            else:
+                err = r.value - tv
+                if r.name in ('roll0', 'pitch0', 'yaw0'):
+                    err = (err + math.pi) % (2 * math.pi) - math.pi
+                ratio = f'{err / r.std_error:+.2f}' if r.free and r.std_error > 0 else ''
+                row += [_fmt(tv, r.unit)[0], ratio]
+        lines.append(row)
+    widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
+    text = ['  '.join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths)))
+            for line in lines]
+    text.insert(1, '  '.join('-' * w for w in widths))
+    return '\n'.join(text)
