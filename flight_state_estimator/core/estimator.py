@@ -44,6 +44,7 @@ from .kinematics import (
     propagate_noise_inputs,
     states_at,
 )
+from .frames import exp_so3
 from .options import EstimatorOptions
 from .parameters import BLOCK_INDEX, N_FULL, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
@@ -178,6 +179,24 @@ def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
         return np.linalg.lstsq(A, -J.T @ r, rcond=None)[0]
 
 
+def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.ndarray, damping: float):
+    """The (damped) Gauss-Newton step, shortened along its direction while the cost rises.
+
+    Returns (step, candidate evaluation, predicted decrease, actual decrease). Far from the solution
+    the full step overshoots along curved valleys (heading against yaw-gyro bias); halving it keeps
+    the Gauss-Newton direction, which damping alone would turn towards slow steepest descent.
+    """
+    full = _step(ev.J, ev.r, damping)
+    for scale in (1.0, 0.5, 0.25, 0.125):
+        step = scale * full
+        candidate = evaluate(problem, ev.values.stepped(problem.layout.free, step), jacobian=False)
+        predicted = -gradient @ step - 0.5 * step @ info @ step
+        actual = ev.cost - candidate.cost if np.isfinite(candidate.cost) else -np.inf
+        if actual >= 0.0 and predicted > 0.0:
+            break
+    return step, candidate, predicted, actual
+
+
 def solve(problem: Problem, values: ParameterValues,
           progress: Callable[[IterationReport], None] | None = None) -> Solution:
     """Iterate Eq. 17 (with damping when needed) from ``values`` to convergence."""
@@ -186,36 +205,42 @@ def solve(problem: Problem, values: ParameterValues,
     ev = evaluate(problem, values)
     info = ev.J.T @ ev.J
     check_identifiable(problem, info)
-    damping = 0.0
+    damping, growth = 0.0, 2.0
     history: list[IterationReport] = []
     for iteration in range(1, opts.max_iterations + 1):
         info = ev.J.T @ ev.J
+        gradient = ev.J.T @ ev.r
         se = np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 1e-300))
         while True:
-            step = _step(ev.J, ev.r, damping)
-            candidate = evaluate(problem, ev.values.stepped(problem.layout.free, step), jacobian=False)
-            if np.isfinite(candidate.cost) and candidate.cost <= ev.cost:
+            step, candidate, predicted, actual = _try_step(problem, ev, info, gradient, damping)
+            if actual >= 0.0 and predicted > 0.0:
                 break
-            predicted = -(ev.J.T @ ev.r) @ step - 0.5 * step @ info @ step
             if predicted <= opts.cost_tolerance * max(ev.cost, 1e-300):
                 msg = f'converged: no step lowers the cost (iteration {iteration})'
                 return Solution(ev, True, msg, history)
-            damping = max(10.0 * damping, opts.initial_damping)
+            # Rejected: damp harder (Nielsen's rule), so the step turns towards steepest descent.
+            damping = max(growth * damping, opts.initial_damping)
+            growth *= 2.0
             if damping > 1e10:
                 msg = (f'diverged: no damped step lowers the cost {ev.cost:.6g} at iteration {iteration}; '
                        'improve the initial guess (initial_guess.<name>) or check the sigmas')
                 return Solution(ev, False, msg, history)
-        old_cost = ev.cost
+        old_cost, used_damping = ev.cost, damping
         ev = evaluate(problem, candidate.values)
         sigma_steps = np.abs(step) / se
         worst = int(np.argmax(sigma_steps))
-        report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], damping)
+        report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], used_damping)
         history.append(report)
         log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e',
-                 iteration, ev.cost, report.max_step_sigma, report.largest_step, damping)
+                 iteration, ev.cost, report.max_step_sigma, report.largest_step, used_damping)
         if progress is not None:
             progress(report)
-        damping = damping / 10.0 if damping > opts.initial_damping else 0.0
+        # Accepted: relax the damping by how well the linear model predicted the decrease; back to the
+        # paper's undamped step once it predicts well.
+        rho = actual / predicted
+        damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        damping = 0.0 if damping < opts.initial_damping else damping
+        growth = 2.0
         rel = (old_cost - ev.cost) / max(old_cost, 1e-300)
         if report.max_step_sigma < opts.step_tolerance or rel < opts.cost_tolerance:
             return Solution(ev, True, f'converged after {iteration} iterations', history)
@@ -285,6 +310,30 @@ def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.n
     return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
 
 
+def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValues:
+    """Where heading is unmeasured and free and the user gave no guess, try headings 30 deg apart
+    (keeping the nav-frame initial velocity) and start from the one whose linearised problem fits best
+    (the cost left after one Gauss-Newton step): the ground-track guess fails when the flight starts in
+    a hover, and the raw cost before any step is dominated by the untouched biases."""
+    opts = problem.options
+    if opts.pose.attitude_sigma[2] > 0 or 'yaw0' in opts.initial_guess or 'yaw0' not in problem.layout.free_names:
+        return values
+    v_n = values.R0 @ values.u0
+    best, best_cost = values, np.inf
+    for turn in np.radians(np.arange(0.0, 360.0, 30.0)):
+        cand = values.copy()
+        cand.R0 = exp_so3(np.array([0.0, 0.0, turn])) @ values.R0
+        cand.u0 = cand.R0.T @ v_n
+        ev = evaluate(problem, cand)
+        if not (np.isfinite(ev.r).all() and np.isfinite(ev.J).all()):
+            continue
+        step = np.linalg.lstsq(ev.J, -ev.r, rcond=None)[0]
+        cost = 0.5 * float(np.sum((ev.r + ev.J @ step) ** 2))
+        if cost < best_cost:
+            best, best_cost = cand, cost
+    return best
+
+
 def estimate(record: FlightRecord, options: EstimatorOptions,
              progress: Callable[[IterationReport], None] | None = None):
     """Estimate states, biases and wind from one recorded flight.
@@ -295,7 +344,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     from .results import Estimate  # results imports this module's types
 
     problem = build_problem(record, options)
-    values = initial_values(problem)
+    values = _search_heading(problem, initial_values(problem))
     log.info('estimating %d free parameters from %d IMU samples (%.1f s at %.0f Hz): %s',
              problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
              ', '.join(problem.layout.free_names))

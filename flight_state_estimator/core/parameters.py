@@ -202,7 +202,10 @@ class ParameterLayout:
             else:
                 out.block(s.block)[s.component] = s.sign * value
         if att_given:
+            v_n = out.R0 @ values.u0
             out.R0 = R_from_euler(*paper_euler_from_ros_rpy(rpy))
+            if not any(self.by_name.get(n) and self.by_name[n].block == 'velocity0' for n in public):
+                out.u0 = out.R0.T @ v_n  # the data-derived velocity over ground stays as it was
         return out
 
     def prior_residuals(

@@ -1,0 +1,155 @@
+"""The iteration itself: convergence from poor guesses, priors, identifiability diagnostics, bad input,
+and the core's independence from ROS."""
+
+import ast
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flight_state_estimator.core import estimate
+from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions
+from flight_state_estimator.core.records import FlightRecord, ImuSeries
+from flight_state_estimator.errors import EstimationError, InputError
+from flight_state_estimator.simulate import simulate
+
+CORE = Path(__file__).resolve().parents[2] / 'flight_state_estimator' / 'core'
+
+
+def xv5_options(**kw):
+    pose = PoseOptions(position_sigma=(0.6, 0.6, 0.6), attitude_sigma=(0.0035, 0.0035, 0.0),
+                       estimate_attitude_bias=(True, True, False))
+    return EstimatorOptions(imu=ImuOptions(accel_noise_density=0.002, gyro_noise_density=0.0001), pose=pose,
+                            **kw)
+
+
+@pytest.fixture(scope='module')
+def flight():
+    return simulate('xv5_transition', 3)
+
+
+def test_core_imports_no_ros_and_no_adapter():
+    allowed = {'numpy', 'scipy', '__future__', 'dataclasses', 'logging', 'math', 'collections', 'typing',
+               'functools'}
+    for path in CORE.glob('*.py'):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level == 2:
+                    assert node.module == 'errors', (path.name, node.module)
+                    continue
+                mods = [] if node.level else [node.module]
+            else:
+                continue
+            for mod in mods:
+                assert mod.split('.')[0] in allowed, (path.name, mod)
+
+
+@pytest.mark.parametrize('guess', [{'yaw0': np.radians(120.0)}, {'yaw0': np.radians(-60.0)},
+                                   {'roll0': 0.3, 'pitch0': 0.3, 'vx0': 0.0, 'vy0': 0.0, 'vz0': 0.0}])
+def test_poor_first_guess_still_converges_to_the_same_estimate(flight, guess):
+    good = estimate(flight.record, xv5_options())
+    poor = estimate(flight.record, xv5_options(initial_guess=guess))
+    assert good.converged and poor.converged
+    se = good.standard_errors()
+    for name, value in good.parameter_values().items():
+        diff = poor.parameter_values()[name] - value
+        if name in ('roll0', 'pitch0', 'yaw0'):
+            diff = (diff + np.pi) % (2 * np.pi) - np.pi
+        assert abs(diff) < 0.01 * se[name] + 1e-9, name
+
+
+def test_heading_search_recovers_from_a_wrong_ground_track_guess(flight):
+    # A flight starting in a hover gives no ground track: the data-derived heading guess is then 0 or
+    # anything. The search over headings must land within its 30 deg grid of the truth.
+    from flight_state_estimator.core.estimator import _search_heading
+    from flight_state_estimator.core.frames import exp_so3
+    from flight_state_estimator.core.problem import build_problem, initial_values
+
+    problem = build_problem(flight.record, xv5_options())
+    values = initial_values(problem)
+    v_n = values.R0 @ values.u0
+    values.R0 = exp_so3(np.array([0.0, 0.0, np.radians(150.0)])) @ values.R0
+    values.u0 = values.R0.T @ v_n
+    found = _search_heading(problem, values)
+    yaw = problem.layout.public_values(found)['yaw0']
+    assert abs((yaw - flight.truth.parameters['yaw0'] + np.pi) % (2 * np.pi) - np.pi) < np.radians(16.0)
+
+
+def test_progress_is_logged_per_iteration(flight, caplog):
+    reports = []
+    with caplog.at_level(logging.INFO, logger='flight_state_estimator'):
+        est = estimate(flight.record, xv5_options(), progress=reports.append)
+    assert reports and reports[-1].iteration == len(est.solution.history)
+    assert all(r.cost > 0 and r.largest_step for r in reports)
+    assert 'iteration 1: cost' in caplog.text and 'largest step' in caplog.text
+
+
+def test_prior_pulls_a_parameter_to_its_prior_within_the_prior_sigma(flight):
+    tight = estimate(flight.record, xv5_options(prior={'gyro_bias_z': (0.01, 1e-6)}))
+    assert abs(tight.parameter_values()['gyro_bias_z'] - 0.01) < 1e-5
+    assert tight.standard_errors()['gyro_bias_z'] < 2e-6
+
+
+def test_fixed_parameters_stay_at_their_guess_and_are_reported_fixed(flight):
+    est = estimate(flight.record, xv5_options(fixed=('accel_bias_z',), initial_guess={'accel_bias_z': 0.1}))
+    rows = {r.name: r for r in est.parameter_rows()}
+    assert rows['accel_bias_z'].value == pytest.approx(0.1) and not rows['accel_bias_z'].free
+    assert rows['accel_bias_z'].std_error == 0.0
+
+
+def test_unidentifiable_parameters_are_named_with_a_remedy(flight):
+    # Position bias and initial position of the same axis cannot be told apart.
+    opts = xv5_options()
+    opts = EstimatorOptions(imu=opts.imu, pose=PoseOptions(
+        position_sigma=(0.6, 0.6, 0.6), estimate_position_bias=(True, False, False),
+        attitude_sigma=(0.0035, 0.0035, 0.0), estimate_attitude_bias=(True, True, False)))
+    with pytest.raises(EstimationError, match=r'x0 \+ pose_position_bias_x.*parameters.fixed.*prior'):
+        estimate(flight.record, opts)
+
+
+def test_initial_position_without_position_measurements_is_named(flight):
+    opts = EstimatorOptions(pose=PoseOptions(attitude_sigma=(0.0035, 0.0035, 0.0035)))
+    with pytest.raises(EstimationError, match=r'no measurement depends on x0, y0, z0'):
+        estimate(flight.record, opts)
+
+
+def test_nan_and_unsorted_imu_samples_are_named(flight):
+    imu = flight.record.imu
+    bad = imu.angular_velocity.copy()
+    bad[17, 1] = np.nan
+    rec = FlightRecord(imu=ImuSeries(imu.t, bad, imu.linear_acceleration), pose=flight.record.pose)
+    with pytest.raises(InputError, match=r'imu: non-finite angular_velocity in sample 17'):
+        estimate(rec, xv5_options())
+    t = imu.t.copy()
+    t[40] = t[38]
+    rec = FlightRecord(imu=ImuSeries(t, imu.angular_velocity, imu.linear_acceleration), pose=flight.record.pose)
+    with pytest.raises(InputError, match=r'imu: backwards stamp at sample 40'):
+        estimate(rec, xv5_options())
+
+
+def test_missing_source_and_empty_window_are_named(flight):
+    rec = FlightRecord(imu=flight.record.imu)
+    with pytest.raises(InputError, match=r'no pose topic \(topics.pose\)'):
+        estimate(rec, xv5_options())
+    with pytest.raises(InputError, match=r'window \[100.0, 200.0\] s holds 0 IMU samples'):
+        estimate(flight.record, xv5_options(window=(100.0, 200.0)))
+
+
+def test_window_estimates_a_part_of_the_flight(flight):
+    est = estimate(flight.record, xv5_options(window=(5.0, 25.0)))
+    assert est.converged
+    assert est.t[0] - flight.record.imu.t[0] == pytest.approx(5.0, abs=0.011)
+    assert est.t[-1] - est.t[0] == pytest.approx(20.0, abs=0.011)
+
+
+def test_no_nan_in_any_output(flight):
+    out = estimate(flight.record, xv5_options()).outputs()
+    for arr in (out.odometry.position, out.odometry.orientation, out.odometry.velocity,
+                out.odometry.pose_covariance, out.odometry.twist_covariance, out.wind.velocity):
+        assert np.isfinite(arr).all()
+    cov = out.odometry.pose_covariance
+    assert (np.linalg.eigvalsh(cov) >= -1e-12).all()

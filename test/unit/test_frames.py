@@ -1,0 +1,94 @@
+"""Axis conventions, both ways: ROS FLU/ENU at the boundary, the paper's FRD/NED inside.
+
+The boundary test flies north, east, up and rolls right with IMU and pose data built in ROS frames
+with scipy (independent of core.frames) and checks the estimator answers in the same ROS frames.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from flight_state_estimator.core import estimate
+from flight_state_estimator.core import frames as F
+from flight_state_estimator.core.options import EstimatorOptions, PoseOptions
+from flight_state_estimator.core.records import FlightRecord, ImuSeries, PoseSeries
+
+G = 9.80665
+
+
+def test_conversion_matrices_are_proper_rotations_and_involutions():
+    for T in (F.FLU_FROM_FRD, F.ENU_FROM_NED):
+        assert np.isclose(np.linalg.det(T), 1.0)
+        assert np.allclose(T @ T, np.eye(3))
+    assert np.allclose(F.ENU_FROM_NED @ [1, 0, 0], [0, 1, 0])  # north is ENU y
+    assert np.allclose(F.ENU_FROM_NED @ [0, 0, 1], [0, 0, -1])  # down is -up
+
+
+@pytest.mark.parametrize('rpy', [(0.3, -0.2, 1.0), (-1.0, 0.5, -2.5), (0.1, 1.45, 0.3), (2.0, -1.5, 3.0)])
+def test_ros_quaternion_round_trip_and_ros_angles(rpy):
+    q = Rotation.from_euler('ZYX', rpy[::-1]).as_quat()  # ROS: yaw about z, then pitch, then roll
+    R_nb = F.R_nb_from_ros_quaternion(q)
+    back = F.ros_quaternion_from_R_nb(R_nb)
+    assert np.allclose(Rotation.from_quat(back).as_matrix(), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    euler = F.euler_from_R(R_nb)
+    assert np.allclose(F.ros_rpy_from_paper_euler(euler), rpy, atol=1e-9)
+    assert np.allclose(F.paper_euler_from_ros_rpy(rpy), euler, atol=1e-9)
+
+
+def test_paper_angles_have_the_stated_relation_to_ros_angles():
+    # Nose 30 deg up, right wing 20 deg down, heading east: paper theta = 30, phi = 20, psi = 90 deg.
+    R_nb = F.R_from_euler(np.radians(30), np.radians(20), np.radians(90))
+    q = F.ros_quaternion_from_R_nb(R_nb)
+    roll, pitch, yaw = Rotation.from_quat(q).as_euler('ZYX')[::-1]
+    assert np.isclose(roll, np.radians(20)) and np.isclose(pitch, np.radians(-30)) and np.isclose(yaw, 0.0)
+    flu_nose = Rotation.from_quat(q).apply([1, 0, 0])
+    assert flu_nose[0] > 0.8 and flu_nose[2] > 0.4  # points east and up in ENU
+
+
+def test_log_is_the_inverse_of_exp_near_pi():
+    phi = np.array([np.pi - 1e-7, 0.0, 0.0])
+    assert np.allclose(F.log_so3(F.exp_so3(phi)), phi, atol=1e-6)
+
+
+def flight_in_ros_frames(duration=20.0, rate=100.0):
+    """Level flight north at 10 m/s, then a climbing turn: built with scipy in FLU / ENU only."""
+    t = np.arange(0.0, duration, 1.0 / rate)
+    yaw_rate = np.where(t > 8.0, np.radians(4.5), 0.0)  # ROS yaw rate: CCW, from north towards west
+    roll = np.radians(20.0) * (np.clip((t - 6.0) / 2.0, 0.0, 1.0) - np.clip((t - 14.0) / 2.0, 0.0, 1.0))
+    yaw = np.pi / 2 + np.cumsum(yaw_rate) / rate  # start heading north (ROS yaw 90 deg)
+    rot = Rotation.from_euler('ZYX', np.column_stack([yaw, np.zeros_like(t), -roll]))
+    speed, climb = 10.0, 2.0 * np.clip((t - 10.0) / 3.0, 0.0, 1.0)
+    v_enu = np.column_stack([speed * np.cos(yaw), speed * np.sin(yaw), climb])
+    pos = np.cumsum(v_enu, axis=0) / rate
+    acc = np.gradient(v_enu, t, axis=0)
+    f_flu = rot.inv().apply(acc + [0, 0, G])
+    # Body rates from the attitude increments (FLU), central in time.
+    d = (rot[1:] * rot[:-1].inv()).as_rotvec() * rate  # ENU-frame angular velocity between samples
+    w_enu = np.vstack([d[:1], 0.5 * (d[1:] + d[:-1]), d[-1:]])
+    w_flu = rot.inv().apply(w_enu)
+    return t, rot, pos, v_enu, f_flu, w_flu
+
+
+def test_boundary_flies_north_east_up_and_rolls_in_ros_frames():
+    t, rot, pos, v_enu, f_flu, w_flu = flight_in_ros_frames()
+    t_abs = 1.7e9 + t
+    imu = ImuSeries(t_abs, w_flu, f_flu)
+    pose = PoseSeries(t_abs[::5], pos[::5], rot[::5].as_quat())
+    record = FlightRecord(imu=imu, pose=pose)
+    opts = EstimatorOptions(pose=PoseOptions(position_sigma=(0.2, 0.2, 0.2), attitude_sigma=(0.005,) * 3,
+                                             estimate_attitude_bias=(False,) * 3))
+    est = estimate(record, opts)
+    odo = est.outputs().odometry
+    assert np.abs(odo.position - pos).max() < 0.5
+    # Starts north: ENU y grows; the turn is to the left (CCW), so east becomes negative; then it climbs.
+    assert odo.position[600, 1] > 50 and abs(odo.position[600, 0]) < 1.0
+    assert odo.position[-1, 0] < -10 and odo.position[-1, 2] > 15
+    rpy = Rotation.from_quat(odo.orientation).as_euler('ZYX')[:, ::-1]
+    assert np.isclose(rpy[0, 2], np.pi / 2, atol=0.02)  # heading north
+    assert np.isclose(rpy[1200, 0], -np.radians(20), atol=0.02)  # ROS roll of this attitude
+    truth_rpy = rot.as_euler('ZYX')[:, ::-1]
+    assert np.abs(F.wrap_angle(rpy - truth_rpy)).max() < 0.01
+    v_body = rot.inv().apply(v_enu)
+    assert np.abs(odo.velocity - v_body).max() < 0.3  # body FLU: forward speed on +x
+    assert odo.velocity[0, 0] > 9.5
+    assert np.abs(odo.angular_velocity - w_flu).max() < 1e-3  # bias-corrected rates, body FLU
