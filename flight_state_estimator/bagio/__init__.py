@@ -1,0 +1,29 @@
+"""Bag I/O adapter: the only part of flight_state_estimator that imports ``rosbags``.
+
+Recorded flights in (rosbag2 sqlite3 / mcap, ROS 1 .bag) -> ``core.records`` arrays -> output bags out,
+on the topics, frames and types of the interface contract (DESIGN.md). Errors are one-line
+``BagError`` / ``InputError`` naming file, topic, stamp and field.
+"""
+
+from __future__ import annotations
+
+from .info import BagInfo, PoseSummary, TopicSummary, describe_bag, format_bag_info, suggest_config
+from .messages import FrameNames, TopicNames, check_series
+from .reader import read_flight, read_output
+from .writer import write_input_bag, write_output
+
+__all__ = [
+    'BagInfo',
+    'FrameNames',
+    'PoseSummary',
+    'TopicNames',
+    'TopicSummary',
+    'check_series',
+    'describe_bag',
+    'format_bag_info',
+    'read_flight',
+    'read_output',
+    'suggest_config',
+    'write_input_bag',
+    'write_output',
+]

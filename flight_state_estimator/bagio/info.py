@@ -1,0 +1,309 @@
+"""``fse info``: what is in a bag, per topic, and which shipped config fits it.
+
+``describe_bag`` makes one pass over every message: header stamps (read straight from the CDR bytes
+for rosbag2; deserialized for ROS 1; record time for types without a header) give per topic count,
+first / last stamp, mean rate and gaps (an interval > 5x the topic's median interval). The pose topic is
+decoded too, for ``suggest_config``:
+
+- ``wake_vortex``: pose positions all (near) zero / constant, i.e. not measured, but a valid attitude
+  and air data exist (the paper's Learjet wake-vortex probe: theta, phi, psi + air-data u, v, w);
+- ``xv5_transition``: positions vary and the pose yaw is constant (a vertical gyro gives no yaw, so
+  recorders write yaw 0: the paper's XV-5 case with radar x, y, h + theta, phi);
+- ``gnss_ahrs``: positions vary and yaw varies (GNSS + AHRS).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import messages as m
+from .messages import DEFAULT_TOPICS, TopicNames
+from .reader import open_bag
+
+__all__ = ['BagInfo', 'PoseSummary', 'TopicSummary', 'describe_bag', 'format_bag_info', 'suggest_config']
+
+GAP_FACTOR = 5.0  # an interval longer than this many median intervals is a gap
+POSITION_CONSTANT = 1e-3  # m: peak-to-peak below this = position not measured (all zero or placeholder)
+YAW_CONSTANT = 1e-3  # rad: peak-to-peak of the unwrapped yaw below this = yaw not measured
+QUATERNION_TOLERANCE = 1e-2  # | |q| - 1 | above this = not an attitude (e.g. all-zero quaternion)
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic. Stamps in s (header stamps, or record times when stamp_source is 'record').
+
+    largest_gap: the longest interval between consecutive (sorted) stamps, s; gaps: how many intervals
+    exceed GAP_FACTOR x the median one; non_increasing: steps back or repeats in recorded order (which
+    ``read_flight`` refuses). Count < 2 gives zero duration, rate and gaps.
+    """
+
+    name: str
+    msgtype: str
+    count: int
+    first_stamp: float | None
+    last_stamp: float | None
+    duration: float
+    mean_rate: float
+    largest_gap: float
+    gaps: int
+    non_increasing: int
+    stamp_source: str
+
+
+@dataclass(frozen=True)
+class PoseSummary:
+    """The pose topic's content, for choosing a config (finite samples only).
+
+    position_max_abs: m; position_range: largest peak-to-peak of x, y, z in m; orientation_valid: every
+    quaternion has unit norm; yaw_range: peak-to-peak of the unwrapped ROS yaw, rad (0 when orientation
+    is not valid); nonfinite: samples with a NaN / Inf.
+    """
+
+    count: int
+    position_max_abs: float
+    position_range: float
+    orientation_valid: bool
+    yaw_range: float
+    nonfinite: int
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    """A bag at a glance: storage ('mcap', 'sqlite3' or 'ros1'), time span in s, every topic."""
+
+    path: str
+    storage: str
+    message_count: int
+    start: float | None
+    end: float | None
+    topics: tuple[TopicSummary, ...]
+    pose: PoseSummary | None
+    air_data_count: int
+    topic_names: TopicNames = field(default_factory=TopicNames)
+
+    @property
+    def duration(self) -> float:
+        """Span of all stamps, s."""
+        return 0.0 if self.start is None or self.end is None else self.end - self.start
+
+    def topic(self, name: str) -> TopicSummary | None:
+        """The summary of one topic, or None."""
+        return next((t for t in self.topics if t.name == name), None)
+
+
+def _storage(path: Path) -> str:
+    if path.suffix == '.bag':
+        return 'ros1'
+    files = [path] if path.is_file() else list(path.iterdir())
+    suffixes = {s for f in files for s in f.suffixes}
+    return 'mcap' if '.mcap' in suffixes else 'sqlite3' if '.db3' in suffixes else 'rosbag2'
+
+
+def _topic_summary(name: str, msgtype: str, stamps: np.ndarray, source: str) -> TopicSummary:
+    count = len(stamps)
+    if count == 0:
+        return TopicSummary(name, msgtype, 0, None, None, 0.0, 0.0, 0.0, 0, 0, source)
+    non_increasing = int(np.count_nonzero(np.diff(stamps) <= 0))
+    ordered = np.sort(stamps)
+    first, last = float(m.ns_to_seconds(ordered[0])), float(m.ns_to_seconds(ordered[-1]))
+    duration = (int(ordered[-1]) - int(ordered[0])) * 1e-9
+    intervals = np.diff(ordered) * 1e-9
+    if count < 2:
+        return TopicSummary(name, msgtype, count, first, last, 0.0, 0.0, 0.0, 0, 0, source)
+    median = float(np.median(intervals))
+    gaps = int(np.count_nonzero(intervals > GAP_FACTOR * median)) if median > 0 else 0
+    rate = (count - 1) / duration if duration > 0 else 0.0
+    return TopicSummary(
+        name,
+        msgtype,
+        count,
+        first,
+        last,
+        duration,
+        rate,
+        float(intervals.max()),
+        gaps,
+        non_increasing,
+        source,
+    )
+
+
+def _ros_yaw(q: np.ndarray) -> np.ndarray:
+    """ROS yaw (Z-Y-X, as tf2 getRPY) of (N, 4) xyzw quaternions, rad."""
+    x, y, z, w = q.T
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _pose_summary(decoded: m.Decoded) -> PoseSummary:
+    p, q = decoded.fields['pose.position'], decoded.fields['pose.orientation']
+    finite = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
+    p, q = p[finite], q[finite]
+    if len(p) == 0:
+        return PoseSummary(len(finite), 0.0, 0.0, False, 0.0, int(np.count_nonzero(~finite)))
+    valid = bool(np.all(np.abs(np.linalg.norm(q, axis=1) - 1.0) < QUATERNION_TOLERANCE))
+    yaw_range = float(np.ptp(np.unwrap(_ros_yaw(q)))) if valid else 0.0
+    return PoseSummary(
+        count=len(finite),
+        position_max_abs=float(np.abs(p).max()),
+        position_range=float(np.ptp(p, axis=0).max()),
+        orientation_valid=valid,
+        yaw_range=yaw_range,
+        nonfinite=int(np.count_nonzero(~finite)),
+    )
+
+
+def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> BagInfo:
+    """Summarise every topic of a bag (see TopicSummary); the pose and air-data topics are named by topics.
+
+    Raises BagError when the bag cannot be read.
+    """
+    path = Path(path)
+    with open_bag(path) as reader:
+        stamps: dict[str, list[int]] = {name: [] for name in reader.topics}
+        sources: dict[str, set[str]] = {name: set() for name in reader.topics}
+        mode: dict[int, str] = {}
+        for c in reader.connections:
+            fields = reader.typestore.fielddefs.get(c.msgtype, ((), ()))[1]
+            has_header = (
+                bool(fields) and fields[0][0] == 'header' and fields[0][1][1] == 'std_msgs/msg/Header'
+            )
+            mode[c.id] = ('cdr' if reader.is2 else 'deserialize') if has_header else 'record'
+            sources[c.topic].add('record' if mode[c.id] == 'record' else 'header')
+        pose_msgs = []
+        little, big = struct.Struct('<iI'), struct.Struct('>iI')
+        for c, record_ns, raw in reader.messages():
+            how = mode[c.id]
+            is_pose = c.topic == topics.pose and c.msgtype == m.POSE_STAMPED
+            if is_pose or how == 'deserialize':
+                msg = reader.deserialize(raw, c.msgtype)
+                if is_pose:
+                    pose_msgs.append(msg)
+            if how == 'cdr':
+                sec, nanosec = (little if raw[1] else big).unpack_from(raw, 4)
+                ns = sec * 1_000_000_000 + nanosec
+            elif how == 'deserialize':
+                ns = m.header_stamp_ns(msg.header)
+            else:
+                ns = record_ns
+            stamps[c.topic].append(ns)
+        type_of = {name: info.msgtype or 'mixed types' for name, info in reader.topics.items()}
+
+    summaries = tuple(
+        _topic_summary(
+            name,
+            type_of[name],
+            np.asarray(stamps[name], dtype=np.int64),
+            '+'.join(sorted(sources[name])) or 'header',
+        )
+        for name in sorted(stamps)
+    )
+    firsts = [s.first_stamp for s in summaries if s.first_stamp is not None]
+    lasts = [s.last_stamp for s in summaries if s.last_stamp is not None]
+    air = next((s for s in summaries if s.name == topics.air_data and s.msgtype == m.VECTOR3_STAMPED), None)
+    return BagInfo(
+        path=str(path),
+        storage=_storage(path),
+        message_count=sum(s.count for s in summaries),
+        start=min(firsts) if firsts else None,
+        end=max(lasts) if lasts else None,
+        topics=summaries,
+        pose=_pose_summary(m.decode_pose(pose_msgs)) if pose_msgs else None,
+        air_data_count=air.count if air else 0,
+        topic_names=topics,
+    )
+
+
+def suggest_config(path_or_info: str | Path | BagInfo) -> tuple[str | None, str]:
+    """(shipped config name or None, one-line reason) for a bag or its BagInfo (rules: module docstring)."""
+    info = path_or_info if isinstance(path_or_info, BagInfo) else describe_bag(path_or_info)
+    names, pose = info.topic_names, info.pose
+    if pose is None:
+        return None, (
+            f'no {m.POSE_STAMPED} messages on {names.pose}: every shipped config takes the attitude '
+            f'from it (remap topics.pose)'
+        )
+    if not pose.orientation_valid:
+        return None, (
+            f'{names.pose} orientations are not unit quaternions (position only?): no shipped config '
+            'fits; write a config with attitude sigmas 0'
+        )
+    positions_measured = pose.position_range >= POSITION_CONSTANT
+    if not positions_measured:
+        if info.air_data_count == 0:
+            return None, (
+                f'{names.pose} positions are constant (max |p| {pose.position_max_abs:.3g} m) and there '
+                f'is no air data on {names.air_data}: nothing measures the translation'
+            )
+        return 'wake_vortex', (
+            f'{names.pose} positions are constant (not measured) while attitude and '
+            f'{info.air_data_count} air-data samples on {names.air_data} exist'
+        )
+    if pose.yaw_range < YAW_CONSTANT:
+        return 'xv5_transition', (
+            f'{names.pose} positions vary ({pose.position_range:.3g} m) and yaw is constant '
+            f'({pose.yaw_range:.2g} rad peak-to-peak): vertical gyro, yaw not measured'
+        )
+    return 'gnss_ahrs', (
+        f'{names.pose} positions vary ({pose.position_range:.3g} m) and yaw varies '
+        f'({pose.yaw_range:.3g} rad peak-to-peak): position fixes with a full attitude (AHRS)'
+    )
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return '-' if value is None else format(value, spec)
+
+
+def format_bag_info(info: BagInfo) -> str:
+    """A readable multi-line table of a BagInfo (for ``fse info``; the config suggestion is the CLI's)."""
+    head = (
+        'topic',
+        'type',
+        'count',
+        'first [s]',
+        'last [s]',
+        'duration [s]',
+        'rate [Hz]',
+        'max gap [s]',
+        'gaps',
+        'stamps',
+    )
+    rows = [head] + [
+        (
+            t.name,
+            t.msgtype,
+            str(t.count),
+            _fmt(t.first_stamp, '.6f'),
+            _fmt(t.last_stamp, '.6f'),
+            f'{t.duration:.3f}',
+            f'{t.mean_rate:.2f}',
+            f'{t.largest_gap:.4f}',
+            str(t.gaps),
+            t.stamp_source + (f', {t.non_increasing} not increasing' if t.non_increasing else ''),
+        )
+        for t in info.topics
+    ]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    numeric = {2, 3, 4, 5, 6, 7, 8}
+
+    def line(row: tuple[str, ...]) -> str:
+        cells = zip(row, widths, strict=True)
+        return '  '.join(c.rjust(w) if i in numeric else c.ljust(w) for i, (c, w) in enumerate(cells))
+
+    title = (
+        f'{info.path} ({info.storage}): {len(info.topics)} topics, {info.message_count} messages, '
+        f'{_fmt(info.start, ".6f")} .. {_fmt(info.end, ".6f")} s ({info.duration:.3f} s)'
+    )
+    out = [title, line(head), '  '.join('-' * w for w in widths)]
+    out += [line(r).rstrip() for r in rows[1:]]
+    if info.pose is not None:
+        p = info.pose
+        out.append(
+            f'pose {info.topic_names.pose}: position range {p.position_range:.3f} m, max |p| '
+            f'{p.position_max_abs:.3f} m, orientation {"valid" if p.orientation_valid else "NOT unit"}, '
+            f'yaw range {p.yaw_range:.4f} rad' + (f', {p.nonfinite} non-finite' if p.nonfinite else '')
+        )
+    return '\n'.join(out)

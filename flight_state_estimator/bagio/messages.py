@@ -1,0 +1,566 @@
+"""ROS messages <-> the plain arrays of ``core.records``: the ROS side of the boundary.
+
+Reading goes message objects -> ``Decoded`` (integer ns stamps + named field arrays) -> ``check_series``
+(the input rules: finite values, strictly increasing stamps) -> a records series. Writing goes records
+series -> serialized CDR payloads, one iterator per topic. Each topic has exactly one decoder and one
+encoder here, so a bulk numpy CDR codec can replace the per-message one topic by topic.
+
+Conventions: stamps are integer nanoseconds here and in bags, float seconds in records (the core);
+quaternions are (x, y, z, w); frames and units are REP-103 (body FLU, world ENU, m, s, rad), exactly as
+in ``core.records``. Nothing is converted between axis conventions in this package.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from rosbags.typesys import Stores, get_typestore
+
+from flight_state_estimator.core.records import (
+    AirDataSeries,
+    ImuSeries,
+    OdometrySeries,
+    ParameterRow,
+    PoseSeries,
+)
+from flight_state_estimator.errors import InputError
+
+__all__ = [
+    'DIAGNOSTIC_ARRAY',
+    'IMU',
+    'ODOMETRY',
+    'POSE_STAMPED',
+    'TF_MESSAGE',
+    'TYPESTORE',
+    'VECTOR3_STAMPED',
+    'Decoded',
+    'FrameNames',
+    'TopicNames',
+    'cdr_header_stamps_ns',
+    'check_series',
+    'format_stamp',
+    'header_stamp_ns',
+    'ns_to_seconds',
+    'seconds_to_ns',
+]
+
+#: The ROS 2 Jazzy message definitions; used to write, and to read bags that carry no definitions.
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+IMU = 'sensor_msgs/msg/Imu'
+POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
+VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
+ODOMETRY = 'nav_msgs/msg/Odometry'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+
+PARAMETERS_STATUS = 'fse/parameters'  # DiagnosticStatus.name of the parameter table
+SUMMARY_STATUS = 'fse/summary'  # DiagnosticStatus.name of the estimate summary (JSON values)
+
+_NS = 1_000_000_000
+_INT32_MAX = 2**31 - 1
+
+
+@dataclass(frozen=True)
+class TopicNames:
+    """Topic names of the interface contract (DESIGN.md); every one remappable (config ``topics.<field>``)."""
+
+    imu: str = '/imu'
+    pose: str = '/pose'
+    air_data: str = '/air_data'
+    odometry: str = '/fse/odometry'
+    wind: str = '/fse/wind'
+    bias_accel: str = '/fse/bias/accel'
+    bias_gyro: str = '/fse/bias/gyro'
+    bias_attitude: str = '/fse/bias/attitude'
+    parameters: str = '/fse/parameters'
+    tf: str = '/tf'
+
+
+@dataclass(frozen=True)
+class FrameNames:
+    """Frame ids of the contract: world ``map`` (local ENU) and body ``base_link`` (FLU)."""
+
+    map: str = 'map'
+    base_link: str = 'base_link'
+
+
+#: The defaults, as module constants (frozen, so safe as default arguments).
+DEFAULT_TOPICS = TopicNames()
+DEFAULT_FRAMES = FrameNames()
+
+
+# ---------------------------------------------------------------------------------------------- time
+
+
+def seconds_to_ns(t: np.ndarray | float, *, name: str = 't') -> np.ndarray:
+    """Float seconds -> int64 nanoseconds, rounded to the nearest ns (never truncated).
+
+    Same as ``round(t * 1e9)`` wherever ``t * 1e9`` is exact in float64 (t < ~100 days); for epoch-sized
+    stamps it splits off whole seconds first, so the result is within 0.5 ns (+1e-7 ns) of the exact
+    value of ``t`` where ``round(t * 1e9)`` can be off by 100 ns. Raises InputError (naming ``name``)
+    for non-finite or negative stamps or ones past 2038 (int32 sec).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    bad = ~np.isfinite(t) | (t < 0) | (t > _INT32_MAX)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        label = name + (str(list(index)) if index else '')
+        value = float(t[index])
+        if not np.isfinite(value):
+            raise InputError(f'{label} is {value}: stamps must be finite')
+        raise InputError(
+            f'{label} = {value!r} s is outside 0 .. {_INT32_MAX} s: ROS stamps and bag record times are '
+            'unsigned seconds since the epoch; shift the time axis'
+        )
+    sec = np.floor(t)
+    return sec.astype(np.int64) * _NS + np.rint((t - sec) * 1e9).astype(np.int64)
+
+
+def ns_to_seconds(ns: np.ndarray | int) -> np.ndarray:
+    """Integer nanoseconds -> float seconds: sec + nanosec / 1e9 (the nearest float when sec == 0)."""
+    ns = np.asarray(ns, dtype=np.int64)
+    return (ns // _NS).astype(np.float64) + (ns % _NS) / 1e9
+
+
+def format_stamp(ns: int) -> str:
+    """A stamp as exact decimal seconds for messages: ``12.000000001 s``."""
+    ns = int(ns)
+    return f'{ns // _NS}.{ns % _NS:09d} s'
+
+
+def cdr_header_stamps_ns(raws: Sequence[bytes | memoryview]) -> np.ndarray:
+    """Header stamps (int64 ns) straight from CDR payloads of messages whose first field is a Header.
+
+    The stamp is int32 sec + uint32 nanosec right after the 4-byte encapsulation header, in the byte
+    order that header names. About 10x faster than deserializing; used by ``describe_bag``.
+    """
+    out = np.empty(len(raws), dtype=np.int64)
+    little, big = struct.Struct('<iI'), struct.Struct('>iI')
+    for i, raw in enumerate(raws):
+        sec, nanosec = (little if raw[1] else big).unpack_from(raw, 4)
+        out[i] = sec * _NS + nanosec
+    return out
+
+
+# ------------------------------------------------------------------------------------------- checks
+
+
+def check_series(
+    topic: str, stamps_ns: np.ndarray, fields: Mapping[str, np.ndarray], *, source: str = ''
+) -> None:
+    """Apply the input rules to one decoded topic; raise a one-line InputError at the first violation.
+
+    stamps_ns: (N,) int header stamps. fields: message field path -> (N, ...) float array of every
+    value that is used. Rules: all values finite; stamps strictly increasing (no step back, no
+    duplicate). The message names source, topic, stamp, index and field, and says what to do.
+    """
+    where = f'{source}: ' if source else ''
+    stamps_ns = np.asarray(stamps_ns)
+    for name, values in fields.items():
+        values = np.asarray(values, dtype=np.float64)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            index = np.argwhere(bad)[0]
+            i = int(index[0])
+            component = _component_name(values.shape, index[1:])
+            raise InputError(
+                f'{where}topic {topic}: {name}{component} is {values[tuple(index)]} at stamp '
+                f'{format_stamp(stamps_ns[i])} (index {i}); every used field must be finite: '
+                'repair or drop those samples (or cut the bag) and re-run'
+            )
+    if stamps_ns.size < 2:
+        return
+    steps = np.diff(stamps_ns)
+    if (steps <= 0).any():
+        i = int(np.argmax(steps <= 0)) + 1
+        if steps[i - 1] == 0:
+            raise InputError(
+                f'{where}topic {topic}: duplicate header stamp {format_stamp(stamps_ns[i])} at index {i} '
+                f'(same as index {i - 1}); stamps must be unique: drop the duplicated samples'
+            )
+        raise InputError(
+            f'{where}topic {topic}: header stamp {format_stamp(stamps_ns[i])} at index {i} goes back '
+            f'from {format_stamp(stamps_ns[i - 1])}; stamps must increase: sort the topic by header stamp '
+            'or fix the recorder clock'
+        )
+
+
+def _component_name(shape: tuple[int, ...], index: np.ndarray) -> str:
+    """'.x' for vectors and quaternions, '[i, j]' for anything else."""
+    if len(shape) == 2 and shape[1] in (3, 4):
+        return '.' + 'xyzw'[int(index[0])]
+    return ''.join(f'[{int(i)}]' for i in index)
+
+
+# -------------------------------------------------------------------------------------------- read
+
+
+class Decoded(NamedTuple):
+    """One topic as arrays: (N,) int64 header stamps and message field path -> (N, k) float64."""
+
+    stamps_ns: np.ndarray
+    fields: dict[str, np.ndarray]
+
+
+def header_stamp_ns(header: Any) -> int:
+    """std_msgs/Header -> int ns."""
+    return header.stamp.sec * _NS + header.stamp.nanosec
+
+
+def _arrays(stamps: list[int], rows: list[tuple[float, ...]], width: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(stamps, dtype=np.int64), np.asarray(rows, dtype=np.float64).reshape(len(rows), width)
+
+
+def decode_imu(msgs: Iterable[Any]) -> Decoded:
+    """sensor_msgs/Imu messages -> fields angular_velocity, linear_acceleration (and orientation).
+
+    Orientation is kept only when every message gives one: REP-145 marks "no orientation" with
+    orientation_covariance[0] == -1, and an all-zero quaternion everywhere is taken to mean the same.
+    """
+    stamps: list[int] = []
+    rows: list[tuple[float, ...]] = []
+    for m in msgs:
+        o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((o.x, o.y, o.z, o.w, float(m.orientation_covariance[0]), w.x, w.y, w.z, a.x, a.y, a.z))
+    t, v = _arrays(stamps, rows, 11)
+    fields = {'angular_velocity': v[:, 5:8], 'linear_acceleration': v[:, 8:11]}
+    quaternion = v[:, 0:4]
+    if len(t) and not np.any(v[:, 4] == -1.0) and np.any(quaternion != 0.0):
+        fields['orientation'] = quaternion
+    return Decoded(t, fields)
+
+
+def decode_pose(msgs: Iterable[Any]) -> Decoded:
+    """geometry_msgs/PoseStamped messages -> fields pose.position, pose.orientation."""
+    stamps: list[int] = []
+    rows: list[tuple[float, ...]] = []
+    for m in msgs:
+        p, o = m.pose.position, m.pose.orientation
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+    t, v = _arrays(stamps, rows, 7)
+    return Decoded(t, {'pose.position': v[:, 0:3], 'pose.orientation': v[:, 3:7]})
+
+
+def decode_vector3(msgs: Iterable[Any]) -> Decoded:
+    """geometry_msgs/Vector3Stamped messages -> field vector."""
+    stamps: list[int] = []
+    rows: list[tuple[float, ...]] = []
+    for m in msgs:
+        v = m.vector
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((v.x, v.y, v.z))
+    t, v = _arrays(stamps, rows, 3)
+    return Decoded(t, {'vector': v})
+
+
+def decode_odometry(msgs: Iterable[Any]) -> Decoded:
+    """nav_msgs/Odometry -> fields pose.pose.position/orientation, twist.twist.linear/angular, covariances."""
+    stamps: list[int] = []
+    rows: list[tuple[float, ...]] = []
+    covariances: list[np.ndarray] = []
+    for m in msgs:
+        p, o = m.pose.pose.position, m.pose.pose.orientation
+        v, w = m.twist.twist.linear, m.twist.twist.angular
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w, v.x, v.y, v.z, w.x, w.y, w.z))
+        covariances.append(np.asarray(m.pose.covariance, dtype=np.float64))
+        covariances.append(np.asarray(m.twist.covariance, dtype=np.float64))
+    t, v = _arrays(stamps, rows, 13)
+    cov = np.asarray(covariances, dtype=np.float64).reshape(len(t), 2, 6, 6)
+    return Decoded(
+        t,
+        {
+            'pose.pose.position': v[:, 0:3],
+            'pose.pose.orientation': v[:, 3:7],
+            'twist.twist.linear': v[:, 7:10],
+            'twist.twist.angular': v[:, 10:13],
+            'pose.covariance': cov[:, 0],
+            'twist.covariance': cov[:, 1],
+        },
+    )
+
+
+def imu_series(decoded: Decoded) -> ImuSeries:
+    """Decoded Imu -> ImuSeries (float seconds)."""
+    f = decoded.fields
+    return ImuSeries(
+        t=ns_to_seconds(decoded.stamps_ns),
+        angular_velocity=np.ascontiguousarray(f['angular_velocity']),
+        linear_acceleration=np.ascontiguousarray(f['linear_acceleration']),
+        orientation=np.ascontiguousarray(f['orientation']) if 'orientation' in f else None,
+    )
+
+
+def pose_series(decoded: Decoded) -> PoseSeries:
+    """Decoded PoseStamped -> PoseSeries (float seconds)."""
+    f = decoded.fields
+    return PoseSeries(
+        t=ns_to_seconds(decoded.stamps_ns),
+        position=np.ascontiguousarray(f['pose.position']),
+        orientation=np.ascontiguousarray(f['pose.orientation']),
+    )
+
+
+def air_data_series(decoded: Decoded) -> AirDataSeries:
+    """Decoded Vector3Stamped -> AirDataSeries (float seconds)."""
+    return AirDataSeries(
+        t=ns_to_seconds(decoded.stamps_ns), velocity=np.ascontiguousarray(decoded.fields['vector'])
+    )
+
+
+def odometry_series(decoded: Decoded) -> OdometrySeries:
+    """Decoded Odometry -> OdometrySeries (float seconds)."""
+    f = decoded.fields
+    return OdometrySeries(
+        t=ns_to_seconds(decoded.stamps_ns),
+        position=np.ascontiguousarray(f['pose.pose.position']),
+        orientation=np.ascontiguousarray(f['pose.pose.orientation']),
+        velocity=np.ascontiguousarray(f['twist.twist.linear']),
+        angular_velocity=np.ascontiguousarray(f['twist.twist.angular']),
+        pose_covariance=np.ascontiguousarray(f['pose.covariance']),
+        twist_covariance=np.ascontiguousarray(f['twist.covariance']),
+    )
+
+
+def _parse_bool(text: str) -> bool:
+    return text.strip().lower() in ('true', '1', 'yes')
+
+
+def _parse_optional_float(text: str) -> float | None:
+    return None if text == '' else float(text)
+
+
+_ROW_SUFFIXES = {
+    'std_error': ('std_error', float),
+    'unit': ('unit', str),
+    'free': ('free', _parse_bool),
+    'std_error_cramer_rao': ('std_error_cramer_rao', float),
+    'true_value': ('true_value', _parse_optional_float),
+}
+
+
+def decode_parameters(msg: Any) -> tuple[list[ParameterRow], dict]:
+    """A /fse/parameters DiagnosticArray -> (parameter rows in written order, summary dict).
+
+    Keys of the ``fse/parameters`` status: ``<name>`` (value) followed by ``<name>.<suffix>``; values of
+    the ``fse/summary`` status are JSON. Unknown suffixes are ignored; missing ones keep their defaults.
+    """
+    rows: list[ParameterRow] = []
+    summary: dict = {}
+    for status in msg.status:
+        if status.name == PARAMETERS_STATUS:
+            current: dict | None = None
+            for kv in status.values:
+                name, _, suffix = kv.key.rpartition('.')
+                if current is not None and name == current['name'] and suffix in _ROW_SUFFIXES:
+                    attr, parse = _ROW_SUFFIXES[suffix]
+                    current[attr] = parse(kv.value)
+                    continue
+                current = {'name': kv.key, 'value': float(kv.value), 'std_error': 0.0, 'unit': ''}
+                rows.append(current)  # type: ignore[arg-type]  # converted below
+        elif status.name == SUMMARY_STATUS:
+            summary.update({kv.key: json.loads(kv.value) for kv in status.values})
+    return [ParameterRow(**row) for row in rows], summary  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------------------------- write
+#
+# Encoders yield (stamp ns, CDR payload) in stamp order. Arrays go through .tolist() once: building
+# message objects from Python floats is much faster than from numpy scalars.
+
+_T = TYPESTORE.types
+_Time = _T['builtin_interfaces/msg/Time']
+_Header = _T['std_msgs/msg/Header']
+_Vector3 = _T['geometry_msgs/msg/Vector3']
+_Point = _T['geometry_msgs/msg/Point']
+_Quaternion = _T['geometry_msgs/msg/Quaternion']
+_Pose = _T['geometry_msgs/msg/Pose']
+_Twist = _T['geometry_msgs/msg/Twist']
+_Transform = _T['geometry_msgs/msg/Transform']
+_KeyValue = _T['diagnostic_msgs/msg/KeyValue']
+_DiagnosticStatus = _T['diagnostic_msgs/msg/DiagnosticStatus']
+_ZERO9 = np.zeros(9)
+_NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)
+
+
+def _header(ns: int, frame_id: str) -> Any:
+    return _Header(stamp=_Time(sec=ns // _NS, nanosec=ns % _NS), frame_id=frame_id)
+
+
+def _serialize(msg: Any, msgtype: str) -> memoryview:
+    return TYPESTORE.serialize_cdr(msg, msgtype)
+
+
+def encode_imu(imu: ImuSeries, frame_id: str) -> Iterator[tuple[int, memoryview]]:
+    """ImuSeries -> sensor_msgs/Imu; without orientation: zero quaternion, orientation_covariance[0] = -1."""
+    Imu = _T[IMU]
+    stamps = seconds_to_ns(imu.t, name='imu.t').tolist()
+    omega, accel = imu.angular_velocity.tolist(), imu.linear_acceleration.tolist()
+    if imu.orientation is not None:
+        quats, qcov = imu.orientation.tolist(), _ZERO9
+    else:
+        quats, qcov = [(0.0, 0.0, 0.0, 0.0)] * len(stamps), _NO_ORIENTATION
+    for ns, q, w, a in zip(stamps, quats, omega, accel, strict=True):
+        msg = Imu(
+            header=_header(ns, frame_id),
+            orientation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            orientation_covariance=qcov,
+            angular_velocity=_Vector3(x=w[0], y=w[1], z=w[2]),
+            angular_velocity_covariance=_ZERO9,
+            linear_acceleration=_Vector3(x=a[0], y=a[1], z=a[2]),
+            linear_acceleration_covariance=_ZERO9,
+        )
+        yield ns, _serialize(msg, IMU)
+
+
+def encode_pose(pose: PoseSeries, frame_id: str) -> Iterator[tuple[int, memoryview]]:
+    """PoseSeries -> geometry_msgs/PoseStamped in frame_id (map)."""
+    PoseStamped = _T[POSE_STAMPED]
+    stamps = seconds_to_ns(pose.t, name='pose.t').tolist()
+    for ns, p, q in zip(stamps, pose.position.tolist(), pose.orientation.tolist(), strict=True):
+        msg = PoseStamped(
+            header=_header(ns, frame_id),
+            pose=_Pose(
+                position=_Point(x=p[0], y=p[1], z=p[2]),
+                orientation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+        yield ns, _serialize(msg, POSE_STAMPED)
+
+
+def encode_vector3(
+    t: np.ndarray, vectors: np.ndarray, frame_id: str, *, name: str = 't'
+) -> Iterator[tuple[int, memoryview]]:
+    """(N,) s and (N, 3) -> geometry_msgs/Vector3Stamped in frame_id."""
+    Vector3Stamped = _T[VECTOR3_STAMPED]
+    stamps = seconds_to_ns(t, name=name).tolist()
+    for ns, v in zip(stamps, np.asarray(vectors, dtype=np.float64).reshape(-1, 3).tolist(), strict=True):
+        yield (
+            ns,
+            _serialize(
+                Vector3Stamped(header=_header(ns, frame_id), vector=_Vector3(x=v[0], y=v[1], z=v[2])),
+                VECTOR3_STAMPED,
+            ),
+        )
+
+
+def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> Iterator[tuple[int, memoryview]]:
+    """OdometrySeries -> nav_msgs/Odometry (frame map, child base_link; covariances row-major 36)."""
+    Odometry = _T[ODOMETRY]
+    PoseWithCovariance = _T['geometry_msgs/msg/PoseWithCovariance']
+    TwistWithCovariance = _T['geometry_msgs/msg/TwistWithCovariance']
+    stamps = seconds_to_ns(odom.t, name='odometry.t').tolist()
+    pose_cov = np.ascontiguousarray(odom.pose_covariance, dtype=np.float64).reshape(-1, 36)
+    twist_cov = np.ascontiguousarray(odom.twist_covariance, dtype=np.float64).reshape(-1, 36)
+    rows = zip(
+        stamps,
+        odom.position.tolist(),
+        odom.orientation.tolist(),
+        odom.velocity.tolist(),
+        odom.angular_velocity.tolist(),
+        pose_cov,
+        twist_cov,
+        strict=True,
+    )
+    for ns, p, q, v, w, pc, tc in rows:
+        msg = Odometry(
+            header=_header(ns, frames.map),
+            child_frame_id=frames.base_link,
+            pose=PoseWithCovariance(
+                pose=_Pose(
+                    position=_Point(x=p[0], y=p[1], z=p[2]),
+                    orientation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+                ),
+                covariance=pc,
+            ),
+            twist=TwistWithCovariance(
+                twist=_Twist(
+                    linear=_Vector3(x=v[0], y=v[1], z=v[2]), angular=_Vector3(x=w[0], y=w[1], z=w[2])
+                ),
+                covariance=tc,
+            ),
+        )
+        yield ns, _serialize(msg, ODOMETRY)
+
+
+def encode_tf(odom: OdometrySeries, frames: FrameNames) -> Iterator[tuple[int, memoryview]]:
+    """OdometrySeries -> tf2_msgs/TFMessage, one map -> base_link TransformStamped per sample."""
+    TFMessage = _T[TF_MESSAGE]
+    TransformStamped = _T['geometry_msgs/msg/TransformStamped']
+    stamps = seconds_to_ns(odom.t, name='odometry.t').tolist()
+    for ns, p, q in zip(stamps, odom.position.tolist(), odom.orientation.tolist(), strict=True):
+        transform = TransformStamped(
+            header=_header(ns, frames.map),
+            child_frame_id=frames.base_link,
+            transform=_Transform(
+                translation=_Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+        yield ns, _serialize(TFMessage(transforms=[transform]), TF_MESSAGE)
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+def encode_parameters(
+    t: float, rows: Sequence[ParameterRow], summary: Mapping[str, object]
+) -> Iterator[tuple[int, memoryview]]:
+    """Parameter rows + summary -> one diagnostic_msgs/DiagnosticArray.
+
+    Status ``fse/parameters``: level OK if summary['converged'] else WARN, message summary['message'];
+    per row keys ``<name>`` = value, ``<name>.std_error``, ``<name>.unit``, ``<name>.free`` (true/false),
+    ``<name>.std_error_cramer_rao`` and, for simulated flights, ``<name>.true_value``. Floats are
+    written as repr (shortest exact round trip). Status ``fse/summary``: every summary item as JSON.
+    """
+    ns = int(seconds_to_ns(t, name='biases.t'))
+    values = []
+    for row in rows:
+        values += [
+            _KeyValue(key=row.name, value=repr(float(row.value))),
+            _KeyValue(key=f'{row.name}.std_error', value=repr(float(row.std_error))),
+            _KeyValue(key=f'{row.name}.unit', value=str(row.unit)),
+            _KeyValue(key=f'{row.name}.free', value='true' if row.free else 'false'),
+            _KeyValue(key=f'{row.name}.std_error_cramer_rao', value=repr(float(row.std_error_cramer_rao))),
+        ]
+        if row.true_value is not None:
+            values.append(_KeyValue(key=f'{row.name}.true_value', value=repr(float(row.true_value))))
+    level = _DiagnosticStatus.OK if summary.get('converged') else _DiagnosticStatus.WARN
+    parameters = _DiagnosticStatus(
+        level=level,
+        name=PARAMETERS_STATUS,
+        message=str(summary.get('message', '')),
+        hardware_id='',
+        values=values,
+    )
+    summary_values = []
+    for key, value in summary.items():
+        try:
+            text = json.dumps(value, default=_json_default, allow_nan=False)
+        except ValueError as err:
+            raise InputError(
+                f'outputs.summary[{key!r}] holds a non-finite number ({err}): no NaN is written'
+            ) from err
+        summary_values.append(_KeyValue(key=str(key), value=text))
+    summary_status = _DiagnosticStatus(
+        level=level,
+        name=SUMMARY_STATUS,
+        message='',
+        hardware_id='',
+        values=summary_values,
+    )
+    msg = _T[DIAGNOSTIC_ARRAY](header=_header(ns, ''), status=[parameters, summary_status])
+    yield ns, _serialize(msg, DIAGNOSTIC_ARRAY)

@@ -1,0 +1,290 @@
+"""Read recorded flights (and our own output bags) into ``core.records`` arrays.
+
+Any bag ``rosbags.highlevel.AnyReader`` opens: a rosbag2 directory (sqlite3 or mcap), a bare ``.mcap`` /
+``.db3`` file, or a ROS 1 ``.bag``. Message definitions come from the bag; bags without any use the
+ROS 2 Jazzy typestore. Time is the header stamp, never the record time.
+
+Each input topic is read in three steps: select its connections (presence, type and count checks),
+collect its raw payloads, decode them (``TopicKind.decode_messages`` per message today; a bulk numpy
+``decode_cdr`` can be set per topic later), then ``messages.check_series`` applies the input rules.
+Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import ReaderError as Reader1Error
+from rosbags.rosbag2 import ReaderError as Reader2Error
+from rosbags.serde import SerdeError
+from rosbags.typesys import TypesysError
+
+from flight_state_estimator.core.records import (
+    BiasEstimate,
+    FlightRecord,
+    OutputSeries,
+    WindSeries,
+)
+from flight_state_estimator.errors import BagError, InputError
+
+from . import messages as m
+from .messages import DEFAULT_TOPICS, TopicNames
+
+__all__ = ['TopicKind', 'open_bag', 'read_flight', 'read_output']
+
+_log = logging.getLogger(__name__)
+
+#: What rosbags (and the storage below it) raises for unreadable, foreign or corrupt files.
+ROSBAGS_ERRORS: tuple[type[BaseException], ...] = (
+    AnyReaderError,
+    Reader1Error,
+    Reader2Error,
+    SerdeError,
+    TypesysError,
+    OSError,
+    EOFError,
+    struct.error,
+)
+
+
+@dataclass(frozen=True)
+class TopicKind:
+    """How one input topic is decoded.
+
+    key: the TopicNames field, also the config key ``topics.<key>`` that remaps it. decode_messages:
+    deserialized messages -> Decoded (works for every bag format). decode_cdr: optional bulk decoder of
+    raw CDR payloads (rosbag2 only) returning Decoded, or None when the payloads do not fit its layout.
+    """
+
+    key: str
+    msgtype: str
+    decode_messages: Callable[[Iterable[Any]], m.Decoded]
+    decode_cdr: Callable[[Sequence[bytes]], m.Decoded | None] | None = None
+
+
+IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu)
+POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose)
+AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3)
+
+
+def _one_line(err: BaseException) -> str:
+    return ' '.join(str(err).split()) or type(err).__name__
+
+
+@contextmanager
+def open_bag(path: str | Path) -> Iterator[AnyReader]:
+    """Open any bag for reading; rosbags errors become ``BagError('Reading <path>: ...')``."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(
+            f'Reading {path}: no such file or directory; give a rosbag2 directory, an .mcap / .db3 '
+            'file or a ROS 1 .bag'
+        )
+    try:
+        reader = AnyReader([path], default_typestore=m.TYPESTORE)
+        reader.open()
+    except ROSBAGS_ERRORS as err:
+        raise BagError(
+            f'Reading {path}: {_one_line(err)} (not a readable rosbag2 directory, .mcap / .db3 '
+            'file or ROS 1 .bag)'
+        ) from err
+    try:
+        yield reader
+    except ROSBAGS_ERRORS as err:
+        raise BagError(f'Reading {path}: {_one_line(err)}') from err
+    finally:
+        try:
+            reader.close()
+        except ROSBAGS_ERRORS:  # pragma: no cover - closing a file we read
+            pass
+
+
+def _topics_present(reader: AnyReader) -> str:
+    items = [
+        f'{name} [{info.msgtype or "mixed types"}, {info.msgcount} msgs]'
+        for name, info in reader.topics.items()
+    ]
+    return ', '.join(items) if items else 'none'
+
+
+def _select(reader: AnyReader, path: Path, topic: str, kind: TopicKind, *, required: bool) -> list | None:
+    """The connections of a topic after the presence and type checks; None when optional and unusable."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    if not connections:
+        if required:
+            raise InputError(
+                f'{path}: required topic {topic} ({kind.msgtype}) not in the bag; topics present: '
+                f'{_topics_present(reader)}; remap it with the config key topics.{kind.key}'
+            )
+        return None
+    wrong = sorted({c.msgtype for c in connections if c.msgtype != kind.msgtype})
+    if wrong:
+        text = (
+            f'{path}: topic {topic} has type {", ".join(wrong)}, expected {kind.msgtype}; point '
+            f'topics.{kind.key} at a {kind.msgtype} topic'
+        )
+        if required:
+            raise InputError(text)
+        _log.warning('%s (not needed: ignored)', text)
+        return None
+    return connections
+
+
+def _empty_text(path: Path, topic: str, listed: int) -> str:
+    if listed:
+        return (
+            f'{path}: topic {topic}: 0 messages read although the bag lists {listed}; rosbags could not read '
+            'them (written by an unsupported tool, or truncated): re-record or convert the bag'
+        )
+    return f'{path}: topic {topic} is present but has 0 messages: nothing was recorded on it'
+
+
+def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]]) -> dict[str, m.Decoded]:
+    """Read the raw payloads of every selected topic in one pass, then decode each topic."""
+    raws: dict[str, list[bytes]] = {key: [] for key in selected}
+    key_of = {c.id: key for key, (_, _, conns) in selected.items() for c in conns}  # one bag: ids unique
+    all_connections = [c for _, _, conns in selected.values() for c in conns]
+    for connection, _, raw in reader.messages(connections=all_connections):
+        raws[key_of[connection.id]].append(raw)
+    decoded: dict[str, m.Decoded] = {}
+    for key, (_, kind, conns) in selected.items():
+        payloads = raws[key]
+        result = kind.decode_cdr(payloads) if kind.decode_cdr is not None and reader.is2 else None
+        if result is None:
+            msgtype = conns[0].msgtype
+            result = kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
+        decoded[key] = result
+    return decoded
+
+
+def read_flight(
+    path: str | Path,
+    topics: TopicNames = DEFAULT_TOPICS,
+    *,
+    need_pose: bool,
+    need_air_data: bool,
+) -> FlightRecord:
+    """Read the input topics of a recorded flight into a FlightRecord (float seconds of header stamps).
+
+    The IMU topic is always required; pose / air data only when asked for. A topic that is not needed
+    is still read when present; if it is unusable (wrong type, empty, failing the checks) it is left
+    None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
+    type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
+    """
+    path = Path(path)
+    wanted = [
+        (IMU_KIND, topics.imu, True),
+        (POSE_KIND, topics.pose, need_pose),
+        (AIR_DATA_KIND, topics.air_data, need_air_data),
+    ]
+    with open_bag(path) as reader:
+        selected: dict[str, tuple[str, TopicKind, list]] = {}
+        for kind, topic, required in wanted:
+            connections = _select(reader, path, topic, kind, required=required)
+            if connections is not None:
+                selected[kind.key] = (topic, kind, connections)
+        listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
+        decoded = _read_topics(reader, selected)
+
+    series: dict[str, Any] = {}
+    for kind, topic, required in wanted:
+        if kind.key not in decoded:
+            continue
+        d = decoded[kind.key]
+        try:
+            if len(d.stamps_ns) == 0:
+                raise InputError(_empty_text(path, topic, listed[kind.key]))
+            m.check_series(topic, d.stamps_ns, d.fields, source=str(path))
+        except InputError as err:
+            if required:
+                raise
+            _log.warning('%s (topic not needed: ignored)', err)
+            continue
+        series[kind.key] = d
+    return FlightRecord(
+        imu=m.imu_series(series['imu']),
+        pose=m.pose_series(series['pose']) if 'pose' in series else None,
+        air_data=m.air_data_series(series['air_data']) if 'air_data' in series else None,
+        source=str(path),
+    )
+
+
+def _read_all(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
+    connections = [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
+    if not connections:
+        return []
+    return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=connections)]
+
+
+def _vector(msg: Any) -> np.ndarray:
+    return np.array([msg.vector.x, msg.vector.y, msg.vector.z])
+
+
+def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> OutputSeries:
+    """Read one of our output bags (``write_output``) back into an OutputSeries.
+
+    Odometry arrays incl. (N, 6, 6) covariances; wind (None when the bag has none); biases from the
+    three bias topics with standard errors taken from the matching parameter rows (``accel_bias_x``,
+    ``gyro_bias_x``, ``pose_roll_bias`` or ``pose_misalignment_x``, ...; 0 when absent); parameter rows
+    and summary from /fse/parameters. Raises BagError when the odometry or parameters are missing.
+    """
+    path = Path(path)
+    with open_bag(path) as reader:
+        present = {c.topic for c in reader.connections}
+        for topic in (topics.odometry, topics.parameters):
+            if topic not in present:
+                raise BagError(
+                    f'Reading {path}: topic {topic} missing; topics present: {_topics_present(reader)}; '
+                    'is this an output bag of flight_state_estimator?'
+                )
+        odometry = m.odometry_series(m.decode_odometry(_read_all(reader, topics.odometry, m.ODOMETRY)))
+        wind_msgs = _read_all(reader, topics.wind, m.VECTOR3_STAMPED)
+        bias_msgs = {
+            key: _read_all(reader, getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED)
+            for key in ('accel', 'gyro', 'attitude')
+        }
+        parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY)
+    if not parameter_msgs:
+        raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
+    try:
+        rows, summary = m.decode_parameters(parameter_msgs[-1])
+    except ValueError as err:
+        raise BagError(f'Reading {path}: topic {topics.parameters}: unparsable value ({err})') from err
+
+    wind = None
+    if wind_msgs:
+        d = m.decode_vector3(wind_msgs)
+        wind = WindSeries(t=m.ns_to_seconds(d.stamps_ns), velocity=d.fields['vector'])
+
+    std = {row.name: row.std_error for row in rows}
+
+    def std_of(*names: str) -> np.ndarray:
+        return np.array([std.get(name, 0.0) for name in names])
+
+    attitude_names = (
+        ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
+        if any(name in std for name in ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'))
+        else ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
+    )
+    stamps = [m.header_stamp_ns(msgs[-1].header) for msgs in bias_msgs.values() if msgs]
+    t_bias = (
+        float(m.ns_to_seconds(max(stamps))) if stamps else float(odometry.t[-1]) if len(odometry.t) else 0.0
+    )
+    biases = BiasEstimate(
+        t=t_bias,
+        accel=_vector(bias_msgs['accel'][-1]) if bias_msgs['accel'] else np.zeros(3),
+        accel_std=std_of('accel_bias_x', 'accel_bias_y', 'accel_bias_z'),
+        gyro=_vector(bias_msgs['gyro'][-1]) if bias_msgs['gyro'] else np.zeros(3),
+        gyro_std=std_of('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z'),
+        attitude=_vector(bias_msgs['attitude'][-1]) if bias_msgs['attitude'] else np.zeros(3),
+        attitude_std=std_of(*attitude_names),
+    )
+    return OutputSeries(odometry=odometry, wind=wind, biases=biases, parameters=rows, summary=summary)

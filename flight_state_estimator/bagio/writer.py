@@ -1,0 +1,285 @@
+"""Write rosbag2 bags (mcap or sqlite3) atomically: the estimate's output bag and simulated input bags.
+
+A bag is written into a hidden temporary directory next to the target (``.<name>.XXXX.partial``) and
+renamed into place only after the rosbags writer closed cleanly; on any failure, including Ctrl-C, the
+temporary directory is removed and the target is untouched. Everything is checked before the first
+message is written: shapes, and no NaN / Inf (an output bag never carries a non-finite value).
+
+Messages of all topics are interleaved in stamp order; record time = header stamp (ns).
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+
+from flight_state_estimator.core.records import FlightRecord, OutputSeries
+from flight_state_estimator.errors import BagError, InputError
+
+from . import messages as m
+from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
+
+__all__ = ['STORAGES', 'write_input_bag', 'write_output']
+
+#: Storage formats we write (the ``storage`` argument).
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+
+
+@dataclass
+class _Stream:
+    """One topic to write: its messages as (stamp ns, CDR payload), in stamp order."""
+
+    topic: str
+    msgtype: str
+    items: Iterable[tuple[int, bytes | memoryview]]
+
+
+def _plugin(storage: str) -> StoragePlugin:
+    try:
+        return STORAGES[storage]
+    except (KeyError, TypeError):
+        raise BagError(f'Unknown bag storage {storage!r}: use one of {", ".join(STORAGES)}') from None
+
+
+def _merged(streams: Sequence[_Stream], connections: Sequence[object]) -> Iterator[tuple[int, object, bytes]]:
+    """All messages in stamp order (stable: ties keep the stream order)."""
+
+    def tagged(stream: _Stream, connection: object) -> Iterator[tuple[int, object, bytes]]:
+        for ns, data in stream.items:
+            yield ns, connection, data
+
+    return heapq.merge(*(tagged(s, c) for s, c in zip(streams, connections, strict=True)), key=lambda x: x[0])
+
+
+def _write_bag(path: str | Path, streams: Sequence[_Stream], *, storage: str, overwrite: bool) -> None:
+    """Write streams to a new bag at path, atomically (see module docstring)."""
+    plugin = _plugin(storage)
+    target = Path(os.path.abspath(path))
+    if not target.name:
+        raise BagError(f'Writing {path}: not a bag path')
+    if (target.exists() or target.is_symlink()) and not overwrite:
+        raise BagError(
+            f'Writing {target}: it exists already; choose another output or pass --overwrite '
+            '(overwrite:=true) to replace it'
+        )
+    if not target.parent.is_dir():
+        raise BagError(f'Writing {target}: parent directory {target.parent} does not exist; create it first')
+    try:
+        tmpdir = Path(tempfile.mkdtemp(prefix=f'.{target.name}.', suffix='.partial', dir=target.parent))
+    except OSError as err:
+        raise BagError(
+            f'Writing {target}: cannot create a temporary directory in {target.parent}: {err}'
+        ) from err
+    try:
+        staged = tmpdir / target.name  # the bag's own file is named after its directory
+        with Writer(staged, version=9, storage_plugin=plugin) as writer:
+            connections = [writer.add_connection(s.topic, s.msgtype, typestore=m.TYPESTORE) for s in streams]
+            for ns, connection, data in _merged(streams, connections):
+                writer.write(connection, ns, data)  # type: ignore[arg-type]
+        if target.exists() or target.is_symlink():
+            old = tmpdir / '.replaced'
+            os.rename(target, old)
+            try:
+                os.rename(staged, target)
+            except BaseException:
+                os.rename(old, target)
+                raise
+        else:
+            os.rename(staged, target)
+    except (WriterError, OSError) as err:
+        raise BagError(f'Writing {target}: {" ".join(str(err).split())}') from err
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------------------------- checks
+
+
+def _array(name: str, value: object, shape: tuple[int, ...], *, finite: bool = True) -> np.ndarray:
+    """value as float64 of exactly this shape, and finite; InputError naming the field otherwise."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f'{name} is not a numeric array: {err}') from err
+    if a.shape != shape:
+        raise InputError(f'{name} has shape {a.shape}, expected {shape}')
+    if finite and not np.all(np.isfinite(a)):
+        index = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+        label = name + (str(list(index)) if index else '')
+        raise InputError(
+            f'{label} is {float(a[index])}: no NaN or Inf is ever written to a bag; nothing was written'
+        )
+    return a
+
+
+def _times(name: str, value: object, *, finite: bool = True) -> np.ndarray:
+    """A (N,) float64 stamp array; InputError naming the field otherwise."""
+    n = np.shape(value)[0] if np.ndim(value) == 1 else -1
+    if n < 0:
+        raise InputError(f'{name} has shape {np.shape(value)}, expected (N,)')
+    return _array(name, value, (n,), finite=finite)
+
+
+def _increasing(name: str, t: np.ndarray) -> None:
+    """Stamps strictly increasing at ns resolution (as written), else InputError naming the sample."""
+    steps = np.diff(m.seconds_to_ns(t, name=name))
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0)) + 1
+        raise InputError(
+            f'{name}[{i}] = {float(t[i])!r} s does not increase from {name}[{i - 1}] = {float(t[i - 1])!r} s '
+            '(at ns resolution): stamps must be strictly increasing'
+        )
+
+
+def _check_outputs(outputs: OutputSeries) -> None:
+    o = outputs.odometry
+    t = _times('outputs.odometry.t', o.t)
+    n = len(t)
+    for name, shape in (
+        ('position', (n, 3)),
+        ('orientation', (n, 4)),
+        ('velocity', (n, 3)),
+        ('angular_velocity', (n, 3)),
+        ('pose_covariance', (n, 6, 6)),
+        ('twist_covariance', (n, 6, 6)),
+    ):
+        _array(f'outputs.odometry.{name}', getattr(o, name), shape)
+    _increasing('outputs.odometry.t', t)
+    if outputs.wind is not None:
+        tw = _times('outputs.wind.t', outputs.wind.t)
+        _array('outputs.wind.velocity', outputs.wind.velocity, (len(tw), 3))
+        _increasing('outputs.wind.t', tw)
+    b = outputs.biases
+    m.seconds_to_ns(_array('outputs.biases.t', b.t, ()), name='outputs.biases.t')
+    for name in ('accel', 'accel_std', 'gyro', 'gyro_std', 'attitude', 'attitude_std'):
+        _array(f'outputs.biases.{name}', getattr(b, name), (3,))
+    for i, row in enumerate(outputs.parameters):
+        label = f'outputs.parameters[{i}] ({row.name})'
+        if not isinstance(row.name, str) or not row.name:
+            raise InputError(f'{label}: the name must be a non-empty string')
+        for attr in ('value', 'std_error', 'std_error_cramer_rao'):
+            _array(f'{label}.{attr}', getattr(row, attr), ())
+        if row.true_value is not None:
+            _array(f'{label}.true_value', row.true_value, ())
+
+
+def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -> None:
+    """Shapes always; with validate also the reader's rules (finite, strictly increasing stamps)."""
+    parts = [
+        ('imu', topics.imu, record.imu, {'angular_velocity': 3, 'linear_acceleration': 3, 'orientation': 4}),
+        ('pose', topics.pose, record.pose, {'position': 3, 'orientation': 4}),
+        ('air_data', topics.air_data, record.air_data, {'velocity': 3}),
+    ]
+    for key, topic, series, widths in parts:
+        if series is None:
+            continue
+        t = _times(f'record.{key}.t', series.t, finite=validate)
+        n = len(t)
+        fields = {}
+        for name, width in widths.items():
+            if getattr(series, name) is not None:
+                fields[f'{key}.{name}'] = _array(
+                    f'record.{key}.{name}', getattr(series, name), (n, width), finite=False
+                )
+        if validate:
+            m.check_series(topic, m.seconds_to_ns(t, name=f'record.{key}.t'), fields, source='record')
+
+
+# ---------------------------------------------------------------------------------------------- API
+
+
+def write_output(
+    path: str | Path,
+    outputs: OutputSeries,
+    *,
+    topics: TopicNames = DEFAULT_TOPICS,
+    frames: FrameNames = DEFAULT_FRAMES,
+    storage: str = 'mcap',
+    overwrite: bool = False,
+) -> None:
+    """Write one estimate as the contract's output bag (DESIGN.md: Outputs).
+
+    Topics: odometry (nav_msgs/Odometry per sample, frame map, child base_link, covariances row-major
+    36), tf (one map -> base_link transform per sample), wind (Vector3Stamped ENU in map; skipped when
+    outputs.wind is None), bias accel / gyro / attitude (Vector3Stamped body FLU in base_link, once at
+    outputs.biases.t) and parameters (DiagnosticArray once at outputs.biases.t, see
+    ``messages.encode_parameters``). storage: 'mcap' or 'sqlite3'. Raises InputError for a non-finite
+    or misshaped value (nothing written), BagError for an existing target without overwrite or any
+    write failure (target untouched).
+    """
+    _plugin(storage)
+    _check_outputs(outputs)
+    o, b = outputs.odometry, outputs.biases
+    t_bias = np.array([b.t], dtype=np.float64)
+    streams = [
+        _Stream(topics.odometry, m.ODOMETRY, m.encode_odometry(o, frames)),
+        _Stream(topics.tf, m.TF_MESSAGE, m.encode_tf(o, frames)),
+    ]
+    if outputs.wind is not None:
+        streams.append(
+            _Stream(
+                topics.wind,
+                m.VECTOR3_STAMPED,
+                m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map, name='wind.t'),
+            )
+        )
+    for key in ('accel', 'gyro', 'attitude'):
+        streams.append(
+            _Stream(
+                getattr(topics, f'bias_{key}'),
+                m.VECTOR3_STAMPED,
+                m.encode_vector3(t_bias, getattr(b, key), frames.base_link, name='biases.t'),
+            )
+        )
+    streams.append(
+        _Stream(
+            topics.parameters,
+            m.DIAGNOSTIC_ARRAY,
+            m.encode_parameters(b.t, outputs.parameters, outputs.summary),
+        )
+    )
+    _write_bag(path, streams, storage=storage, overwrite=overwrite)
+
+
+def write_input_bag(
+    path: str | Path,
+    record: FlightRecord,
+    *,
+    topics: TopicNames = DEFAULT_TOPICS,
+    frames: FrameNames = DEFAULT_FRAMES,
+    storage: str = 'mcap',
+    overwrite: bool = False,
+    validate: bool = True,
+) -> None:
+    """Write a FlightRecord as an input bag: Imu (base_link), PoseStamped (map), Vector3Stamped (base_link).
+
+    Imu.orientation comes from record.imu.orientation, or is absent per REP-145 (zero quaternion,
+    orientation_covariance[0] = -1). Missing pose / air data are simply not written. With validate
+    (default) the record must pass the reader's input rules; validate=False writes it as given (NaN,
+    repeated stamps; unordered stamps end up sorted, as record time = stamp), to make faulty bags for
+    tests. Atomic like write_output.
+    """
+    _plugin(storage)
+    _check_record(record, topics, validate=validate)
+    streams = [_Stream(topics.imu, m.IMU, m.encode_imu(record.imu, frames.base_link))]
+    if record.pose is not None:
+        streams.append(_Stream(topics.pose, m.POSE_STAMPED, m.encode_pose(record.pose, frames.map)))
+    if record.air_data is not None:
+        streams.append(
+            _Stream(
+                topics.air_data,
+                m.VECTOR3_STAMPED,
+                m.encode_vector3(
+                    record.air_data.t, record.air_data.velocity, frames.base_link, name='air_data.t'
+                ),
+            )
+        )
+    _write_bag(path, streams, storage=storage, overwrite=overwrite)
