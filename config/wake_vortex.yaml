@@ -1,0 +1,85 @@
+# flight_state_estimator: the paper's wake-vortex probe (Learjet).
+# No positions are measured; roll, pitch and yaw come from the attitude source and the air data
+# (body-axis u, v, w) are fitted, except within or near the wake (zero weight from 9 s to 21 s) where
+# the vortex swirl is the wanted output: vortex velocity = air data - estimated inertial velocity.
+# Positions are not observable without a position source: x0, y0, z0 are fixed (relative positions).
+# 15 parameters: 6 initial conditions (velocities, attitude), 3 + 3 IMU biases, roll, pitch and yaw
+# biases. With no position, heading enters nothing but the yaw measurement, so the yaw bias and yaw0 are
+# one unknown: the paper's remedy, prior information, settles it (prior.pose_yaw_bias below: the yaw
+# gyro's offset is known to about 1 deg), and yaw0's standard error then carries that 1 deg honestly.
+#
+# One file for both front ends:
+#   ros2 run flight_state_estimator estimator --ros-args --params-file config/wake_vortex.yaml \
+#       -p input_bag:=IN -p output_bag:=OUT
+#   fse estimate IN -o OUT -c wake_vortex
+# Units: m, s, rad, m/s; body base_link FLU, world map ENU; attitude = ROS roll, pitch, yaw.
+# Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
+# With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
+estimator:
+  ros__parameters:
+    input_bag: ''          # recorded bag to estimate from (rosbag2 folder, .mcap, .db3, ROS 1 .bag); default ''
+    output_bag: ''         # output bag, '' = none; default ''
+    output_storage: mcap   # output storage: mcap | sqlite3; default mcap
+    overwrite: false       # replace an existing output bag; default false
+    keep_alive: false      # node only: keep spinning after publishing the results; default false
+    linger: 1.0            # node only: s to keep serving the results before exiting; default 1.0
+
+    topics:                # topic names (defaults shown)
+      imu: /imu                        # in: sensor_msgs/Imu, body FLU rates rad/s, specific force m/s^2
+      pose: /pose                      # in: geometry_msgs/PoseStamped, frame map (ENU)
+      air_data: /air_data              # in: geometry_msgs/Vector3Stamped, air-relative velocity m/s, FLU
+      odometry: /fse/odometry          # out: nav_msgs/Odometry, smoothed states at IMU times
+      wind: /fse/wind                  # out: Vector3Stamped, wind m/s ENU at air-data times
+      bias_accel: /fse/bias/accel      # out: Vector3Stamped, accelerometer bias m/s^2 FLU
+      bias_gyro: /fse/bias/gyro        # out: Vector3Stamped, rate-gyro bias rad/s FLU
+      bias_attitude: /fse/bias/attitude  # out: Vector3Stamped, attitude bias rad (roll, pitch, yaw)
+      parameters: /fse/parameters      # out: diagnostic_msgs/DiagnosticArray, every parameter + std error
+      tf: /tf                          # out (bag): tf2_msgs/TFMessage map -> base_link
+    frames:
+      map: map             # world frame id (local ENU); default map
+      base_link: base_link # body frame id (FLU); default base_link
+
+    window:
+      start: 0.0           # s from the first IMU sample; default 0.0
+      end: 0.0             # s from the first IMU sample, 0 = to the end of the record; default 0.0
+
+    imu:
+      estimate_accel_bias: [true, true, true]  # estimate accelerometer bias x, y, z (FLU); default all true
+      estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
+      accel_noise_density: 0.003   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
+      gyro_noise_density: 0.0005   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+
+    pose:
+      position_sigma: [0.0, 0.0, 0.0]      # m, ENU x, y, z; 0 = not measured (no positions here);
+                                     # default [0, 0, 0]
+      estimate_position_bias: [false, false, false]  # constant radar bias ENU x, y, z; default all false
+      attitude_sigma: [0.0035, 0.0035, 0.0035]  # rad, roll, pitch, yaw (0.2 deg each); 0 = not measured;
+                                             # default [0, 0, 0]
+      attitude_model: euler                # euler (vertical gyro offsets) | misalignment (AHRS); default euler
+      estimate_attitude_bias: [true, true, true]  # roll, pitch, yaw bias (measured components only); the
+                                                  # yaw bias needs the prior below; default all true
+      zero_weight_windows: []              # s from first IMU sample: [start, end, start, end, ...] where /pose
+                                           # is ignored; [] = none; default []
+
+    air_data:
+      sigma: [0.3, 0.3, 0.3]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
+      estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
+      zero_weight_windows: [9.0, 21.0]     # s, [start, end, ...] where air data are not fitted (within or
+                                         # near the wake); default []
+
+    parameters:
+      fixed: [x0, y0, z0]  # parameter names held at their initial guess (positions: not observable); default []
+    # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)
+    #   yaw0: 0.5          #   e.g. rad; names: fse config --keys, README "Parameters"
+    prior:                 # <name>: [value, sigma], prior information (paper's gamma_0, Q = 1/sigma^2)
+      pose_yaw_bias: [0.0, 0.0175]   # rad: the yaw gyro's offset is within about 1 deg
+
+    solver:
+      max_iterations: 30         # most Gauss-Newton iterations; default 30
+      cost_tolerance: 1.0e-9     # converged when the relative cost decrease is below this; default 1e-9
+      step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
+      initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
+      condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
+      uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+
+    gravity: 9.80665       # m/s^2; default 9.80665

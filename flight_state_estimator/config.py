@@ -1,0 +1,756 @@
+"""The one parameter schema of flight_state_estimator, shared by the ROS node and the CLI.
+
+A configuration is a ROS 2 parameters YAML file (``estimator: ros__parameters: {...}``), nested dicts
+flattened to dotted keys (``pose.position_sigma``). ``SCHEMA`` lists every key with its type, default,
+unit, description and validation rule; ``DYNAMIC`` the per-parameter groups ``initial_guess.<name>``
+and ``prior.<name>`` (names from ``core.options.PARAMETER_NAMES``). The node declares one ROS parameter
+per entry (description and unit from here); the CLI reads the same file and ``--set key=value``
+overrides. Both hand the flat values to ``validate``, which reports every bad key at once in one
+``ConfigError``, and to ``build_settings``, which makes the ``Settings`` the pipeline runs on.
+
+Rules that make one file work in both worlds (verified with rclpy 7.1.6 / rcl_yaml_param_parser):
+integers are accepted where a float is expected (rcl reads ``[0, 0, 0]`` as an integer array), an empty
+list ``[]`` reaches a node as a NOT_SET parameter and means the empty list here, and what rcl refuses
+outright (an empty map ``prior: {}``, a list mixing ``0`` and ``0.5``, a key without value) is refused
+by the file loader too, naming the key. Units and frames are ROS ones: metres, seconds, radians, body
+FLU, world ENU, attitude as ROS roll, pitch, yaw.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import math
+import os
+import re
+import site
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .core.options import (
+    PARAMETER_NAMES,
+    PARAMETER_UNITS,
+    AirDataOptions,
+    EstimatorOptions,
+    ImuOptions,
+    PoseOptions,
+    SolverOptions,
+)
+from .errors import ConfigError
+
+__all__ = [
+    'DYNAMIC',
+    'NODE_NAME',
+    'SCHEMA',
+    'DynamicEntry',
+    'Entry',
+    'Settings',
+    'build_settings',
+    'check_runnable',
+    'entry_by_key',
+    'load_settings',
+    'parse_set',
+    'read_params_file',
+    'resolve_config',
+    'schema_markdown',
+    'shipped_configs',
+    'to_params_yaml',
+    'to_text',
+    'validate',
+]
+
+NODE_NAME = 'estimator'
+PACKAGE = 'flight_state_estimator'
+ATTITUDE_MODELS = ('euler', 'misalignment')
+STORAGES = ('mcap', 'sqlite3')
+UNCERTAINTIES = ('process_noise', 'cramer_rao')
+_EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
+_MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One configuration key.
+
+    kind: str | path | topic | frame | choice | bool | int | float | vec3 | flags3 | windows | names.
+    minimum: lower bound of numbers (inclusive unless ``exclusive``). ``node_only`` keys are read by the
+    ROS node only (the CLI accepts and ignores them, so one file serves both).
+    """
+
+    key: str
+    kind: str
+    default: Any
+    unit: str
+    description: str
+    minimum: float | None = None
+    exclusive: bool = False
+    choices: tuple[str, ...] = ()
+    node_only: bool = False
+
+    def rule(self) -> str:
+        """The validation rule in words, as used in error messages and ROS descriptors."""
+        return _rule(self)
+
+
+@dataclass(frozen=True)
+class DynamicEntry:
+    """A key group ``<prefix>.<parameter name>`` with one value per public parameter name."""
+
+    prefix: str
+    kind: str  # 'float' (a value) or 'prior' ([value, sigma > 0])
+    unit: str  # 'parameter' = the unit of that parameter (PARAMETER_UNITS)
+    description: str
+
+    def rule(self) -> str:
+        """The validation rule in words."""
+        return 'a number' if self.kind == 'float' else '[value, sigma] with sigma > 0'
+
+
+def _topic(name: str, default: str, what: str) -> Entry:
+    return Entry(f'topics.{name}', 'topic', default, '', what)
+
+
+SCHEMA: tuple[Entry, ...] = (
+    Entry('input_bag', 'path', '', '', 'Recorded bag to estimate from (rosbag2 folder, .mcap, .db3, or '
+          'ROS 1 .bag). Required in bag mode.'),
+    Entry('output_bag', 'path', '', '', "Output bag to write (all output topics + /tf); '' = none."),
+    Entry('output_storage', 'choice', 'mcap', '', 'Storage of the output bag.', choices=STORAGES),
+    Entry('overwrite', 'bool', False, '', 'Replace an existing output bag (otherwise it is an error).'),
+    Entry('keep_alive', 'bool', False, '', 'Node only: after publishing the results of a bag keep '
+          'spinning (latched topics) until shutdown; false = exit after `linger`.', node_only=True),
+    Entry('linger', 'float', 1.0, 's', 'Node only: time to keep serving the published batch before '
+          'exiting when keep_alive is false.', minimum=0.0, node_only=True),
+    _topic('imu', '/imu', 'Input sensor_msgs/msg/Imu: body rates and specific force, body FLU.'),
+    _topic('pose', '/pose', 'Input geometry_msgs/msg/PoseStamped, frame map: position ENU and/or attitude.'),
+    _topic('air_data', '/air_data', 'Input geometry_msgs/msg/Vector3Stamped: air-relative velocity, FLU.'),
+    _topic('odometry', '/fse/odometry', 'Output nav_msgs/msg/Odometry: smoothed states at IMU times.'),
+    _topic('wind', '/fse/wind', 'Output geometry_msgs/msg/Vector3Stamped: air-mass velocity over ground, '
+           'ENU, at air-data times.'),
+    _topic('bias_accel', '/fse/bias/accel', 'Output Vector3Stamped: accelerometer bias, body FLU.'),
+    _topic('bias_gyro', '/fse/bias/gyro', 'Output Vector3Stamped: rate-gyro bias, body FLU.'),
+    _topic('bias_attitude', '/fse/bias/attitude', 'Output Vector3Stamped: attitude bias (roll, pitch, yaw; '
+           'misalignment model: FLU rotation vector).'),
+    _topic('parameters', '/fse/parameters', 'Output diagnostic_msgs/msg/DiagnosticArray: every parameter '
+           'with value and standard error.'),
+    _topic('tf', '/tf', 'Output tf2_msgs/msg/TFMessage (map -> base_link) in the output bag.'),
+    Entry('frames.map', 'frame', 'map', '', 'World frame id (local ENU) of poses, odometry and wind.'),
+    Entry('frames.base_link', 'frame', 'base_link', '', 'Body frame id (FLU) of IMU, air data and the '
+          'odometry child.'),
+    Entry('window.start', 'float', 0.0, 's', 'Start of the estimated window, from the first IMU sample.',
+          minimum=0.0),
+    Entry('window.end', 'float', 0.0, 's', 'End of the estimated window, from the first IMU sample; '
+          '0 = to the end of the record.', minimum=0.0),
+    Entry('imu.estimate_accel_bias', 'flags3', [True, True, True], '', 'Estimate the accelerometer '
+          'bias x, y, z (body FLU); false = hold it at 0 (or at initial_guess).'),
+    Entry('imu.estimate_gyro_bias', 'flags3', [True, True, True], '', 'Estimate the rate-gyro bias '
+          'x, y, z (body FLU).'),
+    Entry('imu.accel_noise_density', 'float', 0.0, 'm/s^2/sqrt(Hz)', 'Accelerometer white noise '
+          '(velocity random walk), for honest error bars; 0 = perfect IMU.', minimum=0.0),
+    Entry('imu.gyro_noise_density', 'float', 0.0, 'rad/s/sqrt(Hz)', 'Rate-gyro white noise (angle '
+          'random walk); 0 = perfect IMU.', minimum=0.0),
+    Entry('pose.position_sigma', 'vec3', [0.0, 0.0, 0.0], 'm', 'Position noise of /pose, ENU x, y, z; '
+          '0 = component not measured.', minimum=0.0),
+    Entry('pose.estimate_position_bias', 'flags3', [False, False, False], '', 'Estimate a constant '
+          'position bias x, y, z (ENU) of /pose (measured components only).'),
+    Entry('pose.attitude_sigma', 'vec3', [0.0, 0.0, 0.0], 'rad', 'Attitude noise of /pose, ROS roll, '
+          'pitch, yaw; 0 = not measured (its part of the quaternion is ignored).', minimum=0.0),
+    Entry('pose.attitude_model', 'choice', 'euler', '', 'Attitude bias model: euler (vertical gyro, '
+          'offsets on roll, pitch, yaw) or misalignment (AHRS, small constant sensor rotation).',
+          choices=ATTITUDE_MODELS),
+    Entry('pose.estimate_attitude_bias', 'flags3', [True, True, True], '', 'Estimate the attitude bias '
+          'roll, pitch, yaw (misalignment: x, y, z) of /pose (measured components only).'),
+    Entry('pose.zero_weight_windows', 'windows', [], 's', 'Time windows where /pose is ignored: flat list '
+          'start, end, start, end, ... from the first IMU sample; [] = none.', minimum=0.0),
+    Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s', 'Air-data velocity noise, body FLU x, y, z; '
+          '0 = not fitted (the air data still give the wind output).', minimum=0.0),
+    Entry('air_data.estimate_bias', 'flags3', [False, False, False], '', 'Estimate a constant air-data '
+          'velocity bias x, y, z (body FLU; fitted components only).'),
+    Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
+          'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
+          minimum=0.0),
+    Entry('parameters.fixed', 'names', [], '', 'Parameters held at their initial guess instead of '
+          'estimated, e.g. [x0, y0, z0] when no position is measured.'),
+    Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
+          minimum=1),
+    Entry('solver.cost_tolerance', 'float', 1e-9, '', 'Converged when the relative cost decrease is '
+          'below this ...', minimum=0.0, exclusive=True),
+    Entry('solver.step_tolerance', 'float', 1e-6, 'std errors', '... and every parameter step is below '
+          'this many of its standard errors.', minimum=0.0, exclusive=True),
+    Entry('solver.initial_damping', 'float', 1e-3, '', 'Initial Levenberg-Marquardt damping, relative '
+          'to the diagonal of the information matrix; 0 = plain Gauss-Newton.', minimum=0.0),
+    Entry('solver.condition_limit', 'float', 1e12, '', 'Information-matrix condition number above which '
+          'the estimate is refused and the unidentifiable parameters are named.', minimum=1.0,
+          exclusive=True),
+    Entry('solver.uncertainty', 'choice', 'process_noise', '', 'Standard errors reported: process_noise '
+          '(honest, accounts for integrated IMU noise) or cramer_rao (the paper\'s bound).',
+          choices=UNCERTAINTIES),
+    Entry('gravity', 'float', 9.80665, 'm/s^2', 'Gravity magnitude.', minimum=0.0, exclusive=True),
+)
+
+DYNAMIC: tuple[DynamicEntry, ...] = (
+    DynamicEntry('initial_guess', 'float', 'parameter', 'Initial guess of one parameter, replacing the '
+                 'one derived from the data (also the value of a fixed parameter).'),
+    DynamicEntry('prior', 'prior', 'parameter', 'Prior information on one parameter: [value, sigma] '
+                 '(the paper\'s gamma_0 and Q = 1/sigma^2).'),
+)
+
+_BY_KEY: dict[str, Entry] = {e.key: e for e in SCHEMA}
+_DYNAMIC_BY_PREFIX: dict[str, DynamicEntry] = {d.prefix: d for d in DYNAMIC}
+
+
+def entry_by_key(key: str) -> Entry | DynamicEntry | None:
+    """The schema entry of a dotted key (a ``DynamicEntry`` for ``prior.yaw0``), or None if unknown."""
+    if key in _BY_KEY:
+        return _BY_KEY[key]
+    prefix, _, name = key.partition('.')
+    if prefix in _DYNAMIC_BY_PREFIX and name in PARAMETER_UNITS:
+        return _DYNAMIC_BY_PREFIX[prefix]
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+# Settings
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything one run needs: I/O settings and the estimator options.
+
+    topics: ``bagio.TopicNames``; frames: ``bagio.FrameNames``; estimator: ``core.options``.
+    values: the validated flat key -> value mapping (for printing the effective configuration).
+    """
+
+    input_bag: str
+    output_bag: str
+    output_storage: str
+    overwrite: bool
+    topics: Any
+    frames: Any
+    estimator: EstimatorOptions
+    keep_alive: bool = False
+    linger: float = 1.0
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+
+def build_settings(values: Mapping[str, Any]) -> Settings:
+    """Settings from validated flat values (the output of ``validate``)."""
+    from . import bagio  # lazy: bag I/O imports rosbags, which `fse --help` must not pay for
+
+    topics = bagio.TopicNames(**{k.split('.', 1)[1]: v for k, v in values.items() if k.startswith('topics.')})
+    frames = bagio.FrameNames(map=values['frames.map'], base_link=values['frames.base_link'])
+    return Settings(
+        input_bag=values['input_bag'], output_bag=values['output_bag'],
+        output_storage=values['output_storage'], overwrite=values['overwrite'],
+        topics=topics, frames=frames, estimator=estimator_options(values),
+        keep_alive=values['keep_alive'], linger=values['linger'], values=dict(values),
+    )
+
+
+def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
+    """The core's ``EstimatorOptions`` from validated flat values."""
+    v = values
+    start, end = v['window.start'], v['window.end']
+    window = None if start == 0.0 and end == 0.0 else (start, end if end > 0.0 else math.inf)
+    return EstimatorOptions(
+        imu=ImuOptions(
+            estimate_accel_bias=tuple(v['imu.estimate_accel_bias']),
+            estimate_gyro_bias=tuple(v['imu.estimate_gyro_bias']),
+            accel_noise_density=v['imu.accel_noise_density'],
+            gyro_noise_density=v['imu.gyro_noise_density'],
+        ),
+        pose=PoseOptions(
+            position_sigma=tuple(v['pose.position_sigma']),
+            estimate_position_bias=tuple(v['pose.estimate_position_bias']),
+            attitude_sigma=tuple(v['pose.attitude_sigma']),
+            attitude_model=v['pose.attitude_model'],
+            estimate_attitude_bias=tuple(v['pose.estimate_attitude_bias']),
+            zero_weight_windows=_pairs(v['pose.zero_weight_windows']),
+        ),
+        air_data=AirDataOptions(
+            sigma=tuple(v['air_data.sigma']),
+            estimate_bias=tuple(v['air_data.estimate_bias']),
+            zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
+        ),
+        solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
+        fixed=tuple(v['parameters.fixed']),
+        initial_guess={k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('initial_guess.')},
+        prior={k.split('.', 1)[1]: tuple(x) for k, x in v.items() if k.startswith('prior.')},
+        window=window,
+        gravity=v['gravity'],
+    )
+
+
+def _pairs(flat: Sequence[float]) -> tuple[tuple[float, float], ...]:
+    return tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
+
+
+def check_runnable(settings: Settings) -> None:
+    """Checks that only matter when estimating (a bare default configuration is valid but idle)."""
+    problems = []
+    if not settings.input_bag:
+        problems.append("'input_bag' is required (the recorded bag to estimate from)")
+    pose, air = settings.estimator.pose, settings.estimator.air_data
+    if not any(pose.position_sigma) and not any(pose.attitude_sigma) and not any(air.sigma):
+        problems.append('nothing to fit: pose.position_sigma, pose.attitude_sigma and air_data.sigma are '
+                        'all 0 (give the noise of what was measured, e.g. -c xv5_transition)')
+    if problems:
+        raise ConfigError('; '.join(problems))
+
+
+# --------------------------------------------------------------------------------------------------
+# Validation
+
+
+def validate(layers: Iterable[tuple[str, Mapping[str, Any]]]) -> dict[str, Any]:
+    """Merge flat layers (source, {key: value}) over the defaults and validate every key.
+
+    Later layers win. Returns the complete flat mapping with typed values (floats as float, lists of
+    3 as lists). Raises one ``ConfigError`` listing every problem, grouped by the source that set the
+    offending key: ``"config/x.yaml: unknown key 'a' (did you mean 'b'?); --set: 'c' must be ..."``.
+    """
+    merged: dict[str, Any] = {e.key: e.default for e in SCHEMA}
+    origin: dict[str, str] = {}
+    problems: dict[str, list[str]] = {}
+    for source, flat in layers:
+        for key, value in flat.items():
+            merged[key], origin[key] = value, source
+    values: dict[str, Any] = {}
+    for key, value in merged.items():
+        message, typed = _check_key(key, value)
+        if message:
+            problems.setdefault(origin.get(key, 'defaults'), []).append(message)
+        else:
+            values[key] = typed
+    if not problems:
+        for keys, message in _cross_checks(values):
+            problems.setdefault(_last_origin(keys, origin), []).append(message)
+    if problems:
+        raise ConfigError('; '.join(f'{src}: {"; ".join(msgs)}' for src, msgs in problems.items()))
+    return values
+
+
+def _last_origin(keys: Sequence[str], origin: Mapping[str, str]) -> str:
+    sources = [origin[k] for k in keys if k in origin]
+    return sources[-1] if sources else 'defaults'
+
+
+def _check_key(key: str, value: Any) -> tuple[str | None, Any]:
+    entry = entry_by_key(key)
+    if entry is None:
+        return _unknown_key(key), None
+    if isinstance(entry, DynamicEntry):
+        return _check_dynamic(key, entry, value)
+    return _CHECKS[entry.kind](entry, value)
+
+
+def _unknown_key(key: str) -> str:
+    prefix, _, name = key.partition('.')
+    if prefix in _DYNAMIC_BY_PREFIX and not name:
+        return (f"'{key}' needs parameter names below it, e.g. {key}: {{yaw0: ...}}; leave it out (or "
+                'commented out) when empty')
+    if prefix in _DYNAMIC_BY_PREFIX:
+        return (f"unknown parameter name in '{key}'{_did_you_mean(name, PARAMETER_NAMES, prefix + '.')}"
+                f' (names: {", ".join(PARAMETER_NAMES)})')
+    return f"unknown key '{key}'{_did_you_mean(key, _all_keys())}"
+
+
+def _all_keys() -> list[str]:
+    return [e.key for e in SCHEMA] + [f'{d.prefix}.{n}' for d in DYNAMIC for n in PARAMETER_NAMES]
+
+
+def _did_you_mean(word: str, candidates: Iterable[str], prefix: str = '') -> str:
+    match = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
+    return f" (did you mean '{prefix}{match[0]}'?)" if match else ''
+
+
+def to_text(value: Any) -> str:
+    """A value as the user would write it in YAML (``[0.3, 0.3]``, ``true``, ``'mcap'``), for messages."""
+    if value is None:
+        return 'null'
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(to_text(v) for v in value) + ']'
+    if isinstance(value, Mapping):
+        return '{' + ', '.join(f'{k}: {to_text(v)}' for k, v in value.items()) + '}'
+    if isinstance(value, float) and len(repr(value)) > 10:
+        return f'{value:g}'
+    return str(value)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _bound_ok(entry: Entry, x: float) -> bool:
+    if entry.minimum is None:
+        return True
+    return x > entry.minimum if entry.exclusive else x >= entry.minimum
+
+
+def _bound_text(entry: Entry) -> str:
+    if entry.minimum is None:
+        return ''
+    minimum = int(entry.minimum) if float(entry.minimum).is_integer() else entry.minimum
+    return f' {">" if entry.exclusive else ">="} {minimum}'
+
+
+def _rule(entry: Entry) -> str:
+    bound = _bound_text(entry)
+    return {
+        'str': 'a string',
+        'path': "a path (a string; '' = none)",
+        'topic': 'a ROS topic name',
+        'frame': 'a frame id (no leading /)',
+        'choice': 'one of ' + ', '.join(entry.choices),
+        'bool': 'true or false',
+        'int': f'an integer{bound}',
+        'float': f'a number{bound}',
+        'vec3': f'3 numbers{bound}',
+        'flags3': '3 booleans (true/false)',
+        'windows': 'a flat list of start, end pairs in s (0 <= start < end)',
+        'names': 'a list of parameter names',
+    }[entry.kind]
+
+
+def _fail(entry: Entry, value: Any) -> tuple[str, None]:
+    return f"'{entry.key}' must be {entry.rule()}, got {to_text(value)}", None
+
+
+def _check_string(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    return (None, value) if isinstance(value, str) else _fail(entry, value)
+
+
+_TOPIC_RE = re.compile(r'^(?:~/|/)?[A-Za-z_{][A-Za-z0-9_{}]*(/[A-Za-z_{][A-Za-z0-9_{}]*)*$')
+_FRAME_RE = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_./-]*$')
+
+
+def _check_topic(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    ok = isinstance(value, str) and _TOPIC_RE.match(value)
+    return (None, value) if ok else _fail(entry, value)
+
+
+def _check_frame(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    ok = isinstance(value, str) and _FRAME_RE.match(value)
+    return (None, value) if ok else _fail(entry, value)
+
+
+def _check_choice(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if isinstance(value, str) and value in entry.choices:
+        return None, value
+    hint = _did_you_mean(value, entry.choices) if isinstance(value, str) else ''
+    return f"'{entry.key}' must be {entry.rule()}, got {to_text(value)}{hint}", None
+
+
+def _check_bool(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    return (None, value) if isinstance(value, bool) else _fail(entry, value)
+
+
+def _check_int(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if _is_number(value) and float(value).is_integer() and _bound_ok(entry, value):
+        return None, int(value)
+    return _fail(entry, value)
+
+
+def _check_float(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if _is_number(value) and _bound_ok(entry, value):
+        return None, float(value)
+    return _fail(entry, value)
+
+
+def _check_vec3(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if (isinstance(value, (list, tuple)) and len(value) == 3
+            and all(_is_number(x) and _bound_ok(entry, x) for x in value)):
+        return None, [float(x) for x in value]
+    return _fail(entry, value)
+
+
+def _check_flags3(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if isinstance(value, (list, tuple)) and len(value) == 3 and all(isinstance(x, bool) for x in value):
+        return None, list(value)
+    return _fail(entry, value)
+
+
+def _check_windows(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if not (isinstance(value, (list, tuple)) and len(value) % 2 == 0 and all(_is_number(x) for x in value)):
+        return _fail(entry, value)
+    pairs = _pairs([float(x) for x in value])
+    if any(not 0.0 <= a < b for a, b in pairs):
+        return _fail(entry, value)
+    return None, [x for pair in pairs for x in pair]
+
+
+def _check_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if not (isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value)):
+        return _fail(entry, value)
+    unknown = [x for x in value if x not in PARAMETER_UNITS]
+    if unknown:
+        hints = ', '.join(f"'{x}'{_did_you_mean(x, PARAMETER_NAMES)}" for x in unknown)
+        names = ', '.join(PARAMETER_NAMES)
+        return f"'{entry.key}' has unknown parameter names {hints} (names: {names})", None
+    return None, list(dict.fromkeys(value))
+
+
+_CHECKS = {
+    'str': _check_string, 'path': _check_string, 'topic': _check_topic, 'frame': _check_frame,
+    'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
+    'vec3': _check_vec3, 'flags3': _check_flags3, 'windows': _check_windows, 'names': _check_names,
+}
+
+
+def _check_dynamic(key: str, entry: DynamicEntry, value: Any) -> tuple[str | None, Any]:
+    if entry.kind == 'float':
+        if _is_number(value):
+            return None, float(value)
+    elif (isinstance(value, (list, tuple)) and len(value) == 2 and all(_is_number(x) for x in value)
+            and value[1] > 0):
+        return None, [float(value[0]), float(value[1])]
+    return f"'{key}' must be {entry.rule()}, got {to_text(value)}", None
+
+
+def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]]:
+    """Rules between keys: (keys involved, message)."""
+    out = []
+    start, end = values['window.start'], values['window.end']
+    if end != 0.0 and end <= start:
+        out.append((('window.start', 'window.end'),
+                    f"'window.end' must be 0 (to the end) or > window.start ({start:g}), got {end:g}"))
+    model = values['pose.attitude_model']
+    wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
+    for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:
+        names = values[key] if key == 'parameters.fixed' else [key.split('.', 1)[1]]
+        for name in names:
+            if name in wrong:
+                out.append(((key, 'pose.attitude_model'), f"'{key}': parameter '{name}' does not exist "
+                            f"with pose.attitude_model '{model}'"))
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Reading files and --set
+
+
+@functools.cache
+def _yaml_loader() -> type:
+    """A SafeLoader that reads floats as ROS does (``1e-6`` is a float, not a string)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    Loader.add_implicit_resolver(
+        'tag:yaml.org,2002:float',
+        re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+        list('-+0123456789'),
+    )
+    return Loader
+
+
+def _load_yaml(text: str, source: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_yaml_loader())  # a SafeLoader subclass
+    except yaml.YAMLError as err:
+        mark = getattr(err, 'problem_mark', None)
+        where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark else ''
+        problem = getattr(err, 'problem', None) or str(err).splitlines()[0]
+        raise ConfigError(f'{source}: not valid YAML: {problem}{where}') from err
+
+
+def read_params_file(path: str | Path) -> dict[str, Any]:
+    """The flat parameters of our node from a ROS 2 parameters YAML file.
+
+    Accepts sections ``estimator:`` / ``/estimator:``, wildcards like ``/**:`` (merged first), or one
+    section of any other node name; each must hold ``ros__parameters``. Also refuses what rcl would
+    refuse, so that a file the CLI accepts also works with ``--params-file``.
+    """
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as err:
+        raise ConfigError(f'{source}: cannot read the config file: {err.strerror or err}') from err
+    data = _load_yaml(text, source)
+    sections = _node_sections(data, source)
+    flat: dict[str, Any] = {}
+    problems: list[str] = []
+    for name, section in sections:
+        params = section.get('ros__parameters') if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            problems.append(f"section '{name}' must hold 'ros__parameters:' with the parameters below it")
+            continue
+        _flatten(params, '', flat, problems)
+    if problems:
+        raise ConfigError(f'{source}: ' + '; '.join(problems))
+    return flat
+
+
+def _node_sections(data: Any, source: str) -> list[tuple[str, Any]]:
+    expected = f"a ROS 2 parameters file ('{NODE_NAME}:' or '/**:', then 'ros__parameters:')"
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(f'{source}: expected {expected}')
+    keys = [str(k) for k in data]
+    if 'ros__parameters' in keys:
+        raise ConfigError(f"{source}: 'ros__parameters' must be under a node name, e.g. '{NODE_NAME}:' or "
+                          "'/**:'")
+    wild = [k for k in keys if '*' in k]
+    named = [k for k in keys if '*' not in k]
+    if len(named) > 1:
+        ours = [k for k in named if k.rstrip('/').rsplit('/', 1)[-1] == NODE_NAME]
+        if len(ours) != 1:
+            raise ConfigError(f"{source}: sections for several nodes ({', '.join(named)}); expected one, "
+                              f"or one named '{NODE_NAME}'")
+        named = ours
+    return [(k, data[k]) for k in wild + named]
+
+
+def _flatten(tree: Mapping, prefix: str, out: dict[str, Any], problems: list[str]) -> None:
+    for k, value in tree.items():
+        key = f'{prefix}{k}'
+        if isinstance(value, Mapping):
+            if not value:
+                problems.append(f"'{key}' is an empty map, which ROS cannot parse: remove it or comment "
+                                'it out')
+            _flatten(value, key + '.', out, problems)
+            continue
+        problem = _ros_compat_problem(key, value)
+        if problem:
+            problems.append(problem)
+        out[key] = value
+
+
+def _ros_compat_problem(key: str, value: Any) -> str | None:
+    """Why rcl_yaml_param_parser would refuse this value, or None."""
+    if value is None:
+        return f"'{key}' has no value, which ROS refuses: give a value ('' for an empty string) or remove it"
+    if not isinstance(value, list):
+        return None
+    kinds = {'bool' if isinstance(x, bool) else type(x).__name__ for x in value}
+    if any(isinstance(x, (list, dict)) for x in value):
+        return f"'{key}' must be a flat list (ROS parameters cannot nest lists), got {to_text(value)}"
+    if len(kinds) > 1:
+        hint = ' (write 0.0, not 0)' if kinds == {'int', 'float'} else ''
+        return f"'{key}' mixes {' and '.join(sorted(kinds))} items, which ROS refuses{hint}: {to_text(value)}"
+    return None
+
+
+def parse_set(items: Sequence[str], source: str = '--set') -> dict[str, Any]:
+    """Flat values from ``key=value`` strings; values use YAML syntax (``air_data.sigma=[0.3,0.3,0.3]``)."""
+    flat: dict[str, Any] = {}
+    problems: list[str] = []
+    for item in items:
+        key, sep, text = item.partition('=')
+        key = key.strip()
+        if not sep or not key:
+            problems.append(f"'{item}' must be key=value, e.g. air_data.sigma=[0.3,0.3,0.3]")
+            continue
+        entry = entry_by_key(key)
+        if isinstance(entry, Entry) and entry.kind in ('str', 'path', 'topic', 'frame', 'choice'):
+            flat[key] = _unquote(text.strip())  # strings verbatim: a path 'on' stays a path
+            continue
+        try:
+            value = _load_yaml(text, f"'{item}'") if text.strip() else ''
+        except ConfigError as err:
+            problems.append(str(err))
+            continue
+        if isinstance(value, Mapping):
+            _flatten(value, key + '.', flat, problems)
+        else:
+            flat[key] = value
+    if problems:
+        raise ConfigError(f'{source}: ' + '; '.join(problems))
+    return flat
+
+
+def _unquote(text: str) -> str:
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in '\'"':
+        return text[1:-1]
+    return text
+
+
+# --------------------------------------------------------------------------------------------------
+# Shipped configurations and the CLI front door
+
+
+def _config_dirs() -> list[Path]:
+    """Where shipped configs live: installed share/ folders first, then the source checkout."""
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    prefixes += [sys.prefix, site.getuserbase()]
+    dirs = [Path(p) / 'share' / PACKAGE / 'config' for p in prefixes]
+    dirs.append(Path(__file__).resolve().parent.parent / 'config')
+    return [d for d in dict.fromkeys(dirs) if d.is_dir()]
+
+
+def shipped_configs() -> dict[str, Path]:
+    """Shipped config name (e.g. 'xv5_transition') -> file, the first found of each name."""
+    found: dict[str, Path] = {}
+    for folder in _config_dirs():
+        for path in sorted(folder.glob('*.yaml')):
+            found.setdefault(path.stem, path)
+    return found
+
+
+def resolve_config(name_or_path: str) -> Path:
+    """A config file path, or a shipped config name (``xv5_transition`` or ``xv5_transition.yaml``)."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    shipped = shipped_configs()
+    stem = path.name[:-5] if path.name.endswith('.yaml') else path.name
+    if path.parent == Path('.') and stem in shipped:
+        return shipped[stem]
+    names = ', '.join(shipped) or 'none found'
+    raise ConfigError(f"config '{name_or_path}' is neither a file nor a shipped config "
+                      f'(shipped: {names}){_did_you_mean(stem, shipped)}')
+
+
+def load_settings(config: str | Path | None = None, sets: Sequence[str] = (),
+                  overrides: Mapping[str, Any] | None = None) -> Settings:
+    """Settings for the CLI: defaults < config file (path or shipped name) < ``--set`` < ``overrides``.
+
+    ``overrides`` are values from dedicated command-line arguments (input bag, -o, --storage, ...).
+    """
+    layers: list[tuple[str, Mapping[str, Any]]] = []
+    if config:
+        path = resolve_config(str(config))
+        layers.append((str(path), read_params_file(path)))
+    if sets:
+        layers.append(('--set', parse_set(sets)))
+    if overrides:
+        layers.append(('command line', dict(overrides)))
+    return build_settings(validate(layers))
+
+
+# --------------------------------------------------------------------------------------------------
+# Printing
+
+
+def to_params_yaml(values: Mapping[str, Any], node_name: str = NODE_NAME) -> str:
+    """Flat values as a ROS 2 parameters file that both ``--params-file`` and ``fse -c`` read back."""
+    import yaml
+
+    tree: dict[str, Any] = {}
+    for key, value in values.items():
+        node = tree
+        *parents, leaf = key.split('.')
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return yaml.safe_dump({node_name: {'ros__parameters': tree}}, sort_keys=False, default_flow_style=None)
+
+
+def schema_markdown() -> str:
+    """The README's table of every key: key, type/rule, default, unit, meaning."""
+    rows = ['| key | value | default | unit | meaning |', '| --- | --- | --- | --- | --- |']
+    for e in SCHEMA:
+        default = to_text(e.default)
+        rows.append(f'| `{e.key}` | {e.rule()} | `{default}` | {e.unit or "-"} | {e.description} |')
+    for d in DYNAMIC:
+        rows.append(f'| `{d.prefix}.<name>` | {d.rule()} | none | of the parameter | {d.description} |')
+    return '\n'.join(rows)

@@ -1,0 +1,33 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>flight_state_estimator</name>
+  <version>0.1.0</version>
+  <description>
+    Post-flight estimation of aircraft states, instrument errors (accelerometer, rate-gyro, attitude,
+    position and air-data biases) and winds from recorded flights, by the quasi-linearization
+    (Gauss-Newton) technique of NASA flight testing. Reads and writes rosbag2 bags; runs as a ROS 2
+    node (ros2 run flight_state_estimator estimator) or as the plain command line `fse`.
+  </description>
+  <maintainer email="maintainers@flight-state-estimator.invalid">flight_state_estimator maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags (bag I/O) has no rosdep key: it comes from PyPI (pip install rosbags==0.11.9, or
+       `pip install .` of this package, which pins it in setup.py). -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

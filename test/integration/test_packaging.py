@@ -1,0 +1,182 @@
+"""Packaging: package.xml / setup.py / setup.cfg as ament_python wants them, a real colcon build, a
+wheel installed into a fresh venv, and the README agreeing with .ci/run and the config schema.
+
+The colcon and venv tests are slow (builds, a pip install from the package index) but part of the
+default run, so CI checks them on every change.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import venv
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from flight_state_estimator import __version__, config
+
+ROOT = Path(__file__).resolve().parents[2]
+PKG = 'flight_state_estimator'
+EXECUTABLES = ('estimator', 'fse')
+_IGNORE = shutil.ignore_patterns('.git', '.venv', 'build', 'install', 'log', '__pycache__', '*.egg-info',
+                                 '.pytest_cache', '.ruff_cache', 'demo_output', 'dist')
+
+
+def readme_block(title: str) -> str:
+    """The single command line in the README's fenced block that follows the line ``title``."""
+    text = (ROOT / 'README.md').read_text()
+    match = re.search(re.escape(title) + r'\s*\n```(?:bash|sh)?\n(.+?)\n```', text, re.S)
+    assert match, f'README has no code block after {title!r}'
+    return match.group(1).strip()
+
+
+@pytest.fixture(scope='module')
+def source_copy(tmp_path_factory) -> Path:
+    """A copy of the package source (builds must not litter the checkout, nor crawl .venv)."""
+    dest = tmp_path_factory.mktemp('src') / PKG
+    shutil.copytree(ROOT, dest, ignore=_IGNORE)
+    return dest
+
+
+def source_modules() -> set[str]:
+    paths = (ROOT / PKG).rglob('*.py')
+    return {p.relative_to(ROOT).as_posix() for p in paths if '__pycache__' not in p.parts}
+
+
+# ------------------------------------------------------------------------------------------ fast checks
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    command = readme_block('Run the tests:')
+    ci = (ROOT / '.ci' / 'run').read_text()
+    assert f"TEST_COMMAND='{command}'" in ci
+    assert 'set -euo pipefail' in ci and 'bash -euo pipefail -c "$TEST_COMMAND"' in ci
+
+
+def test_readme_demo_command_installs_and_runs_the_demo():
+    assert readme_block('Install and run the demo:') == (
+        'python3 -m venv .venv && . .venv/bin/activate && pip install . && fse demo')
+
+
+def test_readme_documents_every_config_key_and_parameter_name():
+    text = (ROOT / 'README.md').read_text()
+    table = re.search(r'<!-- keys:begin[^>]*-->\n(.*?)\n<!-- keys:end -->', text, re.S)
+    assert table and table.group(1) == config.schema_markdown(), (
+        'README key table differs from the schema: paste the output of `fse config --keys`')
+    for name in config.PARAMETER_UNITS:
+        assert f'`{name}`' in text, f'README lacks parameter {name}'
+    for code in ('| 0 |', '| 2 |', '| 3 |', '| 4 |', '| 5 |', '| 6 |'):
+        assert code in text
+
+
+def test_package_xml_is_format_3_ament_python():
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    assert root.get('format') == '3' and root.findtext('name') == PKG
+    assert root.findtext('version') == __version__
+    exec_depends = {e.text for e in root.findall('exec_depend')}
+    assert {'rclpy', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'diagnostic_msgs', 'std_msgs', 'tf2_msgs',
+            'python3-numpy', 'python3-scipy', 'python3-yaml'} <= exec_depends
+    assert [e.text for e in root.findall('test_depend')] == ['python3-pytest']
+    assert root.find('export').findtext('build_type') == 'ament_python'
+
+
+def test_setup_cfg_installs_scripts_where_ros2_run_looks():
+    text = (ROOT / 'setup.cfg').read_text()
+    assert '[develop]\nscript_dir=$base/lib/flight_state_estimator' in text
+    assert '[install]\ninstall_scripts=$base/lib/flight_state_estimator' in text
+    assert (ROOT / 'resource' / PKG).is_file()
+
+
+def test_setup_py_version_and_entry_points():
+    text = (ROOT / 'setup.py').read_text()
+    assert f"version='{__version__}'" in text
+    assert "'estimator = flight_state_estimator.node:main'" in text
+    assert "'fse = flight_state_estimator.cli:main'" in text
+
+
+# ------------------------------------------------------------------------------------------ colcon
+
+
+@pytest.mark.slow
+def test_colcon_build_places_the_executables_for_ros2_run(source_copy, tmp_path):
+    env = {**os.environ, 'AMENT_PREFIX_PATH': sys.prefix}
+    colcon = shutil.which('colcon') or str(Path(sys.executable).with_name('colcon'))
+    install = tmp_path / 'install'
+    subprocess.run([colcon, '--log-base', str(tmp_path / 'log'), 'build',
+                    '--base-paths', str(source_copy.parent),
+                    '--build-base', str(tmp_path / 'build'), '--install-base', str(install)],
+                   cwd=tmp_path, env=env, check=True, capture_output=True, text=True, timeout=300)
+    prefix = install / PKG
+    for exe in EXECUTABLES:
+        path = prefix / 'lib' / PKG / exe
+        assert path.is_file() and os.access(path, os.X_OK), f'{path} missing'
+    share = prefix / 'share' / PKG
+    shipped = {p.name for p in (ROOT / 'config').glob('*.yaml')}
+    assert {p.name for p in (share / 'config').glob('*.yaml')} == shipped
+    assert (share / 'package.xml').is_file()
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PKG).is_file()
+    site = next(prefix.glob('lib/python3*/site-packages'))
+    installed = {p.relative_to(site).as_posix() for p in (site / PKG).rglob('*.py')}
+    assert source_modules() <= installed, 'a subpackage lacks __init__.py?'
+    # the installed executable runs in the colcon layout (setup.bash adds its site-packages)
+    script = (f'source {install}/setup.bash && {prefix}/lib/{PKG}/estimator --ros-args -p gravity:=-1; '
+              f'echo "rc=$?"; {prefix}/lib/{PKG}/fse config --list')
+    proc = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True, timeout=120,
+                          cwd='/')
+    assert 'rc=2' in proc.stdout and "'gravity' must be a number > 0, got -1" in proc.stdout + proc.stderr
+    assert f'xv5_transition\t{share}/config/xv5_transition.yaml' in proc.stdout
+
+
+# ------------------------------------------------------------------------------------------ pip
+
+
+@pytest.fixture(scope='module')
+def wheel(source_copy, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp('wheel')
+    subprocess.run([sys.executable, '-m', 'pip', 'wheel', '--no-deps', '-w', str(out), str(source_copy)],
+                   check=True, capture_output=True, text=True, timeout=600)
+    return next(out.glob(f'{PKG}-{__version__}-*.whl'))
+
+
+@pytest.mark.slow
+def test_wheel_carries_scripts_configs_and_the_ament_marker(wheel):
+    with zipfile.ZipFile(wheel) as zf:
+        names = set(zf.namelist())
+        entry_points = zf.read(f'{PKG}-{__version__}.dist-info/entry_points.txt').decode()
+        requires = [line for line in zf.read(f'{PKG}-{__version__}.dist-info/METADATA').decode().splitlines()
+                    if line.startswith('Requires-Dist:')]
+    data = f'{PKG}-{__version__}.data/data/share'
+    assert {f'{data}/{PKG}/config/{n}.yaml' for n in ('xv5_transition', 'wake_vortex', 'gnss_ahrs')} <= names
+    assert {f'{data}/{PKG}/package.xml', f'{data}/ament_index/resource_index/packages/{PKG}'} <= names
+    assert 'estimator = flight_state_estimator.node:main' in entry_points
+    assert 'fse = flight_state_estimator.cli:main' in entry_points
+    pins = ' '.join(requires)
+    assert 'ros-jazzy-rclpy[fastrtps]==7.1.6' in pins and 'rosbags==0.11.9' in pins
+    assert 'ros-jazzy-common-interfaces==5.3.6' in pins
+    assert source_modules() <= {n for n in names if n.endswith('.py')}
+
+
+@pytest.mark.slow
+def test_fresh_venv_install_puts_both_commands_on_path(wheel, tmp_path):
+    env_dir = tmp_path / 'venv'
+    venv.create(env_dir, with_pip=True)
+    bin_dir = env_dir / 'bin'
+    pip = [str(bin_dir / 'python'), '-m', 'pip', 'install', '--quiet', str(wheel),
+           '-c', str(ROOT / 'requirements-test.txt')]
+    subprocess.run(pip, check=True, capture_output=True, text=True, timeout=900)
+    env = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'VIRTUAL_ENV', 'AMENT_PREFIX_PATH')}
+    env['PATH'] = f'{bin_dir}{os.pathsep}{env["PATH"]}'
+    for exe in EXECUTABLES:
+        assert shutil.which(exe, path=env['PATH']) == str(bin_dir / exe)
+    run = {'env': env, 'capture_output': True, 'text': True, 'timeout': 120, 'cwd': tmp_path}
+    assert subprocess.run(['fse', '--help'], **run).returncode == 0
+    listed = subprocess.run(['fse', 'config', '--list'], **run).stdout
+    assert f'xv5_transition\t{env_dir}/share/{PKG}/config/xv5_transition.yaml' in listed
+    node = subprocess.run(['estimator', '--ros-args', '-p', 'gravity:=-1'], **run)
+    assert node.returncode == 2 and "'gravity' must be a number > 0" in node.stdout + node.stderr

@@ -1,0 +1,170 @@
+"""`fse` argument handling, exit codes and start-up cost, with the pipeline replaced by fakes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from flight_state_estimator import cli, pipeline
+from flight_state_estimator.errors import BagError, InputError
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def fake_run(monkeypatch):
+    """Replace the estimate by a recorder; returns the list of Settings it was called with."""
+    calls = []
+
+    def run(settings, progress=None):
+        calls.append(settings)
+        outputs = SimpleNamespace(parameters=[], summary={'iterations': 3})
+        return pipeline.RunResult(outputs, converged=calls[-1].values.get('gravity') != 1.0,
+                                  message='cost still decreasing', output_bag=settings.output_bag)
+
+    monkeypatch.setattr(pipeline, 'run', run)
+    monkeypatch.setattr(pipeline, 'parameter_table', lambda result, truth=None: 'TABLE')
+    monkeypatch.setattr(pipeline, 'load_truth', lambda path: None)
+    return calls
+
+
+def test_parser_estimate_arguments():
+    args = cli.build_parser().parse_args(['estimate', 'in', '-o', 'out', '-c', 'xv5_transition', '--set',
+                                          'a=1', '--set', 'b=[1,2]', '--storage', 'sqlite3', '--overwrite'])
+    assert (args.input, args.output, args.config) == ('in', 'out', 'xv5_transition')
+    assert args.sets == ['a=1', 'b=[1,2]']
+    assert (args.storage, args.overwrite, args.func) == ('sqlite3', True, cli.cmd_estimate)
+
+
+def test_estimate_needs_a_config(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(['estimate', 'in', '-o', 'out'])
+    assert exit_.value.code == 2
+    assert 'the following arguments are required: -c/--config' in capsys.readouterr().err
+
+
+def test_storage_choices_are_checked(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(['estimate', 'in', '-c', 'x', '--storage', 'zip'])
+    assert "invalid choice: 'zip'" in capsys.readouterr().err
+
+
+def test_simulate_and_demo_arguments():
+    args = cli.build_parser().parse_args(['simulate', '--scenario', 'wake_vortex', '--seed', '4', '-o', 'b',
+                                          '--duration', '12.5'])
+    assert (args.scenario, args.seed, args.output) == ('wake_vortex', 4, 'b')
+    assert (args.duration, args.storage) == (12.5, 'mcap')
+    assert cli.build_parser().parse_args(['demo']).output == cli.DEMO_DIR
+
+
+def test_command_line_arguments_override_the_config(fake_run, tmp_path, capsys):
+    code = cli.main(['estimate', 'IN', '-o', 'OUT', '-c', 'xv5_transition', '--set', 'output_bag=ignored',
+                     '--set', 'imu.gyro_noise_density=0.001', '--storage', 'sqlite3', '--overwrite'])
+    assert code == 0
+    (settings,) = fake_run
+    assert (settings.input_bag, settings.output_bag, settings.output_storage) == ('IN', 'OUT', 'sqlite3')
+    assert settings.overwrite and settings.estimator.imu.gyro_noise_density == 0.001
+    out = capsys.readouterr().out
+    assert out.startswith('TABLE\n') and 'converged after 3 iterations; wrote OUT' in out
+
+
+def test_not_converged_warns_and_exits_6(fake_run, capsys):
+    code = cli.main(['estimate', 'IN', '-o', 'OUT', '-c', 'xv5_transition', '--set', 'gravity=1'])
+    assert code == pipeline.EXIT_NOT_CONVERGED == 6
+    err = capsys.readouterr().err
+    assert err == 'fse: warning: not converged: cost still decreasing; wrote OUT\n'
+
+
+def test_config_error_is_one_line_with_exit_2(capsys):
+    code = cli.main(['estimate', 'IN', '-o', 'OUT', '-c', 'xv5_transition',
+                     '--set', 'pose.postion_sigma=[1,1,1]', '--set', 'air_data.sigma=[0.3,0.3]'])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err == ("fse: error: --set: 'air_data.sigma' must be 3 numbers >= 0, got [0.3, 0.3]; unknown key "
+                   "'pose.postion_sigma' (did you mean 'pose.position_sigma'?)\n")
+
+
+@pytest.mark.parametrize('error', [BagError('out: output bag exists'), InputError('in: topic /imu missing')])
+def test_every_fse_error_is_one_line_and_its_exit_code(monkeypatch, capsys, error):
+    def fail(settings, progress=None):
+        raise error
+
+    monkeypatch.setattr(pipeline, 'run', fail)
+    assert cli.main(['estimate', 'IN', '-c', 'xv5_transition']) == error.exit_code
+    assert capsys.readouterr().err == f'fse: error: {error}\n'
+
+
+def test_multi_line_messages_are_joined(monkeypatch, capsys):
+    monkeypatch.setattr(pipeline, 'run', lambda s, progress=None: (_ for _ in ()).throw(InputError('a\n  b')))
+    cli.main(['estimate', 'IN', '-c', 'xv5_transition'])
+    assert capsys.readouterr().err == 'fse: error: a b\n'
+
+
+def test_unknown_config_name(capsys):
+    assert cli.main(['estimate', 'IN', '-c', 'no_such_config']) == 2
+    err = capsys.readouterr().err
+    assert "fse: error: config 'no_such_config' is neither a file nor a shipped config" in err
+
+
+def test_config_command_prints_a_readable_params_file(tmp_path, capsys):
+    assert cli.main(['config', '-c', 'wake_vortex', '--set', 'gravity=9.8']) == 0
+    path = tmp_path / 'effective.yaml'
+    path.write_text(capsys.readouterr().out)
+    from flight_state_estimator import config
+
+    values = config.validate([('x', config.read_params_file(path))])
+    assert values['gravity'] == 9.8 and values['parameters.fixed'] == ['x0', 'y0', 'z0']
+
+
+def test_config_keys_and_list(capsys):
+    assert cli.main(['config', '--keys']) == 0
+    assert '| `pose.position_sigma` |' in capsys.readouterr().out
+    assert cli.main(['config', '--list']) == 0
+    assert 'xv5_transition\t' in capsys.readouterr().out
+
+
+def test_logging_goes_to_stderr_at_info(capsys):
+    import logging
+
+    cli._setup_logging(0)
+    logging.getLogger('flight_state_estimator.core.estimator').info('iteration 1: cost 3')
+    logging.getLogger('flight_state_estimator').warning('careful')
+    logging.getLogger('flight_state_estimator').debug('hidden')
+    assert capsys.readouterr().err == 'fse: iteration 1: cost 3\nfse: warning: careful\n'
+
+
+_PROBE = """
+import json, sys
+from flight_state_estimator import cli
+try:
+    cli.main(sys.argv[1:])
+except SystemExit:
+    pass
+heavy = sorted(m for m in sys.modules if m.split('.')[0] in {'numpy', 'scipy', 'rosbags', 'rclpy', 'yaml'})
+print(json.dumps(heavy))
+"""
+
+
+@pytest.mark.parametrize('argv', [['--help'], ['estimate', '--help'], ['--version']])
+def test_help_imports_nothing_heavy(argv):
+    """`fse --help` must start fast: no numpy, scipy, rosbags, rclpy or even yaml is imported."""
+    proc = subprocess.run([sys.executable, '-c', _PROBE, *argv], capture_output=True, text=True, cwd=ROOT,
+                          check=True, env={**os.environ, 'PYTHONPATH': str(ROOT)})
+    assert json.loads(proc.stdout.splitlines()[-1]) == []
+
+
+def test_only_the_node_imports_rclpy():
+    import ast
+
+    for path in sorted((ROOT / 'flight_state_estimator').rglob('*.py')):
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module or '' for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        if path.name != 'node.py':
+            assert not any(n.split('.')[0] == 'rclpy' for n in names), f'{path} imports rclpy'
