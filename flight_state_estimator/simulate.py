@@ -500,6 +500,7 @@ _WAKE_SPACING = 40.0  # m between the cores
 _WAKE_CORE_RADIUS = 4.0  # m
 _WAKE_PEAK = 10.0  # m/s peak tangential velocity of each vortex (at 1.121 core radii)
 _WAKE_REACH = 40.0  # m beyond the cores where the induced velocity has fallen to ~1 m/s
+_WAKE_NEAR = 3.0  # s added on each side of the crossing: 'near' the wake
 _WAKE_MISS = 2.0  # m, the probe passes this far above the cores
 _WAKE_ROLL = 15.0 * _DEG  # roll upset at each core
 
@@ -533,7 +534,8 @@ def _wake_world(duration: float, rng: np.random.Generator) -> _World:
     The cores lie 40 m apart on a horizontal axis along the initial heading; a slow 10 deg left turn
     takes the probe across them at ~21 m/s lateral speed around D/2, 2 m above the (sinking) cores. The
     upset adds a +/-15 deg roll excursion at each core; wake windows are the crossing (cores +/- 40 m)
-    widened by 1 s each side.
+    widened by 3 s each side: the paper zeroes the air-data weight "within (or near)" the wake, and the
+    pair's far field stays above the air-data noise (0.3 m/s) for about 3 s on either side.
     """
     half = 0.5 * _WAKE_SPACING
     t_right, t_left = (_wake_crossing_time(duration, c) for c in (-half, half))
@@ -556,7 +558,7 @@ def _wake_world(duration: float, rng: np.random.Generator) -> _World:
     def wind(tau: np.ndarray, position: np.ndarray) -> np.ndarray:
         return pair.induced(tau, position) + turbulence(tau)
 
-    return _World(motion, wind, [(max(t_in - 1.0, 0.0), min(t_out + 1.0, duration))])
+    return _World(motion, wind, [(max(t_in - _WAKE_NEAR, 0.0), min(t_out + _WAKE_NEAR, duration))])
 
 
 _GNSS_AIRSPEED = 15.0  # m/s

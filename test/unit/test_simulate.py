@@ -337,11 +337,11 @@ def test_wake_crossing(flights: dict[str, sim.SimulatedFlight], duration: float 
         'wake_vortex', 2, duration=duration).truth
     (start, end), = truth.wake_windows
     middle = 0.5 * _tau(truth.t[-1:], truth)[0]
-    assert start < middle - 3.0 and end > middle + 3.0 and end - start < 10.0  # ~12-18 s +/- 1 s
+    assert start < middle - 5.0 and end > middle + 5.0 and end - start < 14.0  # ~12-18 s +/- 3 s
     inside = _wake_inside(truth, truth.wind_t)
     speed = np.linalg.norm(truth.wind_at_air_data, axis=1)
     assert 8.0 < speed[inside].max() < 13.0  # ~10 m/s peak swirl + the other vortex
-    assert speed[~inside].max() < 1.0
+    assert speed[~inside].max() < 0.4  # outside: below the air-data noise (0.3 m/s per axis)
     assert np.linalg.norm(truth.wind[~_wake_inside(truth, truth.t)], axis=1).max() < 1.0
     roll = _rpy(truth.orientation)[:, 0] / DEG
     assert 10.0 < np.abs(roll[_wake_inside(truth, truth.t)]).max() < 25.0  # vortex upset
