@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import EstimationError
+from .frames import exp_so3
 from .kinematics import (
     KIN_ATTITUDE0,
     N_KINEMATIC,
@@ -44,7 +45,6 @@ from .kinematics import (
     propagate_noise_inputs,
     states_at,
 )
-from .frames import exp_so3
 from .options import EstimatorOptions
 from .parameters import BLOCK_INDEX, N_FULL, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
@@ -316,7 +316,8 @@ def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValue
     (the cost left after one Gauss-Newton step): the ground-track guess fails when the flight starts in
     a hover, and the raw cost before any step is dominated by the untouched biases."""
     opts = problem.options
-    if opts.pose.attitude_sigma[2] > 0 or 'yaw0' in opts.initial_guess or 'yaw0' not in problem.layout.free_names:
+    if (opts.pose.attitude_sigma[2] > 0 or 'yaw0' in opts.initial_guess
+            or 'yaw0' not in problem.layout.free_names):
         return values
     v_n = values.R0 @ values.u0
     best, best_cost = values, np.inf
@@ -351,4 +352,12 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     solution = solve(problem, values, progress)
     log.info(solution.message)
     unc = uncertainty(problem, solution.evaluation)
-    return Estimate(problem, solution, unc)
+    result = Estimate(problem, solution, unc)
+    pairs = sorted(result.high_correlations(), key=lambda p: -abs(p[2]))
+    if pairs:
+        shown = ', '.join(f'{a}~{b} ({r:+.3f})' for a, b, r in pairs[:4])
+        more = f' and {len(pairs) - 4} more' if len(pairs) > 4 else ''
+        log.warning('%d parameter pairs correlate beyond 0.95, weakly separable in this flight: %s%s; '
+                    'their standard errors say how well each is known (a prior would tighten them)',
+                    len(pairs), shown, more)
+    return result

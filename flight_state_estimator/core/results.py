@@ -158,6 +158,7 @@ class Estimate:
 
     def summary(self) -> dict:
         sol = self.solution
+        names, corr = self.correlation()
         return {
             'converged': sol.converged,
             'message': sol.message,
@@ -171,7 +172,16 @@ class Estimate:
             't_end': float(self.t[-1]),
             'uncertainty': self.problem.options.solver.uncertainty,
             'residuals': self.residual_statistics(),
+            'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
+            'high_correlations': self.high_correlations(),
         }
+
+    def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:
+        """Pairs of free parameters whose estimates correlate beyond ``limit`` (weakly separable)."""
+        names, corr = self.correlation()
+        i, j = np.triu_indices(len(names), 1)
+        strong = np.abs(corr[i, j]) > limit
+        return [(names[a], names[b], float(corr[a, b])) for a, b in zip(i[strong], j[strong])]
 
     def outputs(self, truth: dict[str, float] | None = None) -> OutputSeries:
         """Everything the adapters publish, in ROS frames."""

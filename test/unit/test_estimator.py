@@ -126,7 +126,8 @@ def test_nan_and_unsorted_imu_samples_are_named(flight):
         estimate(rec, xv5_options())
     t = imu.t.copy()
     t[40] = t[38]
-    rec = FlightRecord(imu=ImuSeries(t, imu.angular_velocity, imu.linear_acceleration), pose=flight.record.pose)
+    imu_bad = ImuSeries(t, imu.angular_velocity, imu.linear_acceleration)
+    rec = FlightRecord(imu=imu_bad, pose=flight.record.pose)
     with pytest.raises(InputError, match=r'imu: backwards stamp at sample 40'):
         estimate(rec, xv5_options())
 

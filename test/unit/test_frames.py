@@ -92,3 +92,37 @@ def test_boundary_flies_north_east_up_and_rolls_in_ros_frames():
     assert np.abs(odo.velocity - v_body).max() < 0.3  # body FLU: forward speed on +x
     assert odo.velocity[0, 0] > 9.5
     assert np.abs(odo.angular_velocity - w_flu).max() < 1e-3  # bias-corrected rates, body FLU
+
+
+def looping_flight(rate=100.0):
+    """A full loop in the north-up plane at 30 m/s: the nose passes straight up and straight down."""
+    t = np.arange(0.0, 24.0, 1.0 / rate)
+    s = np.clip((t - 4.0) / 16.0, 0.0, 1.0)
+    climb = 2 * np.pi * (s - np.sin(2 * np.pi * s) / (2 * np.pi))  # flight-path angle, smooth 0 -> 2 pi
+    rot = Rotation.from_euler('ZYX', np.column_stack([np.full_like(t, np.pi / 2), -climb, np.zeros_like(t)]))
+    v_enu = 30.0 * np.column_stack([np.zeros_like(t), np.cos(climb), np.sin(climb)])
+    pos = np.cumsum(v_enu, axis=0) / rate
+    acc = np.gradient(v_enu, t, axis=0)
+    f_flu = rot.inv().apply(acc + [0, 0, G])
+    d = (rot[1:] * rot[:-1].inv()).as_rotvec() * rate
+    w_flu = rot.inv().apply(np.vstack([d[:1], 0.5 * (d[1:] + d[:-1]), d[-1:]]))
+    return t, rot, pos, f_flu, w_flu
+
+
+def test_attitude_does_not_break_through_pitch_90_deg():
+    t, rot, pos, f_flu, w_flu = looping_flight()
+    t_abs = 1.7e9 + t
+    mis = Rotation.from_rotvec([0.01, -0.005, 0.02])
+    pose = PoseSeries(t_abs[::5], pos[::5], (rot[::5] * mis).as_quat())
+    record = FlightRecord(imu=ImuSeries(t_abs, w_flu, f_flu), pose=pose)
+    opts = EstimatorOptions(pose=PoseOptions(position_sigma=(0.3, 0.3, 0.3), attitude_sigma=(0.003,) * 3,
+                                             attitude_model='misalignment'))
+    est = estimate(record, opts)
+    assert est.converged
+    odo = est.outputs().odometry
+    err = (Rotation.from_quat(odo.orientation).inv() * rot).magnitude()
+    assert np.degrees(err.max()) < 0.2
+    nose_up = np.argmax(rot.apply([1, 0, 0])[:, 2])
+    assert rot[nose_up].apply([1, 0, 0])[2] > 0.999  # the flight really points straight up
+    mis_est = [est.parameter_values()[f'pose_misalignment_{a}'] for a in 'xyz']
+    assert np.allclose(mis_est, mis.as_rotvec(), atol=2e-3)

@@ -1,0 +1,45 @@
+"""Honest error bars: over simulated seeds, the spread of every bias error matches its reported standard
+error (within the factor 1.5 of DESIGN.md), while the plain Cramer-Rao bound does not.
+
+Initial conditions are checked too on the XV-5 flight; on the wake-vortex flight the along-track
+initial velocity is limited by the light turbulence outside the wake (1-s correlated, treated as white
+noise here), which the README states (benchmarks/paper_cases.py prints every parameter)."""
+
+import numpy as np
+import pytest
+
+from flight_state_estimator.core.frames import wrap_angle
+
+SEEDS = range(30)
+BIASES = ('accel_bias', 'gyro_bias', 'pose_', 'air_data_bias')
+
+
+def monte_carlo(case, scenario, uncertainty=None):
+    errors, ses = [], []
+    for seed in SEEDS:
+        flight, est = case(scenario, seed, uncertainty)
+        values, se = est.parameter_values(), est.standard_errors()
+        names = [n for n in values if se[n] > 0]
+        err = np.array([values[n] - flight.truth.parameters[n] for n in names])
+        angles = [i for i, n in enumerate(names) if n in ('roll0', 'pitch0', 'yaw0')]
+        err[angles] = wrap_angle(err[angles])
+        errors.append(err)
+        ses.append([se[n] for n in names])
+    errors, ses = np.array(errors), np.array(ses)
+    return names, np.sqrt(np.mean(errors**2, axis=0)) / ses.mean(axis=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('scenario', ['xv5_transition', 'wake_vortex'])
+def test_spread_of_errors_matches_reported_standard_errors(run_case, scenario):
+    names, ratio = monte_carlo(run_case, scenario)
+    checked = [n.startswith(BIASES) or scenario == 'xv5_transition' for n in names]
+    assert sum(checked) >= 8
+    bad = {n: round(r, 2) for n, r, c in zip(names, ratio, checked) if c and not 1 / 1.5 < r < 1.5}
+    assert not bad, bad
+
+
+@pytest.mark.slow
+def test_plain_cramer_rao_bound_is_optimistic_on_the_wake_vortex_flight(run_case):
+    names, ratio = monte_carlo(run_case, 'wake_vortex', 'cramer_rao')
+    assert ratio.max() > 2.0  # what the process-noise correction is for
