@@ -12,7 +12,9 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent
 
@@ -51,3 +53,32 @@ def xv5_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp('sim') / 'xv5'
     simulate.write_simulation(path, simulate.simulate('xv5_transition', 0), storage='mcap')
     return path
+
+
+G = 9.80665
+
+
+def flight_in_ros_frames(duration: float = 20.0, rate: float = 100.0):
+    """Level flight north at 10 m/s, then a climbing turn: built with scipy in FLU / ENU only."""
+    t = np.arange(0.0, duration, 1.0 / rate)
+    yaw_rate = np.where(t > 8.0, np.radians(4.5), 0.0)  # ROS yaw rate: CCW, from north towards west
+    roll = np.radians(20.0) * (np.clip((t - 6.0) / 2.0, 0.0, 1.0) - np.clip((t - 14.0) / 2.0, 0.0, 1.0))
+    yaw = np.pi / 2 + np.cumsum(yaw_rate) / rate  # start heading north (ROS yaw 90 deg)
+    rot = Rotation.from_euler('ZYX', np.column_stack([yaw, np.zeros_like(t), -roll]))
+    speed, climb = 10.0, 2.0 * np.clip((t - 10.0) / 3.0, 0.0, 1.0)
+    v_enu = np.column_stack([speed * np.cos(yaw), speed * np.sin(yaw), climb])
+    pos = np.cumsum(v_enu, axis=0) / rate
+    acc = np.gradient(v_enu, t, axis=0)
+    f_flu = rot.inv().apply(acc + [0, 0, G])
+    # Body rates from the attitude increments (FLU), central in time.
+    d = (rot[1:] * rot[:-1].inv()).as_rotvec() * rate  # ENU-frame angular velocity between samples
+    w_enu = np.vstack([d[:1], 0.5 * (d[1:] + d[:-1]), d[-1:]])
+    w_flu = rot.inv().apply(w_enu)
+    return t, rot, pos, v_enu, f_flu, w_flu
+
+
+@pytest.fixture(scope='session')
+def ros_frames_flight():
+    """(t, rotation, position ENU, velocity ENU, specific force FLU, rates FLU) of a flight that goes
+    north, turns left, climbs and rolls: built with scipy in ROS frames only."""
+    return flight_in_ros_frames()

@@ -1,9 +1,9 @@
 """Honest error bars: over simulated seeds, the spread of every bias error matches its reported standard
 error (within the factor 1.5 of DESIGN.md), while the plain Cramer-Rao bound does not.
 
-Initial conditions are checked too on the XV-5 flight; on the wake-vortex flight the along-track
-initial velocity is limited by the light turbulence outside the wake (1-s correlated, treated as white
-noise here), which the README states (benchmarks/paper_cases.py prints every parameter)."""
+Initial conditions are checked too on the XV-5 and GNSS + AHRS flights; on the wake-vortex flight the
+along-track initial velocity is limited by the light turbulence outside the wake (1-s correlated,
+treated as white noise here), which the README states (benchmarks/paper_cases.py prints them all)."""
 
 import numpy as np
 import pytest
@@ -30,10 +30,10 @@ def monte_carlo(case, scenario, uncertainty=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('scenario', ['xv5_transition', 'wake_vortex'])
+@pytest.mark.parametrize('scenario', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
 def test_spread_of_errors_matches_reported_standard_errors(run_case, scenario):
     names, ratio = monte_carlo(run_case, scenario)
-    checked = [n.startswith(BIASES) or scenario == 'xv5_transition' for n in names]
+    checked = [n.startswith(BIASES) or scenario != 'wake_vortex' for n in names]
     assert sum(checked) >= 8
     bad = {n: round(r, 2) for n, r, c in zip(names, ratio, checked) if c and not 1 / 1.5 < r < 1.5}
     assert not bad, bad

@@ -50,27 +50,8 @@ def test_log_is_the_inverse_of_exp_near_pi():
     assert np.allclose(F.log_so3(F.exp_so3(phi)), phi, atol=1e-6)
 
 
-def flight_in_ros_frames(duration=20.0, rate=100.0):
-    """Level flight north at 10 m/s, then a climbing turn: built with scipy in FLU / ENU only."""
-    t = np.arange(0.0, duration, 1.0 / rate)
-    yaw_rate = np.where(t > 8.0, np.radians(4.5), 0.0)  # ROS yaw rate: CCW, from north towards west
-    roll = np.radians(20.0) * (np.clip((t - 6.0) / 2.0, 0.0, 1.0) - np.clip((t - 14.0) / 2.0, 0.0, 1.0))
-    yaw = np.pi / 2 + np.cumsum(yaw_rate) / rate  # start heading north (ROS yaw 90 deg)
-    rot = Rotation.from_euler('ZYX', np.column_stack([yaw, np.zeros_like(t), -roll]))
-    speed, climb = 10.0, 2.0 * np.clip((t - 10.0) / 3.0, 0.0, 1.0)
-    v_enu = np.column_stack([speed * np.cos(yaw), speed * np.sin(yaw), climb])
-    pos = np.cumsum(v_enu, axis=0) / rate
-    acc = np.gradient(v_enu, t, axis=0)
-    f_flu = rot.inv().apply(acc + [0, 0, G])
-    # Body rates from the attitude increments (FLU), central in time.
-    d = (rot[1:] * rot[:-1].inv()).as_rotvec() * rate  # ENU-frame angular velocity between samples
-    w_enu = np.vstack([d[:1], 0.5 * (d[1:] + d[:-1]), d[-1:]])
-    w_flu = rot.inv().apply(w_enu)
-    return t, rot, pos, v_enu, f_flu, w_flu
-
-
-def test_boundary_flies_north_east_up_and_rolls_in_ros_frames():
-    t, rot, pos, v_enu, f_flu, w_flu = flight_in_ros_frames()
+def test_boundary_flies_north_east_up_and_rolls_in_ros_frames(ros_frames_flight):
+    t, rot, pos, v_enu, f_flu, w_flu = ros_frames_flight
     t_abs = 1.7e9 + t
     imu = ImuSeries(t_abs, w_flu, f_flu)
     pose = PoseSeries(t_abs[::5], pos[::5], rot[::5].as_quat())
