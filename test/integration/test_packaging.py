@@ -61,7 +61,7 @@ def test_ci_runs_exactly_the_readme_test_command():
 
 def test_readme_demo_command_installs_and_runs_the_demo():
     assert readme_block('Install and run the demo:') == (
-        'python3 -m venv .venv && . .venv/bin/activate && pip install . && fse demo')
+        'python3 -m venv .venv && . .venv/bin/activate && pip install -U pip && pip install . && fse demo')
 
 
 def test_readme_documents_every_config_key_and_parameter_name():
