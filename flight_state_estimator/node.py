@@ -140,23 +140,17 @@ def _latched_qos(depth: int) -> QoSProfile:
 
 def _output_streams(outputs: Any, settings: config.Settings) -> Iterator[tuple[str, Any, Iterable]]:
     """(topic, rclpy message type or None, serialized messages) of one estimate, as the bag has them."""
-    import numpy as np
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Vector3Stamped
     from nav_msgs.msg import Odometry
 
     from .bagio import messages as m
+    from .bagio import output_streams
 
-    topics, frames, o, b = settings.topics, settings.frames, outputs.odometry, outputs.biases
-    yield topics.odometry, Odometry, m.encode_odometry(o, frames)
-    yield topics.tf, _tf_message_type(), m.encode_tf(o, frames)
-    if outputs.wind is not None:
-        yield topics.wind, Vector3Stamped, m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map)
-    t_bias = np.array([b.t], dtype=np.float64)
-    for key in ('accel', 'gyro', 'attitude'):
-        encoded = m.encode_vector3(t_bias, getattr(b, key), frames.base_link)
-        yield getattr(topics, f'bias_{key}'), Vector3Stamped, encoded
-    yield topics.parameters, DiagnosticArray, m.encode_parameters(b.t, outputs.parameters, outputs.summary)
+    types = {m.ODOMETRY: Odometry, m.VECTOR3_STAMPED: Vector3Stamped, m.DIAGNOSTIC_ARRAY: DiagnosticArray,
+             m.TF_MESSAGE: _tf_message_type()}
+    for topic, msgtype, items in output_streams(outputs, settings.topics, settings.frames):
+        yield topic, types[msgtype], items
 
 
 def _tf_message_type() -> Any:

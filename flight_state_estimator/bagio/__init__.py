@@ -10,7 +10,7 @@ from __future__ import annotations
 from .info import BagInfo, PoseSummary, TopicSummary, describe_bag, format_bag_info, suggest_config
 from .messages import FrameNames, TopicNames, check_series
 from .reader import read_flight, read_output
-from .writer import write_input_bag, write_output
+from .writer import output_streams, write_input_bag, write_output
 
 __all__ = [
     'BagInfo',
@@ -21,6 +21,7 @@ __all__ = [
     'check_series',
     'describe_bag',
     'format_bag_info',
+    'output_streams',
     'read_flight',
     'read_output',
     'suggest_config',

@@ -27,7 +27,7 @@ from flight_state_estimator.errors import BagError, InputError
 from . import messages as m
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
 
-__all__ = ['STORAGES', 'write_input_bag', 'write_output']
+__all__ = ['STORAGES', 'output_streams', 'write_input_bag', 'write_output']
 
 #: Storage formats we write (the ``storage`` argument).
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -196,6 +196,32 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
 # ---------------------------------------------------------------------------------------------- API
 
 
+def output_streams(
+    outputs: OutputSeries, topics: TopicNames = DEFAULT_TOPICS, frames: FrameNames = DEFAULT_FRAMES
+) -> list[tuple[str, str, Iterable[tuple[int, bytes | memoryview]]]]:
+    """(topic, message type name, (stamp ns, CDR bytes) in stamp order) of every output topic.
+
+    The one place that lays out the contract's outputs: the bag writer and the node (which publishes
+    the same bytes) both use it. Checks the outputs first: InputError for a non-finite value.
+    """
+    _check_outputs(outputs)
+    o, b = outputs.odometry, outputs.biases
+    t_bias = np.array([b.t], dtype=np.float64)
+    streams = [
+        (topics.odometry, m.ODOMETRY, m.encode_odometry(o, frames)),
+        (topics.tf, m.TF_MESSAGE, m.encode_tf(o, frames)),
+    ]
+    if outputs.wind is not None:
+        streams.append((topics.wind, m.VECTOR3_STAMPED,
+                        m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map, name='wind.t')))
+    for key in ('accel', 'gyro', 'attitude'):
+        streams.append((getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED,
+                        m.encode_vector3(t_bias, getattr(b, key), frames.base_link, name='biases.t')))
+    streams.append((topics.parameters, m.DIAGNOSTIC_ARRAY,
+                    m.encode_parameters(b.t, outputs.parameters, outputs.summary)))
+    return streams
+
+
 def write_output(
     path: str | Path,
     outputs: OutputSeries,
@@ -216,36 +242,7 @@ def write_output(
     write failure (target untouched).
     """
     _plugin(storage)
-    _check_outputs(outputs)
-    o, b = outputs.odometry, outputs.biases
-    t_bias = np.array([b.t], dtype=np.float64)
-    streams = [
-        _Stream(topics.odometry, m.ODOMETRY, m.encode_odometry(o, frames)),
-        _Stream(topics.tf, m.TF_MESSAGE, m.encode_tf(o, frames)),
-    ]
-    if outputs.wind is not None:
-        streams.append(
-            _Stream(
-                topics.wind,
-                m.VECTOR3_STAMPED,
-                m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map, name='wind.t'),
-            )
-        )
-    for key in ('accel', 'gyro', 'attitude'):
-        streams.append(
-            _Stream(
-                getattr(topics, f'bias_{key}'),
-                m.VECTOR3_STAMPED,
-                m.encode_vector3(t_bias, getattr(b, key), frames.base_link, name='biases.t'),
-            )
-        )
-    streams.append(
-        _Stream(
-            topics.parameters,
-            m.DIAGNOSTIC_ARRAY,
-            m.encode_parameters(b.t, outputs.parameters, outputs.summary),
-        )
-    )
+    streams = [_Stream(*stream) for stream in output_streams(outputs, topics, frames)]
     _write_bag(path, streams, storage=storage, overwrite=overwrite)
 
 
