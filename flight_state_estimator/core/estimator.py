@@ -50,9 +50,13 @@ from .parameters import BLOCK_INDEX, N_FULL, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
 
-__all__ = ['Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
+__all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
 
 log = logging.getLogger('flight_state_estimator')
+
+#: LogRecord attribute marking a progress line (per iteration): a front end that shows the same
+#: progress as a bar may leave these records out (``flight_state_estimator.progress``).
+PROGRESS_RECORD = 'fse_progress'
 
 
 @dataclass
@@ -232,7 +236,8 @@ def solve(problem: Problem, values: ParameterValues,
         report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], used_damping)
         history.append(report)
         log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e',
-                 iteration, ev.cost, report.max_step_sigma, report.largest_step, used_damping)
+                 iteration, ev.cost, report.max_step_sigma, report.largest_step, used_damping,
+                 extra={PROGRESS_RECORD: 'iteration'})
         if progress is not None:
             progress(report)
         # Accepted: relax the damping by how well the linear model predicted the decrease; back to the

@@ -55,7 +55,8 @@ class Measurement:
 
     kind: 'position' | 'euler' | 'misalignment' | 'air_data'; bias_block: the parameter block of its
     bias; t (M,) s from the window start; value (M, 3) or (M, 3, 3) for attitude (R_nb measured);
-    weight (M, 3) = 1/sigma^2 or 0; labels: public component names (ROS order mapped to internal).
+    weight (M, 3) = 1/sigma^2 or 0; labels: public component names (ROS order mapped to internal);
+    sigma (3,): the configured noise per component (internal order; 0 = not measured), in m, rad or m/s.
     """
 
     kind: str
@@ -65,6 +66,7 @@ class Measurement:
     weight: np.ndarray
     labels: tuple[str, str, str]
     topic: str = ''
+    sigma: np.ndarray | None = None
 
     def residuals(self, states, bias: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """eps (M, 3), H (M, 3, 9), Hb (M, 3, 3) at the interpolated ``states``."""
@@ -112,7 +114,7 @@ def position_measurement(t, position_enu, sigma_enu, windows, topic) -> Measurem
     value = position_enu @ ENU_FROM_NED.T
     sigma = np.abs(ENU_FROM_NED @ np.asarray(sigma_enu, dtype=float))
     return Measurement('position', 'pose_position_bias', t, value, weights_from_sigma(t, sigma, windows),
-                       ('pose.y', 'pose.x', 'pose.z'), topic)
+                       ('pose.y', 'pose.x', 'pose.z'), topic, sigma)
 
 
 def attitude_measurement(t, quat_enu_flu, sigma_rpy, model, windows, topic) -> Measurement:
@@ -126,18 +128,21 @@ def attitude_measurement(t, quat_enu_flu, sigma_rpy, model, windows, topic) -> M
     sr, sp, sy = (float(s) for s in sigma_rpy)
     if model == 'euler':
         value = euler_from_R(R)
-        weight = weights_from_sigma(t, (sp, sr, sy), windows)
+        sigma = np.array([sp, sr, sy])
+        weight = weights_from_sigma(t, sigma, windows)
         weight[np.abs(value[:, 0]) > MAX_EULER_PITCH] = 0.0
         labels = ('pose.pitch', 'pose.roll', 'pose.yaw')
     else:
         value = R
-        weight = weights_from_sigma(t, (sr, sp, sy), windows)
+        sigma = np.array([sr, sp, sy])
+        weight = weights_from_sigma(t, sigma, windows)
         labels = ('pose.rot_x', 'pose.rot_y', 'pose.rot_z')
-    return Measurement(model, 'pose_attitude_bias', t, value, weight, labels, topic)
+    return Measurement(model, 'pose_attitude_bias', t, value, weight, labels, topic, sigma)
 
 
 def air_data_measurement(t, velocity_flu, sigma_flu, windows, topic) -> Measurement:
     """Air-data body velocities (FLU) as FRD, sigma (x, y, z) m/s."""
     value = velocity_flu @ FLU_FROM_FRD.T
-    return Measurement('air_data', 'air_data_bias', t, value, weights_from_sigma(t, sigma_flu, windows),
-                       ('air_data.x', 'air_data.y', 'air_data.z'), topic)
+    sigma = np.abs(np.asarray(sigma_flu, dtype=float))  # FLU -> FRD flips signs only
+    return Measurement('air_data', 'air_data_bias', t, value, weights_from_sigma(t, sigma, windows),
+                       ('air_data.x', 'air_data.y', 'air_data.z'), topic, sigma)

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from .kinematics import states_at
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
 
-__all__ = ['Estimate', 'format_parameter_table']
+__all__ = ['Estimate', 'fit_summary', 'format_parameter_table']
 
 _BLOCK_TO_ENU = np.zeros((6, 9))
 _BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
@@ -88,6 +89,27 @@ class Estimate:
                 out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
                               'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
         return out
+
+    def measured_components(self) -> dict[str, dict]:
+        """Per fitted component (sigma > 0): its sigma (m, rad or m/s), source and zero-weight spans.
+
+        ``zero_weight``: [start, end] pairs, absolute s on the header-stamp clock, of the runs of samples
+        that got no weight (zero-weight windows; euler attitude beyond 85 deg pitch).
+        """
+        out = {}
+        for m in self.problem.measurements:
+            for j, label in enumerate(m.labels):
+                if m.sigma is None or not m.sigma[j] > 0:
+                    continue
+                t_abs = m.t + self.problem.t_origin
+                out[label] = {'sigma': float(m.sigma[j]), 'source': m.topic,
+                              'zero_weight': _runs(t_abs, m.weight[:, j] == 0)}
+        return out
+
+    def priors(self) -> dict[str, list[float]]:
+        """The prior information used: name -> [value, sigma] (public units), for parameters estimated."""
+        names = self.problem.layout.by_name
+        return {n: [float(v), float(s)] for n, (v, s) in self.problem.options.prior.items() if n in names}
 
     # --- outputs in ROS frames -------------------------------------------------------------------
     def odometry(self) -> OdometrySeries:
@@ -171,6 +193,9 @@ class Estimate:
             't_start': float(self.t[0]),
             't_end': float(self.t[-1]),
             'uncertainty': self.problem.options.solver.uncertainty,
+            'attitude_model': self.problem.layout.attitude_model,
+            'measured': self.measured_components(),
+            'priors': self.priors(),
             'residuals': self.residual_statistics(),
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
@@ -187,6 +212,35 @@ class Estimate:
         """Everything the adapters publish, in ROS frames."""
         return OutputSeries(odometry=self.odometry(), wind=self.wind(), biases=self.biases(),
                             parameters=self.parameter_rows(truth), summary=self.summary())
+
+
+def _runs(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
+    """[first, last] times of each run of consecutive True samples in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [[float(t[a]), float(t[b - 1])] for a, b in zip(edges[0::2], edges[1::2])]
+
+
+def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, float] | None = None) -> dict:
+    """The result as plain JSON-able data: parameters (SI units, ROS frames) and the fit.
+
+    parameters: name, value, std_error, std_error_cramer_rao, unit, free, true_value (None unless known);
+    residuals: per fitted component rms, mean, sigma, samples; high_correlations: pairs beyond 0.95.
+    """
+    def true_value(row: ParameterRow) -> float | None:
+        return row.true_value if row.true_value is not None else (truth or {}).get(row.name)
+
+    return {
+        'converged': bool(summary.get('converged', False)),
+        'message': str(summary.get('message', '')),
+        'iterations': summary.get('iterations'),
+        'cost': summary.get('cost'),
+        'parameters': [{'name': r.name, 'value': r.value, 'std_error': r.std_error,
+                        'std_error_cramer_rao': r.std_error_cramer_rao, 'unit': r.unit, 'free': r.free,
+                        'true_value': true_value(r)} for r in rows],
+        'residuals': dict(summary.get('residuals', {})),
+        'high_correlations': [{'a': a, 'b': b, 'correlation': c}
+                              for a, b, c in summary.get('high_correlations', [])],
+    }
 
 
 def _fmt(value: float, unit: str) -> tuple[str, str]:

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.core import estimate
+from flight_state_estimator.core.estimator import PROGRESS_RECORD
 from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries
+from flight_state_estimator.core.results import fit_summary
 from flight_state_estimator.errors import EstimationError, InputError
 from flight_state_estimator.simulate import simulate
 
@@ -86,6 +88,45 @@ def test_progress_is_logged_per_iteration(flight, caplog):
     assert reports and reports[-1].iteration == len(est.solution.history)
     assert all(r.cost > 0 and r.largest_step for r in reports)
     assert 'iteration 1: cost' in caplog.text and 'largest step' in caplog.text
+    tagged = [r for r in caplog.records if getattr(r, PROGRESS_RECORD, None) == 'iteration']
+    assert len(tagged) == len(reports)  # a progress bar may absorb exactly these lines
+
+
+def test_summary_says_what_was_fitted_with_which_sigma_and_where_not(flight):
+    windows = ((10.0, 12.0),)
+    opts = xv5_options(prior={'gyro_bias_z': (0.0, 0.01)})
+    opts = EstimatorOptions(imu=opts.imu, prior=opts.prior, pose=PoseOptions(
+        position_sigma=(0.6, 0.6, 0.6), attitude_sigma=(0.0035, 0.0035, 0.0),
+        estimate_attitude_bias=(True, True, False), zero_weight_windows=windows))
+    est = estimate(flight.record, opts)
+    summary = est.summary()
+    measured = summary['measured']
+    assert set(measured) == {'pose.x', 'pose.y', 'pose.z', 'pose.roll', 'pose.pitch'}  # yaw: sigma 0
+    assert measured['pose.x']['sigma'] == 0.6 and measured['pose.roll']['sigma'] == 0.0035
+    assert measured['pose.z']['source'] == 'pose'
+    ((start, end),) = measured['pose.x']['zero_weight']  # absolute stamps, samples inside the window
+    t0 = flight.record.imu.t[0]
+    pose_t = flight.record.pose.t - t0
+    inside = pose_t[(pose_t >= 10.0) & (pose_t <= 12.0)]
+    assert (start - t0, end - t0) == pytest.approx((inside[0], inside[-1]))
+    assert summary['residuals']['pose.x']['samples'] == pose_t.size - inside.size
+    assert summary['priors'] == {'gyro_bias_z': [0.0, 0.01]} and summary['attitude_model'] == 'euler'
+
+
+def test_fit_summary_is_plain_json_with_every_parameter(flight):
+    import json
+
+    est = estimate(flight.record, xv5_options())
+    rows = est.parameter_rows()
+    data = json.loads(json.dumps(fit_summary(rows, est.summary(), flight.truth.parameters), allow_nan=False))
+    assert [p['name'] for p in data['parameters']] == [r.name for r in rows]
+    first = data['parameters'][0]
+    assert set(first) == {'name', 'value', 'std_error', 'std_error_cramer_rao', 'unit', 'free', 'true_value'}
+    assert first['true_value'] == flight.truth.parameters[first['name']]
+    assert data['converged'] is True and data['iterations'] == len(est.solution.history)
+    assert set(data['residuals']) == {'pose.x', 'pose.y', 'pose.z', 'pose.roll', 'pose.pitch'}
+    assert {tuple(sorted((c['a'], c['b']))) for c in data['high_correlations']} == {
+        tuple(sorted(p[:2])) for p in est.high_correlations()}
 
 
 def test_prior_pulls_a_parameter_to_its_prior_within_the_prior_sigma(flight):
