@@ -38,7 +38,7 @@ from flight_state_estimator.errors import BagError, InputError
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 
-__all__ = ['TopicKind', 'open_bag', 'read_flight', 'read_output']
+__all__ = ['ProgressHook', 'TopicKind', 'open_bag', 'read_flight', 'read_output']
 
 _log = logging.getLogger(__name__)
 
@@ -147,13 +147,45 @@ def _empty_text(path: Path, topic: str, listed: int) -> str:
     return f'{path}: topic {topic} is present but has 0 messages: nothing was recorded on it'
 
 
-def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]]) -> dict[str, m.Decoded]:
+#: Signature of a reading progress hook: (messages read so far, messages the bag lists).
+ProgressHook = Callable[[int, int], None]
+
+_PROGRESS_EVERY = 2000  # messages between two progress calls
+
+
+class _Counter:
+    """Counts messages read and calls the hook every ``_PROGRESS_EVERY`` messages and at the end."""
+
+    def __init__(self, total: int, hook: ProgressHook | None) -> None:
+        self.total, self.done, self.reported, self.hook = total, 0, 0, hook
+        if hook is not None:
+            hook(0, total)
+
+    def tick(self) -> None:
+        self.done += 1
+        if self.hook is not None and self.done % _PROGRESS_EVERY == 0:
+            self._report()
+
+    def finish(self) -> None:
+        if self.hook is not None and self.reported != self.done:
+            self._report()
+
+    def _report(self) -> None:
+        self.reported = self.done
+        self.hook(self.done, max(self.total, self.done))
+
+
+def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
+                 progress: ProgressHook | None = None) -> dict[str, m.Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic."""
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
     key_of = {c.id: key for key, (_, _, conns) in selected.items() for c in conns}  # one bag: ids unique
     all_connections = [c for _, _, conns in selected.values() for c in conns]
+    counter = _Counter(sum(c.msgcount for c in all_connections), progress)
     for connection, _, raw in reader.messages(connections=all_connections):
         raws[key_of[connection.id]].append(raw)
+        counter.tick()
+    counter.finish()
     decoded: dict[str, m.Decoded] = {}
     for key, (_, kind, conns) in selected.items():
         payloads = raws[key]
@@ -171,6 +203,7 @@ def read_flight(
     *,
     need_pose: bool,
     need_air_data: bool,
+    progress: ProgressHook | None = None,
 ) -> FlightRecord:
     """Read the input topics of a recorded flight into a FlightRecord (float seconds of header stamps).
 
@@ -178,6 +211,7 @@ def read_flight(
     is still read when present; if it is unusable (wrong type, empty, failing the checks) it is left
     None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
     type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
+    ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
     """
     path = Path(path)
     wanted = [
@@ -192,7 +226,7 @@ def read_flight(
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
-        decoded = _read_topics(reader, selected)
+        decoded = _read_topics(reader, selected, progress)
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -217,24 +251,35 @@ def read_flight(
     )
 
 
-def _read_all(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
-    connections = [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
+def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
+    return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
+
+
+def _read_all(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[Any]:
+    connections = _connections(reader, topic, msgtype)
     if not connections:
         return []
-    return [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=connections)]
+    out = []
+    for c, _, raw in reader.messages(connections=connections):
+        out.append(reader.deserialize(raw, c.msgtype))
+        if counter is not None:
+            counter.tick()
+    return out
 
 
 def _vector(msg: Any) -> np.ndarray:
     return np.array([msg.vector.x, msg.vector.y, msg.vector.z])
 
 
-def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> OutputSeries:
+def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
+                progress: ProgressHook | None = None) -> OutputSeries:
     """Read one of our output bags (``write_output``) back into an OutputSeries.
 
     Odometry arrays incl. (N, 6, 6) covariances; wind (None when the bag has none); biases from the
     three bias topics with standard errors taken from the matching parameter rows (``accel_bias_x``,
     ``gyro_bias_x``, ``pose_roll_bias`` or ``pose_misalignment_x``, ...; 0 when absent); parameter rows
     and summary from /fse/parameters. Raises BagError when the odometry or parameters are missing.
+    ``progress(read, listed)`` as in ``read_flight`` (the /tf topic is not read).
     """
     path = Path(path)
     with open_bag(path) as reader:
@@ -245,13 +290,19 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> Output
                     f'Reading {path}: topic {topic} missing; topics present: {_topics_present(reader)}; '
                     'is this an output bag of flight_state_estimator?'
                 )
-        odometry = m.odometry_series(m.decode_odometry(_read_all(reader, topics.odometry, m.ODOMETRY)))
-        wind_msgs = _read_all(reader, topics.wind, m.VECTOR3_STAMPED)
-        bias_msgs = {
-            key: _read_all(reader, getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED)
-            for key in ('accel', 'gyro', 'attitude')
-        }
-        parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY)
+        bias_topics = {key: getattr(topics, f'bias_{key}') for key in ('accel', 'gyro', 'attitude')}
+        wanted = [(topics.odometry, m.ODOMETRY), (topics.wind, m.VECTOR3_STAMPED),
+                  *((topic, m.VECTOR3_STAMPED) for topic in bias_topics.values()),
+                  (topics.parameters, m.DIAGNOSTIC_ARRAY)]
+        listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
+        counter = _Counter(listed, progress)
+        odometry_msgs = _read_all(reader, topics.odometry, m.ODOMETRY, counter)
+        wind_msgs = _read_all(reader, topics.wind, m.VECTOR3_STAMPED, counter)
+        bias_msgs = {key: _read_all(reader, topic, m.VECTOR3_STAMPED, counter)
+                     for key, topic in bias_topics.items()}
+        parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY, counter)
+        counter.finish()
+    odometry = m.odometry_series(m.decode_odometry(odometry_msgs))
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
     try:
