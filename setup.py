@@ -30,6 +30,7 @@ setup(
         'numpy>=2.0,<3',
         'scipy>=1.13,<2',
         'pyyaml>=6.0,<7',
+        'matplotlib>=3.8,<4',  # the flight-test report (fse report); imported only when one is written
     ],
     zip_safe=True,
     maintainer='flight_state_estimator maintainers',

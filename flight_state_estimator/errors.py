@@ -7,7 +7,7 @@ logs it and shuts down. Anything else escaping is a bug.
 
 from __future__ import annotations
 
-__all__ = ['BagError', 'ConfigError', 'EstimationError', 'FseError', 'InputError']
+__all__ = ['BagError', 'ConfigError', 'EstimationError', 'FseError', 'InputError', 'ReportError']
 
 
 class FseError(Exception):
@@ -38,3 +38,9 @@ class EstimationError(FseError):
     """The estimate cannot be formed: unidentifiable parameters, divergence."""
 
     exit_code = 5
+
+
+class ReportError(FseError):
+    """A report cannot be written (exists without overwrite, bad path, matplotlib missing, ...)."""
+
+    exit_code = 4

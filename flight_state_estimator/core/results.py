@@ -17,7 +17,7 @@ from .kinematics import states_at
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
 
-__all__ = ['Estimate', 'fit_summary', 'format_parameter_table']
+__all__ = ['Estimate', 'display_value', 'fit_summary', 'format_parameter_table', 'truth_error']
 
 _BLOCK_TO_ENU = np.zeros((6, 9))
 _BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
@@ -243,13 +243,21 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
     }
 
 
-def _fmt(value: float, unit: str) -> tuple[str, str]:
-    """Value in display units: angles in deg, rates in deg/s."""
+def display_value(value: float, unit: str) -> tuple[str, str]:
+    """(text, unit) of a value in display units: angles in deg, rates in deg/s, 4 significant digits."""
     if unit == 'rad':
         return f'{math.degrees(value):.4g}', 'deg'
     if unit == 'rad/s':
         return f'{math.degrees(value):.4g}', 'deg/s'
     return f'{value:.4g}', unit
+
+
+def truth_error(row: ParameterRow, true_value: float) -> float:
+    """Estimate - truth in the row's unit; initial angles wrapped to [-pi, pi)."""
+    err = row.value - true_value
+    if row.name in ('roll0', 'pitch0', 'yaw0'):
+        err = (err + math.pi) % (2 * math.pi) - math.pi
+    return err
 
 
 def format_parameter_table(rows: list[ParameterRow], truth: dict[str, float] | None = None) -> str:
@@ -262,20 +270,17 @@ def format_parameter_table(rows: list[ParameterRow], truth: dict[str, float] | N
     head += ['true', 'error/se'] if show_truth else []
     lines = [head]
     for r in rows:
-        val, unit = _fmt(r.value, r.unit)
-        se = _fmt(r.std_error, r.unit)[0] if r.free else 'fixed'
-        cr = _fmt(r.std_error_cramer_rao, r.unit)[0] if r.free else ''
+        val, unit = display_value(r.value, r.unit)
+        se = display_value(r.std_error, r.unit)[0] if r.free else 'fixed'
+        cr = display_value(r.std_error_cramer_rao, r.unit)[0] if r.free else ''
         row = [r.name, val, se, cr, unit]
         if show_truth:
             tv = r.true_value if r.true_value is not None else (truth or {}).get(r.name)
             if tv is None:
                 row += ['', '']
             else:
-                err = r.value - tv
-                if r.name in ('roll0', 'pitch0', 'yaw0'):
-                    err = (err + math.pi) % (2 * math.pi) - math.pi
-                ratio = f'{err / r.std_error:+.2f}' if r.free and r.std_error > 0 else ''
-                row += [_fmt(tv, r.unit)[0], ratio]
+                ratio = f'{truth_error(r, tv) / r.std_error:+.2f}' if r.free and r.std_error > 0 else ''
+                row += [display_value(tv, r.unit)[0], ratio]
         lines.append(row)
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
     text = ['  '.join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(line, widths)))
