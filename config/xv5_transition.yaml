@@ -15,7 +15,9 @@ estimator:
     input_bag: ''          # recorded bag to estimate from (rosbag2 folder, .mcap, .db3, ROS 1 .bag); default ''
     output_bag: ''         # output bag, '' = none; default ''
     output_storage: mcap   # output storage: mcap | sqlite3; default mcap
-    overwrite: false       # replace an existing output bag; default false
+    overwrite: false       # replace an existing output bag or report; default false
+    report: ''             # flight-test report after the estimate: .html (+ PNGs in NAME_files/) or .pdf,
+                           # '' = none; default ''
     keep_alive: false      # node only: keep spinning after publishing the results; default false
     linger: 1.0            # node only: s to keep serving the results before exiting; default 1.0
 

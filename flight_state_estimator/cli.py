@@ -1,9 +1,11 @@
 """`fse`: the plain command line (no ROS environment needed).
 
-A thin layer: arguments -> ``config.load_settings`` -> ``pipeline.run`` -> printed table. It starts fast:
-nothing heavy is imported at module level (never rclpy; numpy, scipy, rosbags only inside the command
-that needs them). Every ``FseError`` becomes one line ``fse: error: <message>`` on stderr and its
-``exit_code``; a non-converged estimate still writes its output, warns, and exits with 6.
+A thin layer: arguments -> ``config.load_settings`` -> ``pipeline.run`` -> printed table (or JSON with
+``--json``). It starts fast: nothing heavy is imported at module level (never rclpy; numpy, scipy,
+rosbags, matplotlib only inside the command that needs them). Every ``FseError`` becomes one line
+``fse: error: <message>`` on stderr and its ``exit_code``; a non-converged estimate still writes its
+output, warns, and exits with 6. Log lines and progress go to stderr (``progress``: a bar on a
+terminal, plain lines otherwise, nothing but warnings and errors with ``--quiet``).
 """
 
 from __future__ import annotations
@@ -11,8 +13,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from . import __version__
+
+if TYPE_CHECKING:
+    from .progress import Progress
 
 __all__ = ['main']
 
@@ -24,15 +30,17 @@ DEMO_DIR = 'demo_output'
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `fse` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
     args = build_parser().parse_args(argv)
-    _setup_logging(args.verbose - args.quiet)
+    args.progress = _setup_logging(args.verbose - args.quiet)
     from .errors import FseError
 
     try:
         return int(args.func(args))
     except FseError as err:
+        args.progress.finish()
         print(f'fse: error: {_one_line(err)}', file=sys.stderr)
         return err.exit_code
     except KeyboardInterrupt:
+        args.progress.finish()
         print('fse: interrupted', file=sys.stderr)
         return 130
 
@@ -42,15 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='fse', description='Flight state estimation from recorded flights (quasi-linearization).')
     parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
-    parser.add_argument('-v', '--verbose', action='count', default=0, help='more log output (debug)')
-    parser.add_argument('-q', '--quiet', action='count', default=0, help='only warnings and errors')
+    _add_verbosity(parser, 0)
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
-    _add_estimate(sub)
-    _add_info(sub)
-    _add_simulate(sub)
-    _add_demo(sub)
-    _add_config(sub)
+    common = argparse.ArgumentParser(add_help=False)
+    _add_verbosity(common, argparse.SUPPRESS)  # also after the command: fse estimate ... -q
+    _add_estimate(sub, common)
+    _add_report(sub, common)
+    _add_info(sub, common)
+    _add_simulate(sub, common)
+    _add_demo(sub, common)
+    _add_config(sub, common)
     return parser
+
+
+def _add_verbosity(p: argparse.ArgumentParser, default: object) -> None:
+    p.add_argument('-v', '--verbose', action='count', default=default, help='more log output (debug)')
+    p.add_argument('-q', '--quiet', action='count', default=default,
+                   help='only warnings and errors (no progress, no INFO lines)')
 
 
 def _add_config_args(p: argparse.ArgumentParser, required: bool) -> None:
@@ -61,26 +77,49 @@ def _add_config_args(p: argparse.ArgumentParser, required: bool) -> None:
                    help='override one key, YAML syntax, repeatable: --set air_data.sigma=[0.3,0.3,0.3]')
 
 
-def _add_estimate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('estimate', help='estimate states, biases and wind from a bag',
+def _add_estimate(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('estimate', parents=[common], help='estimate states, biases and wind from a bag',
                        description='Estimate from IN, write the output bag, print the parameter table.')
     p.add_argument('input', metavar='IN', help='input bag (rosbag2 folder, .mcap, .db3, ROS 1 .bag)')
     p.add_argument('-o', '--output', metavar='OUT', help='output bag (default: the config\'s output_bag)')
     _add_config_args(p, required=True)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: mcap)')
-    p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing output bag and report')
+    p.add_argument('--report', metavar='REPORT',
+                   help='also write the flight-test report: .html (+ PNGs in REPORT_files/) or .pdf '
+                        '(default: the config\'s report)')
+    p.add_argument('--pdf', action='store_true', help='with an .html report: write its PDF beside it too')
+    p.add_argument('--json', action='store_true',
+                   help='print the parameters and the fit as JSON on stdout instead of the table')
     p.set_defaults(func=cmd_estimate)
 
 
-def _add_info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('info', help='describe a bag and suggest a shipped config',
+def _add_report(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('report', parents=[common], help='write the flight-test report of an output bag',
+                       description='The paper\'s figures (measured against estimated states, residuals, '
+                                   'wind, ground track) and the parameter tables, as one self-contained HTML '
+                                   'file (+ the PNGs beside it) or a PDF.')
+    p.add_argument('bag', metavar='OUTPUT_BAG', help='an output bag of `fse estimate` (or of the node)')
+    p.add_argument('--input', metavar='IN', help='its input bag: the measured points and residuals (and the '
+                                                 'true values of a simulated flight); without it the report '
+                                                 'shows the estimates only')
+    p.add_argument('-o', '--output', metavar='REPORT', required=True,
+                   help='report.html (figures also in report_files/) or report.pdf')
+    p.add_argument('--pdf', action='store_true', help='with an .html report: write its PDF beside it too')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing report')
+    _add_config_args(p, required=False)
+    p.set_defaults(func=cmd_report)
+
+
+def _add_info(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('info', parents=[common], help='describe a bag and suggest a shipped config',
                        description='Topics, types, rates, durations, gaps, and the shipped config that fits.')
     p.add_argument('input', metavar='IN', help='bag to describe')
     p.set_defaults(func=cmd_info)
 
 
-def _add_simulate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('simulate', help='write a simulated flight bag (and its truth file)',
+def _add_simulate(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('simulate', parents=[common], help='write a simulated flight bag (and its truth file)',
                        description='Simulate a flight with realistic sensors on the default topics.')
     p.add_argument('--scenario', choices=SCENARIOS, required=True)
     p.add_argument('--seed', type=int, default=0, help='random seed (default 0)')
@@ -92,16 +131,19 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_simulate)
 
 
-def _add_demo(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('demo', help='simulate the XV-5 transition, estimate, print the table',
-                       description=f'Writes DIR/input (simulated bag) and DIR/output (estimate); '
-                                   f're-running replaces them. DIR defaults to ./{DEMO_DIR}.')
+def _add_demo(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('demo', parents=[common],
+                       help='simulate the XV-5 transition, estimate, print the table, write the report',
+                       description=f'Writes DIR/input (simulated bag), DIR/output (estimate) and '
+                                   f'DIR/report.html (+ DIR/report_files/); re-running replaces them. DIR '
+                                   f'defaults to ./{DEMO_DIR}.')
     p.add_argument('-o', '--output', metavar='DIR', default=DEMO_DIR, help=f'folder (default ./{DEMO_DIR})')
     p.set_defaults(func=cmd_demo)
 
 
-def _add_config(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('config', help='validate a config and print the effective parameters',
+def _add_config(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    p = sub.add_parser('config', parents=[common],
+                       help='validate a config and print the effective parameters',
                        description='Print the merged, validated configuration as a ROS 2 parameters file '
                                    '(readable by --params-file and -c), or the table of every key.')
     _add_config_args(p, required=False)
@@ -125,24 +167,75 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         overrides['output_storage'] = args.storage
     if args.overwrite:
         overrides['overwrite'] = True
+    if args.report is not None:
+        overrides['report'] = args.report
     settings = config.load_settings(args.config, args.sets, overrides)
-    result = pipeline.run(settings)
-    print(pipeline.parameter_table(result, pipeline.load_truth(settings.input_bag)))
-    return _report(result)
+    result = pipeline.run(settings, args.progress, report_pdf=args.pdf)
+    truth = pipeline.load_truth(settings.input_bag)
+    if args.json:
+        print(_json(result, truth, settings.input_bag))
+    else:
+        print(pipeline.parameter_table(result, truth))
+    return _status(result, to_log=args.json)
 
 
-def _report(result: object) -> int:
+def _json(result: object, truth: dict[str, float] | None, input_bag: str) -> str:
+    """The fit as JSON: ``core.results.fit_summary`` plus the files read and written."""
+    import json
+
+    from .core.results import fit_summary
+
+    data = {'input_bag': input_bag, 'output_bag': result.output_bag or None, 'report': list(result.report)}
+    data.update(fit_summary(result.outputs.parameters, result.outputs.summary, truth))
+    data.update(converged=bool(result.converged), message=str(result.message))
+    return json.dumps(data, indent=2, allow_nan=False)
+
+
+def _status(result: object, to_log: bool = False) -> int:
+    """The closing line (stdout, or the log when stdout carries JSON); the exit code."""
+    import logging
+
     from .pipeline import EXIT_NOT_CONVERGED
 
     summary = getattr(result.outputs, 'summary', {}) or {}
     where = f'; wrote {result.output_bag}' if result.output_bag else '; no output bag (give -o OUT)'
+    where += ''.join(f', {path}' for path in getattr(result, 'report', []))
     if result.converged:
         iterations = summary.get('iterations')
         tail = f' after {iterations} iterations' if iterations is not None else ''
-        print(f'converged{tail}{where}')
+        if to_log:
+            logging.getLogger('flight_state_estimator').info('converged%s%s', tail, where)
+        else:
+            print(f'converged{tail}{where}')
         return 0
     print(f'fse: warning: not converged: {_one_line(result.message)}{where}', file=sys.stderr)
     return EXIT_NOT_CONVERGED
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """`fse report OUTPUT_BAG [--input IN] -o REPORT`."""
+    from pathlib import Path
+
+    from . import bagio, config, pipeline, report
+    from .errors import BagError
+
+    settings = config.load_settings(args.config, args.sets)  # topic names (defaults, or a config's)
+    report.check_target(args.output, overwrite=args.overwrite, pdf=args.pdf)
+    if args.input and not Path(args.input).exists():
+        raise BagError(f'{args.input}: no such bag (--input: the input bag of the estimate)')
+    task = args.progress.task(f'reading {args.bag}', 'messages')
+    outputs = bagio.read_output(args.bag, settings.topics, progress=task.update)
+    task.close()
+    record, truth = None, None
+    if args.input:
+        record = pipeline.read_record(args.input, settings.topics, args.progress, need_pose=False,
+                                      need_air_data=False)
+        truth = pipeline.load_truth_flight(args.input)
+    sources = {'output bag': args.bag, 'input bag': args.input or '(none: estimates only)'}
+    paths = pipeline.write_report(args.output, outputs, record, truth, args.progress, pdf=args.pdf,
+                                  overwrite=args.overwrite, sources=sources)
+    print('wrote ' + ', '.join(paths))
+    return 0
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -189,11 +282,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     log.info('simulating the XV-5 transition (seed 0) into %s', bag_in)
     _simulate('xv5_transition', 0, str(bag_in), 'mcap', overwrite=True)
     settings = config.load_settings('xv5_transition', overrides={
-        'input_bag': str(bag_in), 'output_bag': str(bag_out), 'overwrite': True})
+        'input_bag': str(bag_in), 'output_bag': str(bag_out), 'report': str(root / 'report.html'),
+        'overwrite': True})
     log.info('estimating with the shipped config xv5_transition')
-    result = pipeline.run(settings)
+    result = pipeline.run(settings, args.progress)
     print(pipeline.parameter_table(result, pipeline.load_truth(bag_in)))
-    return _report(result)
+    return _status(result)
 
 
 def cmd_config(args: argparse.Namespace) -> int:
@@ -225,18 +319,23 @@ def _one_line(message: object) -> str:
     return ' '.join(str(message).split())
 
 
-def _setup_logging(level: int) -> None:
-    """INFO (default), DEBUG (-v) or WARNING (-q) of the package's loggers on stderr."""
+def _setup_logging(level: int) -> Progress:
+    """INFO (default), DEBUG (-v) or WARNING (-q) of the package's loggers on stderr; returns the progress
+    display of the command: a bar on a terminal, plain lines otherwise, off with -q."""
     import logging
+
+    from .progress import LogHandler, Progress
 
     class _Formatter(logging.Formatter):
         def format(self, record: logging.LogRecord) -> str:
             tag = '' if record.levelno < logging.WARNING else f'{record.levelname.lower()}: '
             return f'fse: {tag}{record.getMessage()}'
 
-    handler = logging.StreamHandler(sys.stderr)
+    progress = Progress.for_stream(sys.stderr, quiet=level < 0)
+    handler = LogHandler(progress)
     handler.setFormatter(_Formatter())
     logger = logging.getLogger('flight_state_estimator')
     logger.handlers[:] = [handler]
     logger.setLevel(logging.DEBUG if level > 0 else logging.WARNING if level < 0 else logging.INFO)
     logger.propagate = False
+    return progress

@@ -75,7 +75,8 @@ _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misali
 class Entry:
     """One configuration key.
 
-    kind: str | path | topic | frame | choice | bool | int | float | vec3 | flags3 | windows | names.
+    kind: str | path | report | topic | frame | choice | bool | int | float | vec3 | flags3 | windows |
+    names.
     minimum: lower bound of numbers (inclusive unless ``exclusive``). ``node_only`` keys are read by the
     ROS node only (the CLI accepts and ignores them, so one file serves both).
     """
@@ -118,7 +119,10 @@ SCHEMA: tuple[Entry, ...] = (
           'ROS 1 .bag). Required in bag mode.'),
     Entry('output_bag', 'path', '', '', "Output bag to write (all output topics + /tf); '' = none."),
     Entry('output_storage', 'choice', 'mcap', '', 'Storage of the output bag.', choices=STORAGES),
-    Entry('overwrite', 'bool', False, '', 'Replace an existing output bag (otherwise it is an error).'),
+    Entry('overwrite', 'bool', False, '', 'Replace an existing output bag or report (otherwise it is an '
+          'error).'),
+    Entry('report', 'report', '', '', 'Flight-test report written after the estimate: a .html file (figures '
+          'embedded; also as PNGs beside it, report.html: report_files/) or a .pdf; \'\' = none.'),
     Entry('keep_alive', 'bool', False, '', 'Node only: after publishing the results of a bag keep '
           'spinning (latched topics) until shutdown; false = exit after `linger`.', node_only=True),
     Entry('linger', 'float', 1.0, 's', 'Node only: time to keep serving the published batch before '
@@ -232,6 +236,7 @@ class Settings:
     estimator: EstimatorOptions
     keep_alive: bool = False
     linger: float = 1.0
+    report: str = ''
     values: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -245,7 +250,8 @@ def build_settings(values: Mapping[str, Any]) -> Settings:
         input_bag=values['input_bag'], output_bag=values['output_bag'],
         output_storage=values['output_storage'], overwrite=values['overwrite'],
         topics=topics, frames=frames, estimator=estimator_options(values),
-        keep_alive=values['keep_alive'], linger=values['linger'], values=dict(values),
+        keep_alive=values['keep_alive'], linger=values['linger'], report=values['report'],
+        values=dict(values),
     )
 
 
@@ -405,6 +411,7 @@ def _rule(entry: Entry) -> str:
     return {
         'str': 'a string',
         'path': "a path (a string; '' = none)",
+        'report': "a path ending in .html or .pdf ('' = none)",
         'topic': 'a ROS topic name',
         'frame': 'a frame id (no leading /)',
         'choice': 'one of ' + ', '.join(entry.choices),
@@ -428,6 +435,14 @@ def _check_string(entry: Entry, value: Any) -> tuple[str | None, Any]:
 
 _TOPIC_RE = re.compile(r'^(?:~/|/)?[A-Za-z_{][A-Za-z0-9_{}]*(/[A-Za-z_{][A-Za-z0-9_{}]*)*$')
 _FRAME_RE = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_./-]*$')
+
+
+_REPORT_SUFFIXES = ('.html', '.htm', '.pdf')  # = report.HTML_SUFFIXES + PDF_SUFFIX (that package is heavier)
+
+
+def _check_report(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    ok = isinstance(value, str) and (value == '' or value.lower().endswith(_REPORT_SUFFIXES))
+    return (None, value) if ok else _fail(entry, value)
 
 
 def _check_topic(entry: Entry, value: Any) -> tuple[str | None, Any]:
@@ -497,7 +512,8 @@ def _check_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
 
 
 _CHECKS = {
-    'str': _check_string, 'path': _check_string, 'topic': _check_topic, 'frame': _check_frame,
+    'str': _check_string, 'path': _check_string, 'report': _check_report, 'topic': _check_topic,
+    'frame': _check_frame,
     'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
     'vec3': _check_vec3, 'flags3': _check_flags3, 'windows': _check_windows, 'names': _check_names,
 }
@@ -651,7 +667,7 @@ def parse_set(items: Sequence[str], source: str = '--set') -> dict[str, Any]:
             problems.append(f"'{item}' must be key=value, e.g. air_data.sigma=[0.3,0.3,0.3]")
             continue
         entry = entry_by_key(key)
-        if isinstance(entry, Entry) and entry.kind in ('str', 'path', 'topic', 'frame', 'choice'):
+        if isinstance(entry, Entry) and entry.kind in ('str', 'path', 'report', 'topic', 'frame', 'choice'):
             flat[key] = _unquote(text.strip())  # strings verbatim: a path 'on' stays a path
             continue
         try:

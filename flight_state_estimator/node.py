@@ -1,10 +1,11 @@
 """The ROS 2 node `estimator` (executable ``estimator``): the only importer of rclpy.
 
 Bag mode (parameter ``input_bag`` set): read the parameters, validate them with the one schema
-(``config``), run the same pipeline as ``fse estimate``, write ``output_bag`` if set, and publish the
-results once on the output topics with reliable + transient_local QoS (history depth = size of the
-batch), so that a subscriber that joins late still receives the whole batch. Then exit 0 after
-``linger`` seconds, or keep spinning until shutdown with ``keep_alive``.
+(``config``), run the same pipeline as ``fse estimate``, write ``output_bag`` and the flight-test
+``report`` (.html or .pdf) if set, and publish the results once on the output topics with reliable +
+transient_local QoS (history depth = size of the batch), so that a subscriber that joins late still
+receives the whole batch. Then exit 0 after ``linger`` seconds, or keep spinning until shutdown with
+``keep_alive``.
 
 Every schema key is declared as a read-only parameter with a descriptor (description, unit, rule)
 and dynamic typing: the types are checked by ``config.validate``, which accepts ``-p gravity:=9`` (an

@@ -2,23 +2,26 @@
 
 Data flow (one way): settings -> ``bagio.read_flight`` (bag -> ``FlightRecord`` arrays, ROS frames)
 -> ``core.estimator.estimate`` (the paper's quasi-linearization) -> ``OutputSeries`` ->
-``bagio.write_output`` (atomic output bag). Not converging is a status of the result, not an error:
-the output is written and the caller reports it (exit code ``EXIT_NOT_CONVERGED``).
+``bagio.write_output`` (atomic output bag) and, when ``report`` is set, ``report.write_report``. Not
+converging is a status of the result, not an error: the outputs are written and the caller reports it
+(exit code ``EXIT_NOT_CONVERGED``). Progress (reading, iterations, figures) goes to an optional
+``progress.Progress``.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .config import Settings, check_runnable
 from .errors import BagError, FseError
+from .progress import Progress
 
-__all__ = ['EXIT_NOT_CONVERGED', 'RunResult', 'load_truth', 'parameter_table', 'run']
+__all__ = ['EXIT_NOT_CONVERGED', 'RunResult', 'load_truth', 'load_truth_flight', 'parameter_table',
+           'read_record', 'run', 'write_report']
 
 #: Exit code of `fse estimate` / the node when the estimate did not converge (output still written).
 EXIT_NOT_CONVERGED = 6
@@ -34,27 +37,25 @@ class RunResult:
     converged: bool
     message: str
     output_bag: str  # '' when none was written
+    report: list[str] = field(default_factory=list)  # report files written
 
 
-def run(settings: Settings, progress: Callable[..., Any] | None = None) -> RunResult:
-    """Estimate from ``settings.input_bag``; write ``settings.output_bag`` if set.
+def run(settings: Settings, progress: Progress | None = None, *, report_pdf: bool = False) -> RunResult:
+    """Estimate from ``settings.input_bag``; write ``settings.output_bag`` and ``settings.report`` if set.
 
-    Front-door checks come first (input exists, output not there unless overwrite), so a bad call
-    fails in milliseconds, not after the estimate.
+    Front-door checks come first (input exists, outputs not there unless overwrite), so a bad call
+    fails in milliseconds, not after the estimate. ``report_pdf``: an HTML report gets its PDF too.
     """
     check_runnable(settings)
-    _check_paths(settings)
+    _check_paths(settings, report_pdf)
     from . import bagio
-    from .core import estimator
 
+    progress = progress if progress is not None else Progress('off')
     pose, air = settings.estimator.pose, settings.estimator.air_data
-    record = bagio.read_flight(
-        settings.input_bag, settings.topics,
-        need_pose=any(pose.position_sigma) or any(pose.attitude_sigma),
-        need_air_data=any(air.sigma),
-    )
-    kwargs = {} if progress is None else {'progress': progress}
-    est = estimator.estimate(record, settings.estimator, **kwargs)
+    record = read_record(settings.input_bag, settings.topics, progress,
+                         need_pose=any(pose.position_sigma) or any(pose.attitude_sigma),
+                         need_air_data=any(air.sigma))
+    est = _estimate(record, settings, progress)
     outputs = est.outputs()
     if settings.output_bag:
         bagio.write_output(
@@ -62,13 +63,63 @@ def run(settings: Settings, progress: Callable[..., Any] | None = None) -> RunRe
             storage=settings.output_storage, overwrite=settings.overwrite,
         )
         log.info('wrote %s (%s)', settings.output_bag, settings.output_storage)
-    return RunResult(outputs, bool(est.converged), str(est.message), settings.output_bag)
+    written = []
+    if settings.report:
+        sources = {'input bag': settings.input_bag, 'output bag': settings.output_bag or '(none written)'}
+        truth = load_truth_flight(settings.input_bag)
+        written = write_report(settings.report, outputs, record, truth, progress, pdf=report_pdf,
+                               overwrite=settings.overwrite, sources=sources)
+        log.info('wrote the report %s', ', '.join(written))
+    return RunResult(outputs, bool(est.converged), str(est.message), settings.output_bag, written)
 
 
-def _check_paths(settings: Settings) -> None:
+def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool) -> Any:
+    """``bagio.read_flight`` with its progress shown as the task 'reading <path>' (messages)."""
+    from . import bagio
+
+    task = progress.task(f'reading {path}', 'messages')
+    record = bagio.read_flight(path, topics, need_pose=need_pose, need_air_data=need_air_data,
+                               progress=task.update)
+    task.close()
+    return record
+
+
+def _estimate(record: Any, settings: Settings, progress: Progress) -> Any:
+    """The estimate, its iterations shown as a task (silent as plain lines: the core logs each)."""
+    from .core import estimator
+
+    task = progress.task('iterating', 'iterations', plain=False)
+    most = settings.estimator.solver.max_iterations
+
+    def on_iteration(report: Any) -> None:
+        task.update(report.iteration, most, f'cost {report.cost:.6g}, step {report.max_step_sigma:.3g} sigma')
+
+    est = estimator.estimate(record, settings.estimator, progress=on_iteration)
+    task.close()
+    return est
+
+
+def write_report(path: str, outputs: Any, record: Any, truth: Any, progress: Progress | None = None, *,
+                 pdf: bool = False, overwrite: bool = False,
+                 sources: dict[str, str] | None = None) -> list[str]:
+    """``report.write_report`` with its figures shown as the task 'report' (figures)."""
+    from . import report
+
+    task = (progress or Progress('off')).task(f'report {path}', 'figures')
+    paths = report.write_report(path, outputs, record, truth, pdf=pdf, overwrite=overwrite, sources=sources,
+                                progress=task.update)
+    task.close('')
+    return [str(p) for p in paths]
+
+
+def _check_paths(settings: Settings, report_pdf: bool = False) -> None:
     source = Path(settings.input_bag)
     if not source.exists():
         raise BagError(f'{source}: no such bag (give a rosbag2 folder, .mcap, .db3 or ROS 1 .bag)')
+    if settings.report:
+        from . import report
+
+        report.check_target(settings.report, overwrite=settings.overwrite, pdf=report_pdf)
     if not settings.output_bag:
         return
     target = Path(settings.output_bag)
@@ -86,15 +137,20 @@ def _same_path(a: Path, b: Path) -> bool:
         return a.resolve() == b.resolve()
 
 
-def load_truth(input_bag: str | Path) -> dict[str, float] | None:
-    """True parameter values of a simulated flight (truth file next to the bag), else None."""
+def load_truth_flight(input_bag: str | Path) -> Any:
+    """The ``simulate.Truth`` of a simulated flight (truth file next to the bag), else None."""
     from . import simulate
 
     try:
-        truth = simulate.load_truth(input_bag)
+        return simulate.load_truth(input_bag)
     except FseError as err:
         log.warning('ignoring the truth file of %s: %s', input_bag, err)
         return None
+
+
+def load_truth(input_bag: str | Path) -> dict[str, float] | None:
+    """True parameter values of a simulated flight (truth file next to the bag), else None."""
+    truth = load_truth_flight(input_bag)
     return dict(truth.parameters) if truth is not None else None
 
 

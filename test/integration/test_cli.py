@@ -141,3 +141,6 @@ def test_demo_runs_twice_in_the_same_folder(run_fse, tmp_path):
     demo = tmp_path / 'demo_output'
     assert set(CONTRACT_TOPICS) <= set(bag_topics(demo / 'output'))
     assert '/imu' in bag_topics(demo / 'input')
+    html = (demo / 'report.html').read_text()
+    assert html.count('data:image/png;base64,') == len(list((demo / 'report_files').glob('*.png'))) == 8
+    assert f'{demo / "report.html"}' in proc.stdout.splitlines()[-1]

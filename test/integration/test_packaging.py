@@ -81,7 +81,7 @@ def test_package_xml_is_format_3_ament_python():
     assert root.findtext('version') == __version__
     exec_depends = {e.text for e in root.findall('exec_depend')}
     assert {'rclpy', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'diagnostic_msgs', 'std_msgs', 'tf2_msgs',
-            'python3-numpy', 'python3-scipy', 'python3-yaml'} <= exec_depends
+            'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-matplotlib'} <= exec_depends
     assert [e.text for e in root.findall('test_depend')] == ['python3-pytest']
     assert root.find('export').findtext('build_type') == 'ament_python'
 
@@ -159,6 +159,7 @@ def test_wheel_carries_scripts_configs_and_the_ament_marker(wheel):
     pins = ' '.join(requires)
     assert 'ros-jazzy-rclpy[fastrtps]==7.1.6' in pins and 'rosbags==0.11.9' in pins
     assert 'ros-jazzy-common-interfaces==5.3.6' in pins
+    assert 'matplotlib<4,>=3.8' in pins or 'matplotlib>=3.8,<4' in pins
     assert source_modules() <= {n for n in names if n.endswith('.py')}
 
 

@@ -8,6 +8,7 @@ domain id of its own with discovery limited to localhost.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -217,7 +218,8 @@ def test_bag_mode_publishes_latched_results_and_writes_the_bag(xv5_bag, tmp_path
 
     out = tmp_path / 'out'
     proc = run_node('--params-file', ROOT / 'config' / 'xv5_transition.yaml',
-                    '-p', f'input_bag:={xv5_bag}', '-p', f'output_bag:={out}')
+                    '-p', f'input_bag:={xv5_bag}', '-p', f'output_bag:={out}',
+                    '-p', f'report:={tmp_path / "report.pdf"}')
     n_imu = imu_count(xv5_bag)
     listener.receive(n_imu)
     code, log = finish(proc)
@@ -231,6 +233,9 @@ def test_bag_mode_publishes_latched_results_and_writes_the_bag(xv5_bag, tmp_path
     written = bagio.read_output(out)
     assert len(written.odometry.t) == n_imu and {r.name for r in written.parameters} >= {'x0', 'yaw0'}
     assert 'converged after' in log and 'Traceback' not in log
+    report = (tmp_path / 'report.pdf').read_bytes()  # the same report as `fse estimate --report`
+    assert report.startswith(b'%PDF-') and len(re.findall(rb'/Type\s*/Page\b', report)) == 9
+    assert f'wrote the report {tmp_path / "report.pdf"}' in log
 
 
 @pytest.mark.slow

@@ -22,7 +22,7 @@ def fake_run(monkeypatch):
     """Replace the estimate by a recorder; returns the list of Settings it was called with."""
     calls = []
 
-    def run(settings, progress=None):
+    def run(settings, progress=None, **kwargs):
         calls.append(settings)
         outputs = SimpleNamespace(parameters=[], summary={'iterations': 3})
         return pipeline.RunResult(outputs, converged=calls[-1].values.get('gravity') != 1.0,
@@ -74,6 +74,31 @@ def test_command_line_arguments_override_the_config(fake_run, tmp_path, capsys):
     assert out.startswith('TABLE\n') and 'converged after 3 iterations; wrote OUT' in out
 
 
+def test_quiet_and_verbose_are_accepted_before_and_after_the_command():
+    parse = cli.build_parser().parse_args
+    assert parse(['estimate', 'in', '-c', 'x']).quiet == 0
+    assert parse(['-q', 'estimate', 'in', '-c', 'x']).quiet == 1
+    assert parse(['estimate', 'in', '-c', 'x', '--quiet']).quiet == 1
+    assert parse(['report', 'out', '-o', 'r.html', '-v']).verbose == 1
+
+
+def test_json_puts_only_json_on_stdout(fake_run, capsys):
+    code = cli.main(['estimate', 'IN', '-o', 'OUT', '-c', 'xv5_transition', '--json'])
+    assert code == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert (data['input_bag'], data['output_bag']) == ('IN', 'OUT')
+    assert (data['converged'], data['iterations']) == (True, 3)
+    assert data['parameters'] == [] and data['report'] == []
+    assert 'converged after 3 iterations; wrote OUT' in captured.err
+
+
+def test_report_needs_an_output_path(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(['report', 'OUT'])
+    assert exit_.value.code == 2 and '-o/--output' in capsys.readouterr().err
+
+
 def test_not_converged_warns_and_exits_6(fake_run, capsys):
     code = cli.main(['estimate', 'IN', '-o', 'OUT', '-c', 'xv5_transition', '--set', 'gravity=1'])
     assert code == pipeline.EXIT_NOT_CONVERGED == 6
@@ -92,7 +117,7 @@ def test_config_error_is_one_line_with_exit_2(capsys):
 
 @pytest.mark.parametrize('error', [BagError('out: output bag exists'), InputError('in: topic /imu missing')])
 def test_every_fse_error_is_one_line_and_its_exit_code(monkeypatch, capsys, error):
-    def fail(settings, progress=None):
+    def fail(settings, progress=None, **kwargs):
         raise error
 
     monkeypatch.setattr(pipeline, 'run', fail)
@@ -101,7 +126,7 @@ def test_every_fse_error_is_one_line_and_its_exit_code(monkeypatch, capsys, erro
 
 
 def test_multi_line_messages_are_joined(monkeypatch, capsys):
-    monkeypatch.setattr(pipeline, 'run', lambda s, progress=None: (_ for _ in ()).throw(InputError('a\n  b')))
+    monkeypatch.setattr(pipeline, 'run', lambda s, *a, **kw: (_ for _ in ()).throw(InputError('a\n  b')))
     cli.main(['estimate', 'IN', '-c', 'xv5_transition'])
     assert capsys.readouterr().err == 'fse: error: a b\n'
 
@@ -146,14 +171,15 @@ try:
     cli.main(sys.argv[1:])
 except SystemExit:
     pass
-heavy = sorted(m for m in sys.modules if m.split('.')[0] in {'numpy', 'scipy', 'rosbags', 'rclpy', 'yaml'})
+heavy = sorted(m for m in sys.modules
+               if m.split('.')[0] in {'numpy', 'scipy', 'rosbags', 'rclpy', 'yaml', 'matplotlib'})
 print(json.dumps(heavy))
 """
 
 
-@pytest.mark.parametrize('argv', [['--help'], ['estimate', '--help'], ['--version']])
+@pytest.mark.parametrize('argv', [['--help'], ['estimate', '--help'], ['report', '--help'], ['--version']])
 def test_help_imports_nothing_heavy(argv):
-    """`fse --help` must start fast: no numpy, scipy, rosbags, rclpy or even yaml is imported."""
+    """`fse --help` must start fast: no numpy, scipy, rosbags, rclpy, matplotlib or even yaml is imported."""
     proc = subprocess.run([sys.executable, '-c', _PROBE, *argv], capture_output=True, text=True, cwd=ROOT,
                           check=True, env={**os.environ, 'PYTHONPATH': str(ROOT)})
     assert json.loads(proc.stdout.splitlines()[-1]) == []
