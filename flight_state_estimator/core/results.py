@@ -19,6 +19,10 @@ from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, W
 
 __all__ = ['Estimate', 'display_value', 'fit_summary', 'format_parameter_table', 'truth_error']
 
+#: Sign of the ROS component against the internal one (NED / FRD / paper Euler angles) per label.
+_PUBLIC_SIGN = {'pose.z': -1.0, 'pose.pitch': -1.0, 'pose.yaw': -1.0, 'pose.rot_y': -1.0, 'pose.rot_z': -1.0,
+                'air_data.y': -1.0, 'air_data.z': -1.0}
+
 _BLOCK_TO_ENU = np.zeros((6, 9))
 _BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
 _BLOCK_TO_ENU[3:6, 0:3] = ENU_FROM_NED  # rotation about the fixed axes
@@ -78,14 +82,15 @@ class Estimate:
                 for s in self.problem.layout.specs]
 
     def residual_statistics(self) -> dict[str, dict[str, float]]:
-        """Per measured component: rms residual, its sigma and the number of weighted samples."""
+        """Per measured component: rms residual, its mean (sign of the ROS component: up, pitch, left,
+        ...), its sigma and the number of weighted samples."""
         out = {}
         for m, term in zip(self.problem.measurements, self.solution.evaluation.terms):
             for j, label in enumerate(m.labels):
                 w = term.weight[:, j]
                 if not (w > 0).any():
                     continue
-                r = term.r[w > 0, j]
+                r = term.r[w > 0, j] * _PUBLIC_SIGN.get(label, 1.0)
                 out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
                               'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
         return out

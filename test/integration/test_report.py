@@ -17,6 +17,7 @@ from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from flight_state_estimator import bagio, cli, simulate
@@ -129,6 +130,19 @@ def test_the_parameter_table_holds_every_parameter(case):
     assert re.findall(r'<tr><td class="name">([\w.]+)</td>', residuals) == sorted(
         summary['residuals'], key=[k for spec in (report_data.POSITIONS, report_data.ATTITUDE,
                                                   report_data.VELOCITIES) for k, *_ in spec].index)
+
+
+def test_residuals_recomputed_from_the_bags_are_the_estimates_own(case):
+    written = bagio.read_output(case.folder / 'out')
+    record = bagio.read_flight(case.bag, need_pose=False, need_air_data=False)
+    data = report_data.collect(written, record)
+    stats = written.summary['residuals']
+    assert sorted(r.key for r in data.residuals) == sorted(stats)
+    for r in data.residuals:
+        fitted = r.value[r.weighted]
+        assert fitted.size == stats[r.key]['samples'] and r.sigma == stats[r.key]['sigma']
+        assert np.sqrt(np.mean(fitted ** 2)) == pytest.approx(stats[r.key]['rms'], rel=1e-6), r.key
+        assert np.mean(fitted) == pytest.approx(stats[r.key]['mean'], abs=1e-6 * stats[r.key]['rms']), r.key
 
 
 def test_flags_name_high_correlation_and_a_prior_dominated_parameter(xv5, wake):
