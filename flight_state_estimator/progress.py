@@ -10,7 +10,8 @@ once per command (``Progress.for_stream``):
 * ``lines``: a file or a pipe (CI logs). INFO log lines: one every ``interval`` seconds while a task
   lasts (none for short work) and one when it ends. A task made with ``plain=False`` stays silent
   here, because its source logs its own lines (the estimator logs every iteration).
-* ``off``: ``--quiet``; nothing (the logger shows warnings and errors only).
+* ``off``: no bar and no intermediate lines (``--quiet``, the node): only a task's closing line, at
+  INFO, which ``--quiet`` hides with every other INFO line.
 
 Standard library only: `fse --help` must stay fast.
 """

@@ -112,6 +112,15 @@ def test_path_must_be_a_string():
         check(input_bag=5)
 
 
+def test_report_must_be_html_or_pdf():
+    assert check(report='out/flight.HTML')['report'] == 'out/flight.HTML'
+    assert check(report='flight.pdf')['report'] == 'flight.pdf' and check()['report'] == ''
+    with pytest.raises(ConfigError, match=r"^test: 'report' must be a path ending in \.html or \.pdf \(''"
+                                          r" = none\), got 'flight\.png'$"):
+        check(report='flight.png')
+    assert config.parse_set(['report=on.pdf']) == {'report': 'on.pdf'}  # a path stays a string
+
+
 def test_topic_must_be_a_ros_name():
     with pytest.raises(ConfigError, match=r"'topics\.imu' must be a ROS topic name, got 'my imu'"):
         check(topics__imu='my imu')
