@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 from . import __version__
 
+TYPE_CHECKING = False  # not typing.TYPE_CHECKING: importing typing costs `fse --help` 3 ms
 if TYPE_CHECKING:
     from .progress import Progress
 
