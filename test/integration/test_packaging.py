@@ -75,6 +75,15 @@ def test_readme_documents_every_config_key_and_parameter_name():
         assert code in text
 
 
+def test_readme_figures_are_committed_and_small():
+    text = (ROOT / 'README.md').read_text()
+    images = re.findall(r'!\[[^\]]*\]\(([^)]+)\)', text)
+    assert 'docs/xv5_attitude.png' in images  # a figure of the demo flight's report
+    for image in images:
+        data = (ROOT / image).read_bytes()
+        assert data.startswith(b'\x89PNG') and 10_000 < len(data) < 200_000, image
+
+
 def test_package_xml_is_format_3_ament_python():
     root = ET.parse(ROOT / 'package.xml').getroot()
     assert root.get('format') == '3' and root.findtext('name') == PKG
