@@ -247,12 +247,20 @@ def _residuals(spec: Sequence[tuple[str, str, str, float]], t: np.ndarray, eps: 
     return out
 
 
-def _position_residuals(est: _Interpolator, t, position, rows, measured) -> list[Residual]:
+_Rows = Mapping[str, ParameterRow]
+_Measured = Mapping[str, Any]
+
+
+def _position_residuals(est: _Interpolator, t: np.ndarray, position: np.ndarray, rows: _Rows,
+                        measured: _Measured) -> list[Residual]:
+    """eps = p' - p - b (ENU, m)."""
     bias = _bias(rows, ('pose_position_bias_x', 'pose_position_bias_y', 'pose_position_bias_z'))
     return _residuals(POSITIONS, t, position - est.p(t) - bias, measured)
 
 
-def _attitude_residuals(est: _Interpolator, t, meas_rot: Rotation, model, rows, measured) -> list[Residual]:
+def _attitude_residuals(est: _Interpolator, t: np.ndarray, meas_rot: Rotation, model: str, rows: _Rows,
+                        measured: _Measured) -> list[Residual]:
+    """euler: ROS (roll, pitch, yaw)' - (roll, pitch, yaw) - b, wrapped; misalignment: Log(Exp(-b) R^T R')."""
     if model == 'misalignment':
         b = _bias(rows, ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z'))
         eps = (Rotation.from_rotvec(-b) * est.R(t).inv() * meas_rot).as_rotvec()
@@ -262,7 +270,9 @@ def _attitude_residuals(est: _Interpolator, t, meas_rot: Rotation, model, rows, 
     return _residuals(ATTITUDE, t, eps, measured)
 
 
-def _air_residuals(est: _Interpolator, t, velocity, rows, measured) -> list[Residual]:
+def _air_residuals(est: _Interpolator, t: np.ndarray, velocity: np.ndarray, rows: _Rows,
+                   measured: _Measured) -> list[Residual]:
+    """eps = u' - u - b (body FLU, m/s), u the inertial velocity in body axes."""
     bias = _bias(rows, ('air_data_bias_x', 'air_data_bias_y', 'air_data_bias_z'))
     return _residuals(VELOCITIES, t, velocity - est.u(t) - bias, measured)
 

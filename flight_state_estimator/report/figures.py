@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import matplotlib
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -27,6 +28,7 @@ STYLE = {
     'font.size': 8.5, 'axes.titlesize': 9, 'axes.labelsize': 8.5, 'legend.fontsize': 7.5,
     'axes.grid': True, 'grid.alpha': 0.3, 'lines.linewidth': 1.1, 'savefig.dpi': 100,
     'figure.dpi': 100, 'axes.spines.top': False, 'axes.spines.right': False,
+    'axes.titley': 1.0, 'axes.titlepad': 4.0,  # fixed: placing titles automatically re-measures the axes
 }
 WIDTH = 8.0  # in
 _MARKERS = 400  # most measured points drawn per component (every k-th beyond, as the legend says)
@@ -62,7 +64,7 @@ def _margins(fig: Figure, *, left: float = 0.8, top: float = 0.3, bottom: float 
                         bottom=bottom / height, hspace=gap / axes_height)
 
 
-def _figure(rows: int, height: float = 1.9) -> tuple[Figure, list]:
+def _figure(rows: int, height: float = 1.9) -> tuple[Figure, list[Axes]]:
     """``rows`` axes of ``height`` in each, one above the other, sharing the time axis."""
     fig = _new_figure(0.8 + height * rows)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -78,12 +80,12 @@ def _every(k: slice) -> str:
     return f', 1 in {k.step} shown' if k.step and k.step > 1 else ''
 
 
-def _shade(ax, spans: Sequence[Sequence[float]], t0: float, label: str | None = None) -> None:
+def _shade(ax: Axes, spans: Sequence[Sequence[float]], t0: float, label: str | None = None) -> None:
     for i, (start, end) in enumerate(spans):
         ax.axvspan(start - t0, end - t0, label=label if i == 0 else None, **_SHADE)
 
 
-def _time_axis(ax) -> None:
+def _time_axis(ax: Axes) -> None:
     ax.set_xlabel('time from the start of the estimate, s')
 
 
