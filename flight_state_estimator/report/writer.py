@@ -21,7 +21,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from ..errors import ReportError
+from ..errors import ConfigError, ReportError
 
 __all__ = ['HTML_SUFFIXES', 'PDF_SUFFIX', 'check_target', 'figure_dir', 'report_targets', 'write_report']
 
@@ -39,13 +39,16 @@ def figure_dir(path: str | os.PathLike[str]) -> Path:
 
 
 def report_targets(path: str | os.PathLike[str], *, pdf: bool = False) -> list[Path]:
-    """Every path a report at ``path`` writes (HTML: page and PNG folder, + PDF with ``pdf``)."""
+    """Every path a report at ``path`` writes (HTML: page and PNG folder, + PDF with ``pdf``).
+
+    Raises ConfigError for a path that ends in neither .html nor .pdf.
+    """
     path = Path(os.path.abspath(path))
     suffix = path.suffix.lower()
     if suffix == PDF_SUFFIX:
         return [path]
-    if suffix not in HTML_SUFFIXES:
-        raise ReportError(f'{path}: a report must end in .html or .pdf (got {path.suffix or "no suffix"!r})')
+    if suffix not in HTML_SUFFIXES:  # a bad argument (exit code 2), like a bad 'report' key
+        raise ConfigError(f'{path}: a report must end in .html or .pdf (got {path.suffix or "no suffix"!r})')
     return [path, figure_dir(path)] + ([path.with_suffix(PDF_SUFFIX)] if pdf else [])
 
 

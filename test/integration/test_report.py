@@ -188,7 +188,7 @@ def test_an_existing_report_is_kept_without_overwrite_and_bad_paths_are_one_line
     assert '--overwrite' in run.err
     assert page.stat().st_mtime_ns == before
     run = run_cli('report', wake.folder / 'out', '-o', tmp_path / 'report.txt')
-    assert (run.code, run.err) == (4, f'fse: error: {tmp_path / "report.txt"}: a report must end in .html or '
+    assert (run.code, run.err) == (2, f'fse: error: {tmp_path / "report.txt"}: a report must end in .html or '
                                       ".pdf (got '.txt')\n")
     run = run_cli('report', tmp_path / 'nope', '-o', tmp_path / 'r.html')
     assert run.code == 4 and run.err.startswith(f'fse: error: Reading {tmp_path / "nope"}: no such file')
