@@ -18,6 +18,18 @@ estimator:
     overwrite: false       # replace an existing output bag; default false
     keep_alive: false      # node only: keep spinning after publishing the results; default false
     linger: 1.0            # node only: s to keep serving the results before exiting; default 1.0
+    # use_sim_time: false  # standard ROS parameter, declared by rclpy: true = time from /clock; default false
+    live:                  # live mode (no input_bag): subscribe, buffer a window, estimate, publish
+      window: 30.0         # s, the latest IMU stamps estimated each time; default 30.0
+      period: 5.0          # s on the node clock (/clock with use_sim_time); 0 = on request only; default 5.0
+      min_window: 5.0      # s of data before the periodic estimates start; default 5.0
+      max_rate: 2000.0     # Hz: each topic's ring buffer holds window x max_rate samples; default 2000.0
+      queue_depth: 1000    # messages, history depth of each input subscription; default 1000
+      jump_threshold: 1.0  # s: a stamp jump this large restarts the buffers; default 1.0
+      qos:                 # input subscriptions: sensor_data (best effort) | reliable
+        imu: sensor_data   # default sensor_data
+        pose: reliable     # default reliable
+        air_data: reliable # default reliable
 
     topics:                # topic names (defaults shown)
       imu: /imu                        # in: sensor_msgs/Imu, body FLU rates rad/s, specific force m/s^2

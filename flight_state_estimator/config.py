@@ -47,6 +47,7 @@ __all__ = [
     'SCHEMA',
     'DynamicEntry',
     'Entry',
+    'LiveSettings',
     'Settings',
     'build_settings',
     'check_runnable',
@@ -67,6 +68,7 @@ PACKAGE = 'flight_state_estimator'
 ATTITUDE_MODELS = ('euler', 'misalignment')
 STORAGES = ('mcap', 'sqlite3')
 UNCERTAINTIES = ('process_noise', 'cramer_rao')
+QOS_CHOICES = ('sensor_data', 'reliable')
 _EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
 _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
 
@@ -77,7 +79,9 @@ class Entry:
 
     kind: str | path | topic | frame | choice | bool | int | float | vec3 | flags3 | windows | names.
     minimum: lower bound of numbers (inclusive unless ``exclusive``). ``node_only`` keys are read by the
-    ROS node only (the CLI accepts and ignores them, so one file serves both).
+    ROS node only (the CLI accepts and ignores them, so one file serves both). ``ros_own`` keys are
+    standard ROS parameters that rclpy declares itself (``use_sim_time``): validated here, never
+    declared by the node.
     """
 
     key: str
@@ -89,6 +93,7 @@ class Entry:
     exclusive: bool = False
     choices: tuple[str, ...] = ()
     node_only: bool = False
+    ros_own: bool = False
 
     def rule(self) -> str:
         """The validation rule in words, as used in error messages and ROS descriptors."""
@@ -113,6 +118,16 @@ def _topic(name: str, default: str, what: str) -> Entry:
     return Entry(f'topics.{name}', 'topic', default, '', what)
 
 
+def _live(name: str, kind: str, default: Any, unit: str, what: str, **rule: Any) -> Entry:
+    return Entry(f'live.{name}', kind, default, unit, f'Live mode: {what}', node_only=True, **rule)
+
+
+def _qos(name: str, default: str, what: str) -> Entry:
+    return _live(f'qos.{name}', 'choice', default, '', f'QoS of the {what} subscription: sensor_data (best '
+                 'effort, as sensor drivers publish; also receives from reliable publishers) or reliable.',
+                 choices=QOS_CHOICES)
+
+
 SCHEMA: tuple[Entry, ...] = (
     Entry('input_bag', 'path', '', '', 'Recorded bag to estimate from (rosbag2 folder, .mcap, .db3, or '
           'ROS 1 .bag). Required in bag mode.'),
@@ -123,6 +138,25 @@ SCHEMA: tuple[Entry, ...] = (
           'spinning (latched topics) until shutdown; false = exit after `linger`.', node_only=True),
     Entry('linger', 'float', 1.0, 's', 'Node only: time to keep serving the published batch before '
           'exiting when keep_alive is false.', minimum=0.0, node_only=True),
+    Entry('use_sim_time', 'bool', False, '', 'Node only, the standard ROS parameter (declared by rclpy): '
+          'take time from /clock; the live estimate period follows it.', node_only=True, ros_own=True),
+    _live('window', 'float', 30.0, 's', 'length of the estimated window, the latest IMU stamps '
+          '(without input_bag).', minimum=0.0, exclusive=True),
+    _live('period', 'float', 5.0, 's', 'estimate every period on the node clock (/clock with '
+          'use_sim_time); 0 = only on request (service ~/estimate) and at shutdown.', minimum=0.0),
+    _live('min_window', 'float', 5.0, 's', 'periodic estimates wait until the buffer spans this much '
+          'IMU data (on request: any 10 samples).', minimum=0.0),
+    _live('max_rate', 'float', 2000.0, 'Hz', 'highest input rate the ring buffers hold a full window '
+          'of: each topic keeps at most window x max_rate samples (bounded memory); faster input '
+          'shortens the window (counted as overruns).', minimum=0.0, exclusive=True),
+    _live('queue_depth', 'int', 1000, 'messages', 'history depth of each input subscription: '
+          'absorbs bursts while the Python callbacks catch up.', minimum=1),
+    _live('jump_threshold', 'float', 1.0, 's', 'a stamp this far behind the newest of its topic (or an '
+          'IMU stamp this far ahead) is a jump in time: the buffers restart from it.', minimum=0.0,
+          exclusive=True),
+    _qos('imu', 'sensor_data', 'IMU'),
+    _qos('pose', 'reliable', 'pose'),
+    _qos('air_data', 'reliable', 'air-data'),
     _topic('imu', '/imu', 'Input sensor_msgs/msg/Imu: body rates and specific force, body FLU.'),
     _topic('pose', '/pose', 'Input geometry_msgs/msg/PoseStamped, frame map: position ENU and/or attitude.'),
     _topic('air_data', '/air_data', 'Input geometry_msgs/msg/Vector3Stamped: air-relative velocity, FLU.'),
@@ -216,6 +250,26 @@ def entry_by_key(key: str) -> Entry | DynamicEntry | None:
 
 
 @dataclass(frozen=True)
+class LiveSettings:
+    """Live mode (no input bag): the ``live.*`` keys. Times in s, rate in Hz; qos: topic key ->
+    'sensor_data' | 'reliable' for the input topics imu, pose, air_data."""
+
+    window: float = 30.0
+    period: float = 5.0
+    min_window: float = 5.0
+    max_rate: float = 2000.0
+    queue_depth: int = 1000
+    jump_threshold: float = 1.0
+    qos: Mapping[str, str] = field(default_factory=lambda: {'imu': 'sensor_data', 'pose': 'reliable',
+                                                            'air_data': 'reliable'})
+
+    @property
+    def capacity(self) -> int:
+        """Samples each input ring buffer holds: a full window at ``max_rate`` (plus one)."""
+        return int(math.ceil(self.window * self.max_rate)) + 1
+
+
+@dataclass(frozen=True)
 class Settings:
     """Everything one run needs: I/O settings and the estimator options.
 
@@ -232,6 +286,7 @@ class Settings:
     estimator: EstimatorOptions
     keep_alive: bool = False
     linger: float = 1.0
+    live: LiveSettings = field(default_factory=LiveSettings)
     values: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -245,8 +300,16 @@ def build_settings(values: Mapping[str, Any]) -> Settings:
         input_bag=values['input_bag'], output_bag=values['output_bag'],
         output_storage=values['output_storage'], overwrite=values['overwrite'],
         topics=topics, frames=frames, estimator=estimator_options(values),
-        keep_alive=values['keep_alive'], linger=values['linger'], values=dict(values),
+        keep_alive=values['keep_alive'], linger=values['linger'], live=live_settings(values),
+        values=dict(values),
     )
+
+
+def live_settings(values: Mapping[str, Any]) -> LiveSettings:
+    """``LiveSettings`` from validated flat values."""
+    plain = {k[5:]: v for k, v in values.items() if k.startswith('live.') and not k.startswith('live.qos.')}
+    qos = {k[9:]: v for k, v in values.items() if k.startswith('live.qos.')}
+    return LiveSettings(**plain, qos=qos)
 
 
 def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
@@ -287,10 +350,10 @@ def _pairs(flat: Sequence[float]) -> tuple[tuple[float, float], ...]:
     return tuple((flat[i], flat[i + 1]) for i in range(0, len(flat), 2))
 
 
-def check_runnable(settings: Settings) -> None:
+def check_runnable(settings: Settings, *, need_input_bag: bool = True) -> None:
     """Checks that only matter when estimating (a bare default configuration is valid but idle)."""
     problems = []
-    if not settings.input_bag:
+    if need_input_bag and not settings.input_bag:
         problems.append("'input_bag' is required (the recorded bag to estimate from)")
     pose, air = settings.estimator.pose, settings.estimator.air_data
     if not any(pose.position_sigma) and not any(pose.attitude_sigma) and not any(air.sigma):
@@ -520,6 +583,10 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
     if end != 0.0 and end <= start:
         out.append((('window.start', 'window.end'),
                     f"'window.end' must be 0 (to the end) or > window.start ({start:g}), got {end:g}"))
+    min_window, window = values['live.min_window'], values['live.window']
+    if min_window > window:
+        out.append((('live.min_window', 'live.window'),
+                    f"'live.min_window' ({min_window:g} s) must not exceed 'live.window' ({window:g} s)"))
     model = values['pose.attitude_model']
     wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
     for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:

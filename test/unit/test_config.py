@@ -324,7 +324,8 @@ def test_shipped_configs_set_and_comment_every_key(name):
     path = ROOT / 'config' / f'{name}.yaml'
     keys = set(config.read_params_file(path))
     static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))}
-    assert static == {e.key for e in config.SCHEMA}
+    assert static == {e.key for e in config.SCHEMA if not e.ros_own}  # use_sim_time: rclpy's, commented
+    assert '# use_sim_time: false' in path.read_text()
     for line in path.read_text().splitlines():
         if re.match(r'^\s*[a-z_]+:\s*[^\s#]', line):  # a key with a value
             assert '#' in line, f'{name}: no comment on {line.strip()!r}'
@@ -483,3 +484,57 @@ def test_to_params_yaml_round_trips(tmp_path):
     values = config.load_settings('wake_vortex', ['prior.yaw0=[0.5, 0.1]']).values
     path = write(tmp_path, config.to_params_yaml(values))
     assert config.validate([('x', config.read_params_file(path))]) == values
+
+
+# ------------------------------------------------------------------------------------------ live mode
+
+
+def test_live_keys_have_their_defaults():
+    live = config.build_settings(check()).live
+    assert (live.window, live.period, live.min_window, live.max_rate) == (30.0, 5.0, 5.0, 2000.0)
+    assert (live.queue_depth, live.jump_threshold) == (1000, 1.0)
+    assert live.qos == {'imu': 'sensor_data', 'pose': 'reliable', 'air_data': 'reliable'}
+    assert live.capacity == 60_001  # a full window at max_rate, plus one
+
+
+def test_live_window_must_be_positive():
+    with pytest.raises(ConfigError, match=r"'live\.window' must be a number > 0, got 0"):
+        check(live__window=0)
+
+
+def test_live_period_may_be_zero_but_not_negative():
+    assert check(live__period=0)['live.period'] == 0.0
+    with pytest.raises(ConfigError, match=r"'live\.period' must be a number >= 0, got -1"):
+        check(live__period=-1)
+
+
+def test_live_min_window_must_fit_in_the_window():
+    with pytest.raises(ConfigError, match=r"'live\.min_window' \(40 s\) must not exceed 'live\.window'"):
+        check(live__min_window=40)
+
+
+def test_live_queue_depth_is_a_positive_integer():
+    with pytest.raises(ConfigError, match=r"'live\.queue_depth' must be an integer >= 1, got 0"):
+        check(live__queue_depth=0)
+
+
+def test_live_max_rate_and_jump_threshold_are_positive():
+    with pytest.raises(ConfigError, match=r"'live\.max_rate' must be a number > 0, got 0"):
+        check(live__max_rate=0)
+    with pytest.raises(ConfigError, match=r"'live\.jump_threshold' must be a number > 0, got 0"):
+        check(live__jump_threshold=0)
+
+
+def test_live_qos_is_a_choice():
+    with pytest.raises(ConfigError, match=r"'live\.qos\.imu' must be one of sensor_data, reliable, got 'b'"):
+        check(live__qos__imu='b')
+    assert config.build_settings(check(live__qos__pose='sensor_data')).live.qos['pose'] == 'sensor_data'
+
+
+def test_use_sim_time_is_accepted_by_the_cli_and_type_checked():
+    """rclpy declares use_sim_time itself; a rig's params file may set it for every node."""
+    assert check(use_sim_time=True)['use_sim_time'] is True
+    with pytest.raises(ConfigError, match=r"'use_sim_time' must be true or false, got 'yes'"):
+        check(use_sim_time='yes')
+    entry = config.entry_by_key('use_sim_time')
+    assert entry.ros_own and entry.node_only
