@@ -9,19 +9,23 @@ from __future__ import annotations
 
 from .info import BagInfo, PoseSummary, TopicSummary, describe_bag, format_bag_info, suggest_config
 from .messages import FrameNames, TopicNames, check_series
-from .reader import read_flight, read_output
+from .reader import BagTopics, RawMessage, bag_topics, raw_messages, read_flight, read_output
 from .writer import output_streams, write_input_bag, write_output
 
 __all__ = [
     'BagInfo',
+    'BagTopics',
     'FrameNames',
     'PoseSummary',
+    'RawMessage',
     'TopicNames',
     'TopicSummary',
+    'bag_topics',
     'check_series',
     'describe_bag',
     'format_bag_info',
     'output_streams',
+    'raw_messages',
     'read_flight',
     'read_output',
     'suggest_config',

@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -38,7 +38,8 @@ from flight_state_estimator.errors import BagError, InputError
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 
-__all__ = ['TopicKind', 'open_bag', 'read_flight', 'read_output']
+__all__ = ['BagTopics', 'RawMessage', 'TopicKind', 'bag_topics', 'open_bag', 'raw_messages', 'read_flight',
+           'read_output']
 
 _log = logging.getLogger(__name__)
 
@@ -288,3 +289,66 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> Output
         attitude_std=std_of(*attitude_names),
     )
     return OutputSeries(odometry=odometry, wind=wind, biases=biases, parameters=rows, summary=summary)
+
+
+# ------------------------------------------------------------------------------- raw messages (replay)
+
+
+class RawMessage(NamedTuple):
+    """One recorded message as stored: topic, type name, record time (int ns), CDR payload."""
+
+    topic: str
+    msgtype: str
+    ns: int
+    data: bytes | memoryview
+
+
+@dataclass(frozen=True)
+class BagTopics:
+    """Record times of the first and last message (int ns) and topic -> (type name, count) of a bag."""
+
+    path: str
+    start_ns: int
+    end_ns: int
+    topics: dict[str, tuple[str, int]]
+
+
+def bag_topics(path: str | Path) -> BagTopics:
+    """What ``raw_messages`` will yield: every topic with its type and count, and the time span.
+
+    Raises BagError for an unreadable bag, or a topic recorded with several types.
+    """
+    path = Path(path)
+    with open_bag(path) as reader:
+        mixed = [name for name, info in reader.topics.items() if not info.msgtype]
+        if mixed:
+            raise BagError(f'Reading {path}: topic {mixed[0]} is recorded with several message types')
+        topics = {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
+        if not reader.message_count:
+            return BagTopics(str(path), 0, 0, topics)
+        return BagTopics(str(path), reader.start_time, reader.end_time - 1, topics)  # end_time: exclusive
+
+
+def raw_messages(path: str | Path, topics: Iterable[str] | None = None, *,
+                 start_ns: int | None = None) -> Iterator[RawMessage]:
+    """The messages of ``topics`` (default all) in record-time order, from record time ``start_ns`` on.
+
+    Payloads are CDR (ROS 2) whatever the bag: a ROS 1 bag's messages are converted to the ROS 2 Jazzy
+    definitions (its topics of types unknown there are skipped, with a warning). Reads lazily, so memory
+    stays bounded for any bag size; BagError for an unreadable bag.
+    """
+    path = Path(path)
+    wanted = None if topics is None else set(topics)
+    with open_bag(path) as reader:
+        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        if not reader.is2:
+            unknown = sorted({c.topic for c in connections if c.msgtype not in m.TYPESTORE.fielddefs})
+            if unknown:
+                _log.warning('%s: topics %s have types unknown to ROS 2 Jazzy: skipped', path,
+                             ', '.join(unknown))
+            connections = [c for c in connections if c.topic not in unknown]
+        if not connections:
+            return
+        for connection, ns, raw in reader.messages(connections=connections, start=start_ns):
+            data = raw if reader.is2 else m.TYPESTORE.ros1_to_cdr(raw, connection.msgtype)
+            yield RawMessage(connection.topic, connection.msgtype, ns, data)

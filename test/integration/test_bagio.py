@@ -636,3 +636,45 @@ def test_suggest_config_for_the_shipped_cases(tmp_path):
     write_input_bag(tmp_path / 'imu_only', FlightRecord(imu=make_record().imu))
     config, reason = suggest_config(tmp_path / 'imu_only')
     assert config is None and 'no geometry_msgs/msg/PoseStamped messages on /pose' in reason
+
+
+# ------------------------------------------------------------------------------- raw messages (replay)
+
+
+def test_raw_messages_yield_every_message_in_record_time_order(tmp_path):
+    from flight_state_estimator.bagio import bag_topics, raw_messages
+
+    record = make_record(n=100)
+    write_input_bag(tmp_path / 'in', record)
+    info = bag_topics(tmp_path / 'in')
+    assert info.topics == {'/imu': (m.IMU, 100), '/pose': (m.POSE_STAMPED, 10),
+                           '/air_data': (m.VECTOR3_STAMPED, 20)}
+    assert (info.start_ns, info.end_ns) == tuple(m.seconds_to_ns(record.imu.t[[0, -1]]))
+    messages = list(raw_messages(tmp_path / 'in'))
+    stamps = [msg.ns for msg in messages]
+    assert len(messages) == 130 and stamps == sorted(stamps)
+    imu = [m.TYPESTORE.deserialize_cdr(msg.data, m.IMU) for msg in messages if msg.topic == '/imu']
+    back = m.imu_series(m.decode_imu(imu))
+    np.testing.assert_array_equal(back.angular_velocity, record.imu.angular_velocity)
+    later = list(raw_messages(tmp_path / 'in', ['/pose'], start_ns=stamps[50]))
+    assert {msg.topic for msg in later} == {'/pose'} and all(msg.ns >= stamps[50] for msg in later)
+    assert len(later) == sum(1 for msg in messages[50:] if msg.topic == '/pose')
+
+
+def test_raw_messages_of_a_ros1_bag_are_cdr(tmp_path):
+    from flight_state_estimator.bagio import raw_messages
+
+    ros1 = get_typestore(Stores.ROS1_NOETIC)
+    T = ros1.types
+    with Writer1(tmp_path / 'flight.bag') as writer:
+        conn = writer.add_connection('/air_data', m.VECTOR3_STAMPED, typestore=ros1)
+        for i in range(3):
+            stamp = T['builtin_interfaces/msg/Time'](sec=5 + i, nanosec=7)
+            header = T['std_msgs/msg/Header'](seq=i, stamp=stamp, frame_id='base_link')
+            vector = T['geometry_msgs/msg/Vector3'](x=float(i), y=2.0, z=3.0)
+            msg = T[m.VECTOR3_STAMPED](header=header, vector=vector)
+            writer.write(conn, (5 + i) * NS, ros1.serialize_ros1(msg, m.VECTOR3_STAMPED))
+    messages = list(raw_messages(tmp_path / 'flight.bag'))
+    assert [(msg.topic, msg.ns) for msg in messages] == [('/air_data', (5 + i) * NS) for i in range(3)]
+    assert [m.vector3_sample_from_cdr(msg.data) for msg in messages] == [
+        ((5 + i) * NS + 7, (float(i), 2.0, 3.0)) for i in range(3)]

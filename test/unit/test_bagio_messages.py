@@ -289,3 +289,38 @@ def test_cdr_header_stamps_match_deserialized_stamps(little_endian):
     ]
     expected = [m.header_stamp_ns(m.TYPESTORE.deserialize_cdr(p, m.IMU).header) for p in payloads]
     assert m.cdr_header_stamps_ns(payloads).tolist() == expected == m.seconds_to_ns(imu.t).tolist()
+
+
+# ------------------------------------------------------------------- live samples straight from CDR
+
+
+def _reserialized(payloads, msgtype, little_endian):
+    """(stamp ns, message, CDR in the given byte order) of encoded payloads."""
+    for ns, raw in payloads:
+        msg = m.TYPESTORE.deserialize_cdr(raw, msgtype)
+        yield ns, msg, m.TYPESTORE.serialize_cdr(msg, msgtype, little_endian=little_endian)
+
+
+@pytest.mark.parametrize('little_endian', [True, False])
+@pytest.mark.parametrize('frame_id', ['', 'a', 'imu_link', 'base_link', 'abcdefghijk'])  # every padding
+def test_live_samples_from_cdr_match_the_deserialized_messages(frame_id, little_endian):
+    imu = _imu(n=3)
+    imu.t = imu.t + 1.7e9
+    pose = PoseSeries(t=imu.t, position=imu.angular_velocity * 100, orientation=imu.orientation)
+    for ns, msg, raw in _reserialized(m.encode_imu(imu, frame_id), m.IMU, little_endian):
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        assert m.imu_sample_from_cdr(raw) == (ns, (w.x, w.y, w.z, a.x, a.y, a.z))
+    for ns, msg, raw in _reserialized(m.encode_pose(pose, frame_id), m.POSE_STAMPED, little_endian):
+        p, q = msg.pose.position, msg.pose.orientation
+        assert m.pose_sample_from_cdr(raw) == (ns, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    vectors = m.encode_vector3(np.array([1.7e9 + 0.5]), np.array([[1.5, -2.0, 3.25]]), frame_id)
+    ((ns, _, raw),) = _reserialized(vectors, m.VECTOR3_STAMPED, little_endian)
+    assert m.vector3_sample_from_cdr(raw) == (ns, (1.5, -2.0, 3.25))
+
+
+def test_live_sample_of_a_truncated_payload_raises_struct_error():
+    import struct
+
+    ((_, raw),) = m.encode_vector3(np.array([1.0]), np.array([[1.0, 2.0, 3.0]]), 'map')
+    with pytest.raises(struct.error):
+        m.vector3_sample_from_cdr(bytes(raw)[:-8])
