@@ -1,0 +1,339 @@
+"""Live mode without ROS: bounded buffers of the input topics, the intake rules, the warm start.
+
+The node (``node.py``) feeds every received sample to ``LiveBuffers.add`` (stamp in int ns, the row
+of floats the bag reader would take from the message) and asks a worker thread to estimate now and
+then. The estimate itself is the batch one of the paper (``core.estimator.estimate``) over the latest
+``live.window`` seconds of IMU stamps, so a live estimate and a bag estimate of the same samples are
+the same computation.
+
+Memory is bounded: each topic is a ring buffer of numpy arrays holding ``live.window x live.max_rate``
+samples (``LiveSettings.capacity``), overwritten oldest first. The intake rules, per sample:
+
+- not finite, or a negative stamp: ``invalid``, dropped;
+- a header stamp already buffered on that topic: ``duplicate``, dropped (the core needs unique stamps);
+- more than ``live.jump_threshold`` behind the newest stamp of its topic, or (IMU only) that far ahead:
+  a ``jump`` in time (a replay looped, a clock was reset, the IMU stopped): every buffer restarts from
+  this sample, so no window ever spans the jump;
+- (pose, air data) older than the start of the IMU window: ``late``, dropped, it cannot be used;
+- behind the newest stamp of its topic otherwise: ``out_of_order``, kept (each window is sorted);
+- a full buffer that must evict a sample still inside the window: ``overrun`` (input faster than
+  ``live.max_rate``: the window gets shorter).
+
+Warm start. Consecutive windows overlap, so the previous converged estimate already knows the state at
+the new window's first IMU sample: its smoothed odometry there gives the initial conditions (x0 ... yaw0)
+and its constant biases carry over unchanged. Both go in as ``initial_guess`` only, never as a prior:
+the windows share data, and a prior would count those samples twice. Fixed parameters keep the value
+of the config. Without a usable previous estimate (first window, a jump, a failed estimate) the guess
+comes from the data, as in bag mode.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import LiveSettings, Settings, check_runnable
+from .core.frames import R_nb_from_ros_quaternion, euler_from_R, ros_rpy_from_paper_euler
+from .core.options import EstimatorOptions
+from .core.problem import MIN_IMU_SAMPLES
+from .core.records import AirDataSeries, FlightRecord, ImuSeries, OutputSeries, PoseSeries
+from .errors import BagError, ConfigError
+
+__all__ = ['COUNTERS', 'TOPIC_KEYS', 'LiveBuffers', 'LiveEstimator', 'LiveResult', 'RingBuffer', 'Snapshot',
+           'check_settings', 'sorted_unique', 'warm_start']
+
+TOPIC_KEYS = ('imu', 'pose', 'air_data')
+WIDTHS = {'imu': 6, 'pose': 7, 'air_data': 3}  # (wx wy wz ax ay az), (x y z qx qy qz qw), (x y z)
+COUNTERS = ('received', 'out_of_order', 'duplicate', 'late', 'invalid', 'jump', 'overrun')
+DROPPED = ('duplicate', 'late', 'invalid')
+INITIAL_CONDITIONS = ('x0', 'y0', 'z0', 'vx0', 'vy0', 'vz0', 'roll0', 'pitch0', 'yaw0')
+_NS = 1_000_000_000
+
+
+def check_settings(settings: Settings) -> None:
+    """Front-door checks of live mode (one-line errors naming the key): before subscribing to anything."""
+    problems = [f"'{key}' selects part of a bag and does not apply live; the live window is "
+                f"live.window ({settings.live.window:g} s): remove {key}"
+                for key in ('window.start', 'window.end') if settings.values.get(key, 0.0) != 0.0]
+    if problems:
+        raise ConfigError('; '.join(problems))
+    check_runnable(settings, need_input_bag=False)
+    if settings.output_bag:
+        target = Path(settings.output_bag)
+        if target.exists() and not settings.overwrite:
+            raise BagError(f'{target}: output bag exists; allow replacing it with -p overwrite:=true')
+        if not target.absolute().parent.is_dir():
+            raise BagError(f'{target}: parent directory {target.absolute().parent} does not exist')
+
+
+# ---------------------------------------------------------------------------------------- buffers
+
+
+class RingBuffer:
+    """Samples of one topic in arrival order: (capacity,) int64 stamps and (capacity, width) float64."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self.stamps = np.zeros(capacity, dtype=np.int64)
+        self.rows = np.zeros((capacity, width), dtype=np.float64)
+        self.size = 0
+        self._next = 0
+        self.newest: int | None = None  # largest stamp held
+
+    @property
+    def capacity(self) -> int:
+        return self.stamps.size
+
+    def append(self, ns: int, row: Sequence[float]) -> int | None:
+        """Store one sample; returns the stamp it overwrote when the buffer was full, else None."""
+        evicted = int(self.stamps[self._next]) if self.size == self.capacity else None
+        self.stamps[self._next] = ns
+        self.rows[self._next] = row
+        self._next = (self._next + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        self.newest = ns if self.newest is None else max(self.newest, ns)
+        return evicted
+
+    def contains(self, ns: int) -> bool:
+        """Whether a sample with this stamp is held (O(capacity): only asked for out-of-order stamps)."""
+        return ns == self.newest or bool(np.any(self.stamps[:self.size] == ns))
+
+    def clear(self) -> None:
+        self.size, self._next, self.newest = 0, 0, None
+
+    def copy(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the held stamps and rows, oldest arrival first."""
+        if self.size < self.capacity:
+            return self.stamps[:self.size].copy(), self.rows[:self.size].copy()
+        return (np.concatenate([self.stamps[self._next:], self.stamps[:self._next]]),
+                np.concatenate([self.rows[self._next:], self.rows[:self._next]]))
+
+
+def sorted_unique(stamps: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Samples sorted by stamp (stable: the first arrival of a repeated stamp wins), stamps unique."""
+    order = np.argsort(stamps, kind='stable')
+    stamps, rows = stamps[order], rows[order]
+    keep = np.concatenate([[True], np.diff(stamps) != 0]) if stamps.size else np.zeros(0, bool)
+    return stamps[keep], rows[keep]
+
+
+@dataclass
+class Snapshot:
+    """One window to estimate: the record (float s stamps) and the time its zero-weight windows count
+    from (s, first IMU sample since the start or the last jump)."""
+
+    record: FlightRecord
+    origin: float
+
+
+class LiveBuffers:
+    """The three input ring buffers, the intake rules and their counts; thread-safe."""
+
+    def __init__(self, live: LiveSettings) -> None:
+        self.live = live
+        self._window_ns = int(round(live.window * _NS))
+        self._jump_ns = int(round(live.jump_threshold * _NS))
+        self._buffers = {key: RingBuffer(live.capacity, WIDTHS[key]) for key in TOPIC_KEYS}
+        self.counts = {key: dict.fromkeys(COUNTERS, 0) for key in TOPIC_KEYS}
+        self._origin_ns: int | None = None
+        self._lock = threading.Lock()
+        self.events: list[str] = []  # jumps and first overruns, for the node to log (then cleared)
+
+    def add(self, key: str, ns: int, row: Sequence[float]) -> str:
+        """Apply the intake rules to one sample of topic ``key``; returns the outcome (a counter name or
+        'accepted'). Cheap: a few comparisons and one row copy."""
+        with self._lock:
+            counts = self.counts[key]
+            counts['received'] += 1
+            outcome = self._classify(key, ns, row)
+            if outcome in DROPPED:
+                counts[outcome] += 1
+                return outcome
+            if outcome == 'jump':
+                counts['jump'] += 1
+                self._restart(key, ns)
+            elif outcome == 'out_of_order':
+                counts['out_of_order'] += 1
+            self._store(key, ns, row)
+            return outcome
+
+    def _classify(self, key: str, ns: int, row: Sequence[float]) -> str:
+        if ns < 0 or not all(map(math.isfinite, row)):
+            return 'invalid'
+        buffer = self._buffers[key]
+        newest = buffer.newest
+        if newest is not None:
+            if ns <= newest and buffer.contains(ns):
+                return 'duplicate'
+            if ns < newest - self._jump_ns or (key == 'imu' and ns > newest + self._jump_ns):
+                return 'jump'
+        imu_newest = self._buffers['imu'].newest
+        if key != 'imu' and imu_newest is not None and ns < imu_newest - self._window_ns:
+            return 'late'
+        return 'out_of_order' if newest is not None and ns < newest else 'accepted'
+
+    def _restart(self, key: str, ns: int) -> None:
+        for buffer in self._buffers.values():
+            buffer.clear()
+        self._origin_ns = None
+        self.events.append(f'{key}: stamp {ns / _NS:.6f} s jumps from the buffered data by more than '
+                           f'live.jump_threshold ({self.live.jump_threshold:g} s): buffers restarted')
+
+    def _store(self, key: str, ns: int, row: Sequence[float]) -> None:
+        if key == 'imu' and (self._origin_ns is None or ns < self._origin_ns):
+            self._origin_ns = ns  # the earliest IMU stamp since the start or the last jump
+        buffer = self._buffers[key]
+        evicted = buffer.append(ns, row)
+        if evicted is not None and evicted >= (buffer.newest or ns) - self._window_ns:
+            counts = self.counts[key]
+            if counts['overrun'] == 0:
+                self.events.append(f'{key}: input faster than live.max_rate ({self.live.max_rate:g} Hz): '
+                                   f'the buffer of {buffer.capacity} samples holds less than live.window')
+            counts['overrun'] += 1
+
+    def take_events(self) -> list[str]:
+        """Messages about jumps and overruns since the last call."""
+        with self._lock:
+            events, self.events = self.events, []
+        return events
+
+    def status(self) -> dict[str, Any]:
+        """Fill of the window and the number of samples held per topic."""
+        with self._lock:
+            imu = self._buffers['imu']
+            span = 0.0
+            if imu.size > 1:
+                held = imu.stamps[:imu.size]
+                span = (int(held.max()) - int(max(held.min(), imu.newest - self._window_ns))) / _NS
+            out: dict[str, Any] = {'buffered_s': span, 'window_fill': min(1.0, span / self.live.window)}
+            out.update({f'{k}_samples': b.size for k, b in self._buffers.items()})
+            out['counts'] = {k: dict(v) for k, v in self.counts.items()}
+        return out
+
+    def snapshot(self, min_window: float = 0.0) -> tuple[Snapshot | None, str]:
+        """The latest window as a FlightRecord, or (None, what is buffered and what is needed)."""
+        with self._lock:  # copies only: sorting happens outside, so the callbacks wait microseconds
+            raw = {key: b.copy() for key, b in self._buffers.items()}
+            origin = self._origin_ns
+        copies = {key: sorted_unique(*value) for key, value in raw.items()}
+        t_imu, imu = copies['imu']
+        if t_imu.size:
+            keep = t_imu >= t_imu[-1] - self._window_ns
+            t_imu, imu = t_imu[keep], imu[keep]
+        span = (int(t_imu[-1]) - int(t_imu[0])) / _NS if t_imu.size else 0.0
+        if t_imu.size < MIN_IMU_SAMPLES or span < min_window:
+            need = f'{MIN_IMU_SAMPLES} IMU samples' + (f' spanning live.min_window ({min_window:g} s)'
+                                                       if min_window else '')
+            return None, f'{t_imu.size} IMU samples over {span:.2f} s buffered, need {need}'
+        record = FlightRecord(imu=ImuSeries(t=_seconds(t_imu), angular_velocity=imu[:, 0:3].copy(),
+                                            linear_acceleration=imu[:, 3:6].copy()), source='live')
+        record.pose = _since(copies['pose'], t_imu[0], lambda t, v: PoseSeries(t, v[:, 0:3].copy(),
+                                                                                v[:, 3:7].copy()))
+        record.air_data = _since(copies['air_data'], t_imu[0], lambda t, v: AirDataSeries(t, v.copy()))
+        return Snapshot(record, _seconds(origin if origin is not None else int(t_imu[0]))), ''
+
+
+def _seconds(ns: np.ndarray | int) -> Any:
+    """Integer ns -> float s exactly as the bag reader converts (``bagio.messages.ns_to_seconds``)."""
+    from .bagio.messages import ns_to_seconds
+
+    out = ns_to_seconds(ns)
+    return float(out) if np.ndim(out) == 0 else out
+
+
+def _since(copy: tuple[np.ndarray, np.ndarray], t0_ns: int, make: Any) -> Any:
+    stamps, rows = copy
+    keep = stamps >= t0_ns
+    return make(_seconds(stamps[keep]), rows[keep]) if keep.any() else None
+
+
+# -------------------------------------------------------------------------------------- estimating
+
+
+def warm_start(previous: OutputSeries, t0: float, free: Sequence[str]) -> dict[str, float]:
+    """Initial guesses for a window starting at ``t0`` (s) from the previous estimate ``previous``.
+
+    Every free bias keeps its previous value; when ``t0`` lies inside the previous window, the initial
+    conditions are the previous smoothed state at the IMU sample nearest ``t0`` (position ENU, velocity
+    body FLU, ROS roll, pitch, yaw). Only names in ``free`` are returned.
+    """
+    values = {row.name: row.value for row in previous.parameters}
+    guess = {name: values[name] for name in free if name in values and name not in INITIAL_CONDITIONS}
+    odom = previous.odometry
+    if odom.t.size == 0 or not odom.t[0] <= t0 <= odom.t[-1]:
+        return guess
+    i = int(np.argmin(np.abs(odom.t - t0)))
+    rpy = ros_rpy_from_paper_euler(euler_from_R(R_nb_from_ros_quaternion(odom.orientation[i])))
+    state = np.concatenate([odom.position[i], odom.velocity[i], rpy])
+    guess.update({name: float(v) for name, v in zip(INITIAL_CONDITIONS, state) if name in free})
+    return guess
+
+
+@dataclass
+class LiveResult:
+    """One live estimate: outputs (ROS frames) and what the status reports."""
+
+    outputs: OutputSeries
+    converged: bool
+    message: str
+    iterations: int
+    cost: float
+    seconds: float  # wall time of the estimate
+    warm_started: tuple[str, ...]  # names given an initial guess from the previous estimate
+
+    def describe(self) -> str:
+        """One line for logs and the service response."""
+        s = self.outputs.summary
+        warm = f', warm start ({len(self.warm_started)} parameters)' if self.warm_started else ''
+        return (f"window {s['t_start']:.3f}-{s['t_end']:.3f} s ({s['imu_samples']} IMU samples): "
+                f"{' '.join(self.message.split())}, cost {self.cost:.6g}, {self.seconds:.2f} s{warm}")
+
+
+class LiveEstimator:
+    """Runs the batch estimate on snapshots, warm-started from the previous converged one."""
+
+    def __init__(self, options: EstimatorOptions) -> None:
+        self.options = options
+        self.previous: LiveResult | None = None
+
+    def options_for(self, snapshot: Snapshot) -> tuple[EstimatorOptions, tuple[str, ...]]:
+        """The estimator options of one window: zero-weight windows moved to its start, warm start."""
+        o = self.options
+        shift = float(snapshot.record.imu.t[0]) - snapshot.origin
+        pose = replace(o.pose, zero_weight_windows=_shifted(o.pose.zero_weight_windows, shift))
+        air = replace(o.air_data, zero_weight_windows=_shifted(o.air_data.zero_weight_windows, shift))
+        warm: dict[str, float] = {}
+        if self.previous is not None:
+            free = [r.name for r in self.previous.outputs.parameters if r.free and r.name not in o.fixed]
+            warm = warm_start(self.previous.outputs, float(snapshot.record.imu.t[0]), free)
+        guess = {**o.initial_guess, **warm}
+        return replace(o, pose=pose, air_data=air, initial_guess=guess, window=None), tuple(warm)
+
+    def estimate(self, snapshot: Snapshot) -> LiveResult:
+        """Estimate one window. Raises FseError (InputError, EstimationError) like bag mode; an output
+        that is not finite is an InputError too, so nothing non-finite is ever published."""
+        from .bagio import output_streams
+        from .core import estimator
+
+        options, warm = self.options_for(snapshot)
+        started = time.perf_counter()
+        est = estimator.estimate(snapshot.record, options)
+        outputs = est.outputs()
+        output_streams(outputs)  # the finiteness and shape checks of the writer, before publishing
+        summary = outputs.summary
+        result = LiveResult(outputs, bool(est.converged), str(est.message), int(summary['iterations']),
+                            float(summary['cost']), time.perf_counter() - started, warm)
+        self.previous = result if result.converged else None
+        return result
+
+
+def _shifted(windows: tuple[tuple[float, float], ...], shift: float) -> tuple[tuple[float, float], ...]:
+    """Zero-weight windows (s from the first IMU sample of the flight) relative to a later window start."""
+    return tuple((a - shift, b - shift) for a, b in windows if b - shift > 0.0)
+
