@@ -1,4 +1,4 @@
-"""The ROS 2 node `estimator` (executable ``estimator``): the only importer of rclpy.
+"""The ROS 2 node `estimator` (executable ``estimator``); with ``replay.py`` the only importer of rclpy.
 
 Bag mode (parameter ``input_bag`` set): read the parameters, validate them with the one schema
 (``config``), run the same pipeline as ``fse estimate``, write ``output_bag`` if set, and publish the
@@ -12,28 +12,40 @@ INTEGER) for a float key and reports every bad key at once. Overrides that match
 as unknown keys, not silently ignored. The messages published are the bytes written into the output
 bag (``bagio.messages`` encoders), so topics and bag cannot disagree.
 
-Live mode (subscribe, buffer a window, estimate) is a later feature: without ``input_bag`` the node
-exits with a one-line error.
+Live mode (no ``input_bag``): raw subscriptions to the input topics feed ``live.LiveBuffers`` (bounded
+ring buffers; the callbacks only decode a stamp and a few floats from the CDR bytes, see
+``bagio.messages.imu_sample_from_cdr``). One SingleThreadedExecutor runs those callbacks and the
+timers; a worker thread runs each estimate on a snapshot of the buffers and publishes it, so no callback
+waits for an estimate. The std_srvs/Trigger service ``~/estimate`` waits for the estimate it asked for
+(it lives on a hidden helper node with its own executor thread: rclpy's executors stop taking messages
+while a coroutine callback is pending, and its MultiThreadedExecutor loses messages at a few kHz).
+SIGINT / SIGTERM end the spin; a final estimate over the buffer is published and written to
+``output_bag`` (atomically); a second signal aborts (exit 130, nothing written).
 """
 
 from __future__ import annotations
 
 import array
 import logging
+import signal
+import struct
 import sys
+import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import uninstall_signal_handlers
 
 from . import config
-from .errors import ConfigError, FseError
+from .errors import ConfigError, FseError, InputError
 
 __all__ = ['EstimatorNode', 'main']
 
@@ -55,6 +67,8 @@ class EstimatorNode(Node):
 
     def _declare_schema(self) -> None:
         for entry in config.SCHEMA:
+            if entry.ros_own:  # declared by rclpy itself (use_sim_time); read back in parameter_values
+                continue
             self.declare_parameter(entry.key, _ros_default(entry.default), _descriptor(entry))
             self._declared.append(entry.key)
         for name in self._override_names():
@@ -71,6 +85,7 @@ class EstimatorNode(Node):
     def parameter_values(self) -> dict[str, Any]:
         """Flat key -> plain Python value of every schema/dynamic parameter and unknown override."""
         flat = {name: _plain(self.get_parameter(name).value) for name in self._declared}
+        flat.update({e.key: _plain(self.get_parameter(e.key).value) for e in config.SCHEMA if e.ros_own})
         for name in self._override_names():
             if name not in flat and not name.startswith(_ROS_OWN_PREFIXES):
                 flat[name] = _plain(self._parameter_overrides[name].value)  # unknown: validate names it
@@ -161,6 +176,391 @@ def _tf_message_type() -> Any:
     return TFMessage
 
 
+# ---------------------------------------------------------------------------------------- live mode
+
+_DIAGNOSTICS_PERIOD = 1.0  # s of wall time between /diagnostics messages (also sent after each estimate)
+_TRIGGER_TIMEOUT = 300.0  # s: longest a ~/estimate request waits for its estimate
+_FINAL_ACK_TIMEOUT = 5.0  # s: longest wait at shutdown for subscribers to acknowledge the final estimate
+
+
+class _StopSignals:
+    """SIGINT / SIGTERM: the first one sets ``event`` (clean shutdown), a second raises KeyboardInterrupt.
+
+    rclpy's own handlers would shut the context down at once, and the final estimate could no longer be
+    published; they are replaced for live mode only.
+    """
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+
+    def install(self) -> None:
+        uninstall_signal_handlers()
+        signal.signal(signal.SIGINT, self._handle)
+        signal.signal(signal.SIGTERM, self._handle)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.event.is_set():
+            raise KeyboardInterrupt
+        self.event.set()
+
+
+def _input_qos(kind: str, depth: int) -> QoSProfile:
+    """'sensor_data' (best effort, volatile) or 'reliable' (volatile), keep last ``depth``."""
+    reliability = ReliabilityPolicy.BEST_EFFORT if kind == 'sensor_data' else ReliabilityPolicy.RELIABLE
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class _LivePublishers:
+    """The output topics of live mode: series (odometry, wind, tf) reliable + volatile with room for a
+    whole window; once-per-estimate topics (biases, parameters) reliable + transient_local depth 1."""
+
+    def __init__(self, node: Node, settings: config.Settings) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
+        from nav_msgs.msg import Odometry
+
+        t = settings.topics
+        self.settings = settings
+        series = _series_qos(settings.live.capacity)
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        plan = [(t.odometry, Odometry, series), (t.wind, Vector3Stamped, series),
+                (t.bias_accel, Vector3Stamped, latched), (t.bias_gyro, Vector3Stamped, latched),
+                (t.bias_attitude, Vector3Stamped, latched), (t.parameters, DiagnosticArray, latched)]
+        tf_type = _tf_message_type()
+        if tf_type is not None:
+            plan.append((t.tf, tf_type, series))
+        self.publishers = {topic: node.create_publisher(kind, topic, qos) for topic, kind, qos in plan}
+
+    def publish(self, outputs: Any) -> int:
+        """Encode every message of one estimate first (a failure publishes nothing), then publish them;
+        /fse/parameters goes last, so it marks a complete batch. Returns the number published."""
+        from .bagio import output_streams
+
+        streams = output_streams(outputs, self.settings.topics, self.settings.frames)
+        batches = [(self.publishers[topic], [bytes(raw) for _, raw in items])
+                   for topic, _, items in streams if topic in self.publishers]
+        for publisher, payloads in batches:
+            for payload in payloads:
+                publisher.publish(payload)
+        return sum(len(payloads) for _, payloads in batches)
+
+    def wait_delivered(self, timeout: float) -> bool:
+        deadline = Duration(seconds=timeout)
+        return all(p.wait_for_all_acked(deadline) for p in self.publishers.values())
+
+
+def _series_qos(depth: int) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+class _LiveState:
+    """What /diagnostics reports about the estimates (guarded by the session's condition)."""
+
+    def __init__(self) -> None:
+        self.estimates = 0
+        self.failed = 0
+        self.busy = False
+        self.last: Any = None  # live.LiveResult of the last published estimate
+        self.ok = False
+        self.message = 'waiting for data'
+
+
+class LiveSession:
+    """Live mode wiring: subscriptions -> ``live.LiveBuffers``; timer / service -> worker -> publishers."""
+
+    def __init__(self, node: EstimatorNode, settings: config.Settings) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from . import live
+
+        self.node, self.settings = node, settings
+        self.log = node.get_logger()
+        self.buffers = live.LiveBuffers(settings.live)
+        self.estimator = live.LiveEstimator(settings.estimator)
+        self.state = _LiveState()
+        self._cond = threading.Condition()
+        self._requested = self._started = self._done = 0
+        self._force = self._stopping = False
+        self._outcome: tuple[bool, str] = (False, 'no estimate yet')
+        self.outputs = _LivePublishers(node, settings)
+        self._diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._subscribe()
+        if settings.live.period > 0:
+            node.create_timer(settings.live.period, lambda: self.request(force=False))  # node clock
+        node.create_timer(_DIAGNOSTICS_PERIOD, self._on_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._threads = [threading.Thread(target=self._work, name='fse-estimate', daemon=True),
+                         threading.Thread(target=self._serve, args=(self._service_executor(),),
+                                          name='fse-service', daemon=True)]
+
+    # -------------------------------------------------------------------------- wiring
+    def _subscribe(self) -> None:
+        from geometry_msgs.msg import PoseStamped, Vector3Stamped
+        from sensor_msgs.msg import Imu
+
+        from .bagio import messages as m
+
+        live = self.settings.live
+        specs = (('imu', Imu, m.imu_sample_from_cdr), ('pose', PoseStamped, m.pose_sample_from_cdr),
+                 ('air_data', Vector3Stamped, m.vector3_sample_from_cdr))
+        for key, msg_type, decode in specs:
+            topic = getattr(self.settings.topics, key)
+            qos = _input_qos(live.qos[key], live.queue_depth)
+            self.node.create_subscription(msg_type, topic, self._on_message(key, decode), qos, raw=True)
+            self.log.info(f'live: subscribed to {topic} ({live.qos[key]}, depth {live.queue_depth})')
+
+    def _on_message(self, key: str, decode: Callable[[bytes], tuple[int, tuple[float, ...]]]
+                    ) -> Callable[[bytes], None]:
+        add = self.buffers.add
+
+        def on_message(raw: bytes) -> None:
+            try:
+                ns, row = decode(raw)
+            except (struct.error, IndexError):
+                ns, row = -1, ()  # counted as invalid
+            add(key, ns, row)
+
+        return on_message
+
+    def _service_executor(self) -> SingleThreadedExecutor:
+        from std_srvs.srv import Trigger
+
+        name = self.node.resolve_service_name('~/estimate')
+        helper = Node(f'_{self.node.get_name()}_service', namespace=self.node.get_namespace(),
+                      context=self.node.context, use_global_arguments=False, start_parameter_services=False)
+        helper.create_service(Trigger, name, self._on_trigger)
+        executor = SingleThreadedExecutor(context=self.node.context)
+        executor.add_node(helper)
+        self._helper = helper
+        self.log.info(f'live: estimate on request: service {name} (std_srvs/srv/Trigger)')
+        return executor
+
+    def start(self) -> None:
+        for thread in self._threads:
+            thread.start()
+        live = self.settings.live
+        every = f'every {live.period:g} s' if live.period > 0 else 'on request only'
+        self.log.info(f'live: window {live.window:g} s, estimate {every} (from {live.min_window:g} s of data)'
+                      f', buffers of {live.capacity} samples per topic')
+
+    def _serve(self, executor: SingleThreadedExecutor) -> None:
+        while not self._stopping and rclpy.ok(context=self.node.context):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                return
+
+    # -------------------------------------------------------------------------- requests and worker
+    def request(self, force: bool) -> int:
+        """Ask for an estimate (``force``: also with less than live.min_window of data); its number."""
+        with self._cond:
+            self._requested += 1
+            self._force = self._force or force
+            self._cond.notify_all()
+            return self._requested
+
+    def _on_trigger(self, request: Any, response: Any) -> Any:
+        number = self.request(force=True)
+        with self._cond:
+            done = self._cond.wait_for(lambda: self._done >= number or self._stopping, _TRIGGER_TIMEOUT)
+            ok, message = self._outcome if done and self._done >= number else (
+                False, 'shutting down' if self._stopping else f'no estimate within {_TRIGGER_TIMEOUT:g} s')
+        response.success, response.message = ok, message
+        return response
+
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._requested > self._started or self._stopping)
+                if self._stopping:
+                    return
+                number, force = self._requested, self._force
+                self._started, self._force, self.state.busy = number, False, True
+            try:
+                outcome = self._estimate_and_publish(0.0 if force else self.settings.live.min_window)
+            except Exception as err:  # a bug must not silently stop live estimation
+                outcome = (False, f'internal error: {type(err).__name__}: {" ".join(str(err).split())}')
+                self.log.error(f'live: {outcome[1]}')
+            with self._cond:
+                self._done, self._outcome, self.state.busy = number, outcome, False
+                self._cond.notify_all()
+            self.publish_diagnostics()
+
+    def _estimate_and_publish(self, min_window: float) -> tuple[bool, str]:
+        snapshot, reason = self.buffers.snapshot(min_window)
+        if snapshot is None:
+            reason = f'waiting for data: {reason}'
+            with self._cond:
+                self.state.ok, self.state.message = False, reason
+            return False, reason
+        try:
+            result = self.estimator.estimate(snapshot)
+            count = self.outputs.publish(result.outputs)
+        except FseError as err:
+            message = ' '.join(str(err).split())
+            self.log.warning(f'live: estimate failed: {message}')
+            with self._cond:
+                self.state.failed += 1
+                self.state.ok, self.state.message = False, message
+            return False, message
+        text = result.describe()
+        (self.log.info if result.converged else self.log.warning)(f'live: published {count} messages; {text}')
+        with self._cond:
+            self.state.estimates += 1
+            self.state.last, self.state.ok, self.state.message = result, result.converged, text
+        return result.converged, text
+
+    # -------------------------------------------------------------------------- status
+    def _on_status(self) -> None:
+        for event in self.buffers.take_events():
+            self.log.warning(f'live: {event}')
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        """One diagnostic_msgs/DiagnosticArray on /diagnostics: window, last estimate, input counts."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        with self._cond:
+            values = _status_values(self.buffers.status(), self.state)
+            level = DiagnosticStatus.OK if self.state.ok else DiagnosticStatus.WARN
+            message = self.state.message
+        status = DiagnosticStatus(level=level, name=f'{self.node.get_name()}: live estimate', message=message,
+                                  hardware_id='flight_state_estimator',
+                                  values=[KeyValue(key=k, value=v) for k, v in values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self._diagnostics.publish(msg)
+
+    def counts_line(self) -> str:
+        """The intake counts in one line, for the log at shutdown."""
+        counts = self.buffers.status()['counts']
+        received = ', '.join(f'{k} {c["received"]}' for k, c in counts.items())
+        other = ', '.join(f'{sum(c[name] for c in counts.values())} {name}'
+                          for name in ('duplicate', 'late', 'invalid', 'out_of_order', 'jump', 'overrun'))
+        return f'received {received}; {other}'
+
+    # -------------------------------------------------------------------------- shutdown
+    def stop(self) -> None:
+        """Stop the worker (after the estimate it is running) and the service thread."""
+        with self._cond:
+            self._stopping = True
+            self._cond.notify_all()
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join()
+
+    def finish(self) -> int:
+        """The final estimate over the buffer: published, and written to output_bag if set; exit code."""
+        from . import bagio, pipeline
+
+        self.stop()
+        s = self.settings
+        self.log.info(f'live: shutting down; {self.counts_line()}')
+        snapshot, reason = self.buffers.snapshot(0.0)
+        if snapshot is None:
+            if s.output_bag:
+                raise InputError(f'live: too little data for the final estimate ({reason}); nothing '
+                                 f'written to {s.output_bag}')
+            self.log.warning(f'live: no final estimate: {reason}')
+            return 0
+        result = self.estimator.estimate(snapshot)
+        if rclpy.ok(context=self.node.context):
+            count = self.outputs.publish(result.outputs)
+            self.outputs.wait_delivered(_FINAL_ACK_TIMEOUT)
+            self.log.info(f'live: final estimate published ({count} messages)')
+        self.log.info(f'live: final estimate: {result.describe()}')
+        if s.output_bag:
+            bagio.write_output(s.output_bag, result.outputs, topics=s.topics, frames=s.frames,
+                               storage=s.output_storage, overwrite=s.overwrite)
+            self.log.info(f'live: wrote {s.output_bag} ({s.output_storage})')
+        return 0 if result.converged else pipeline.EXIT_NOT_CONVERGED
+
+    def destroy(self) -> None:
+        helper = getattr(self, '_helper', None)
+        if helper is not None:
+            helper.destroy_node()
+
+
+def _status_values(status: dict[str, Any], state: _LiveState) -> list[tuple[str, str]]:
+    """Key-value pairs of the live status: numbers as text, '' where there is no estimate yet."""
+    last = state.last
+    summary = last.outputs.summary if last is not None else {}
+    values = [('window_fill', f'{status["window_fill"]:.3f}'), ('buffered_s', f'{status["buffered_s"]:.3f}'),
+              ('imu_samples', str(status['imu_samples'])), ('pose_samples', str(status['pose_samples'])),
+              ('air_data_samples', str(status['air_data_samples'])), ('busy', _flag(state.busy)),
+              ('estimates', str(state.estimates)), ('failed_estimates', str(state.failed)),
+              ('last_converged', _flag(last.converged) if last else ''),
+              ('last_cost', repr(last.cost) if last else ''),
+              ('last_iterations', str(last.iterations) if last else ''),
+              ('last_estimate_s', f'{last.seconds:.3f}' if last else ''),
+              ('last_warm_start', str(len(last.warm_started)) if last else ''),
+              ('last_window_start', repr(summary['t_start']) if last else ''),
+              ('last_window_end', repr(summary['t_end']) if last else ''),
+              ('last_imu_samples', str(summary['imu_samples']) if last else '')]
+    dropped = 0
+    for key, counts in status['counts'].items():
+        values += [(f'{key}.{name}', str(n)) for name, n in counts.items()]
+        dropped += sum(counts[name] for name in ('duplicate', 'late', 'invalid'))
+    values.append(('dropped', str(dropped)))
+    return values
+
+
+def _flag(value: bool) -> str:
+    return 'true' if value else 'false'
+
+
+def run_live_mode(node: EstimatorNode, settings: config.Settings) -> int:
+    """Subscribe, buffer, estimate periodically and on request until SIGINT / SIGTERM; then the final
+    estimate (published, and written to output_bag if set). Returns the exit code."""
+    from . import live
+
+    live.check_settings(settings)
+    stop = _StopSignals()
+    stop.install()
+    _quiet_package_logging()
+    session = LiveSession(node, settings)
+    try:
+        session.start()
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        while not stop.event.is_set() and rclpy.ok(context=node.context):
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                break
+        return session.finish()
+    finally:
+        session.stop()
+        session.destroy()
+
+
+class _OnceFilter(logging.Filter):
+    """Lets each warning template through once: live mode estimates every few seconds and would repeat
+    the same data warnings (e.g. highly correlated parameters) every time."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            return True
+        if record.msg in self._seen:
+            return False
+        self._seen.add(str(record.msg))
+        return True
+
+
+def _quiet_package_logging() -> None:
+    """Live mode: the per-iteration progress of every estimate is debug output; warnings once."""
+    logger = logging.getLogger('flight_state_estimator')
+    logger.setLevel(logging.WARNING)
+    for handler in logger.handlers:
+        handler.addFilter(_OnceFilter())
+
+
 # ---------------------------------------------------------------------------------------------- main
 
 
@@ -190,14 +590,10 @@ def _attach_logging(node: Node) -> None:
     logger.propagate = False
 
 
-def run_bag_mode(node: EstimatorNode) -> int:
+def run_bag_mode(node: EstimatorNode, settings: config.Settings) -> int:
     """Estimate from the bag, publish, then linger or keep alive; returns the exit code."""
     from . import pipeline
 
-    settings = node.settings()
-    if not settings.input_bag:
-        raise ConfigError("parameter 'input_bag' is required: live mode (estimating from the live topics) "
-                          'is not implemented yet; give -p input_bag:=BAG')
     result = pipeline.run(settings)
     count = node.publish_outputs(result.outputs, settings)
     node.get_logger().info(f'published {count} messages (transient_local) on the output topics')
@@ -234,7 +630,8 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         node = EstimatorNode()
         _attach_logging(node)
-        code = run_bag_mode(node)
+        settings = node.settings()
+        code = run_bag_mode(node, settings) if settings.input_bag else run_live_mode(node, settings)
     except FseError as err:
         message = ' '.join(str(err).split())
         if node is not None:
@@ -243,7 +640,7 @@ def main(args: Sequence[str] | None = None) -> int:
             print(f'estimator: error: {message}', file=sys.stderr)
         code = err.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130  # interrupted before the results were published
+        code = 130  # interrupted before the results were published (live: a second signal)
     finally:
         if node is not None:
             node.destroy_node()

@@ -249,11 +249,40 @@ def test_keep_alive_serves_until_interrupted_then_exits_0(xv5_bag, listener):
 
 
 @pytest.mark.slow
-def test_without_input_bag_the_node_says_so_in_one_line():
-    code, log = finish(run_node('--params-file', ROOT / 'config' / 'xv5_transition.yaml'))
-    assert code == 2
-    assert "parameter 'input_bag' is required: live mode" in log and 'Traceback' not in log
-    assert len([line for line in log.splitlines() if 'ERROR' in line]) == 1
+def test_live_mode_without_data_exits_3_at_sigint_and_writes_no_bag(tmp_path):
+    """Without input_bag the node runs live; interrupted before any data came, it cannot write the
+    output bag asked for: one error line, exit 3, nothing on disk."""
+    import signal
+
+    out = tmp_path / 'out'
+    proc = run_node('--params-file', ROOT / 'config' / 'xv5_transition.yaml', '-p', f'output_bag:={out}')
+    deadline = time.monotonic() + 30
+    lines: list[str] = []
+    while time.monotonic() < deadline and not any('live: window' in line for line in lines):
+        lines.append(proc.stdout.readline())
+    proc.send_signal(signal.SIGINT)
+    code, log = finish(proc, timeout=30)
+    log = ''.join(lines) + log
+    assert code == 3 and 'Traceback' not in log, log
+    assert 'live: subscribed to /imu (sensor_data, depth 1000)' in log
+    errors = [line for line in log.splitlines() if 'ERROR' in line]
+    assert len(errors) == 1 and 'too little data for the final estimate' in errors[0]
+    assert f'nothing written to {out}' in errors[0]
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_live_mode_refuses_bag_windows_before_subscribing():
+    config_file = ROOT / 'config' / 'xv5_transition.yaml'
+    code, log = finish(run_node('--params-file', config_file, '-p', 'window.end:=10.0'))
+    assert code == 2 and 'Traceback' not in log
+    assert "'window.end' selects part of a bag and does not apply live" in log and 'subscribed' not in log
+
+
+def test_use_sim_time_is_rclpys_parameter_and_reaches_the_settings(make_node):
+    node = make_node('-p', 'use_sim_time:=true')
+    assert node.get_parameter('use_sim_time').value is True
+    assert node.settings().values['use_sim_time'] is True
 
 
 @pytest.mark.slow
