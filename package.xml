@@ -7,7 +7,8 @@
     Post-flight estimation of aircraft states, instrument errors (accelerometer, rate-gyro, attitude,
     position and air-data biases) and winds from recorded flights, by the quasi-linearization
     (Gauss-Newton) technique of NASA flight testing. Reads and writes rosbag2 bags; runs as a ROS 2
-    node (ros2 run flight_state_estimator estimator) or as the plain command line `fse`.
+    node (ros2 run flight_state_estimator estimator: bag mode, or live on the input topics), replays
+    smoothed trajectories (ros2 run flight_state_estimator replay), or runs as the plain command line `fse`.
   </description>
   <maintainer email="maintainers@flight-state-estimator.invalid">flight_state_estimator maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -19,6 +20,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

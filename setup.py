@@ -1,9 +1,9 @@
 """ament_python package setup (as `ros2 pkg create --build-type ament_python` lays it out).
 
 `colcon build` installs the executables into lib/flight_state_estimator/ (setup.cfg), where
-`ros2 run flight_state_estimator estimator` finds them; `pip install .` puts `fse` and `estimator` on
-PATH and pulls ROS 2 Jazzy (rclpy, message packages) from PyPI. Shipped configs go to
-share/flight_state_estimator/config.
+`ros2 run flight_state_estimator estimator` (and `... replay`) finds them; `pip install .` puts `fse`,
+`estimator` and `replay` on PATH and pulls ROS 2 Jazzy (rclpy, message packages) from PyPI. Shipped
+configs go to share/flight_state_estimator/config.
 """
 
 from glob import glob

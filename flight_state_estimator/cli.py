@@ -1,9 +1,11 @@
-"""`fse`: the plain command line (no ROS environment needed).
+"""`fse`: the plain command line (no ROS environment needed, except for `fse replay`).
 
 A thin layer: arguments -> ``config.load_settings`` -> ``pipeline.run`` -> printed table. It starts fast:
-nothing heavy is imported at module level (never rclpy; numpy, scipy, rosbags only inside the command
-that needs them). Every ``FseError`` becomes one line ``fse: error: <message>`` on stderr and its
-``exit_code``; a non-converged estimate still writes its output, warns, and exits with 6.
+nothing heavy is imported at module level (never rclpy: `fse replay` imports ``replay`` when it runs;
+numpy, scipy, rosbags only inside the command that needs them). The replay arguments are defined here
+once, for `fse replay` and the `replay` executable alike. Every ``FseError`` becomes one line
+``fse: error: <message>`` on stderr and its ``exit_code``; a non-converged estimate still writes its
+output, warns, and exits with 6.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from collections.abc import Sequence
 
 from . import __version__
 
-__all__ = ['main']
+__all__ = ['main', 'replay_parser', 'split_ros_args']
 
 SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
 STORAGES = ('mcap', 'sqlite3')
@@ -23,7 +25,12 @@ DEMO_DIR = 'demo_output'
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `fse` with ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
-    args = build_parser().parse_args(argv)
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(own)
+    if ros_args and args.command != 'replay':
+        parser.error('--ros-args only applies to fse replay')
+    args.ros_args = ros_args
     _setup_logging(args.verbose - args.quiet)
     from .errors import FseError
 
@@ -50,7 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_demo(sub)
     _add_config(sub)
+    _add_replay(sub)
     return parser
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(own arguments, ``--ros-args ...`` and everything after it, for rclpy)."""
+    argv = list(argv)
+    i = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    return argv[:i], argv[i:]
 
 
 def _add_config_args(p: argparse.ArgumentParser, required: bool) -> None:
@@ -108,6 +123,42 @@ def _add_config(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--keys', action='store_true', help='print every key (markdown table) and exit')
     p.add_argument('--list', action='store_true', help='list the shipped configs and exit')
     p.set_defaults(func=cmd_config)
+
+
+_REPLAY_HELP = 'publish bags at their recorded timing, with /clock (needs ROS 2)'
+_REPLAY_DESCRIPTION = (
+    "Publish an output bag's smoothed odometry, wind, biases, parameters (and /tf where tf2_msgs is "
+    'installed) at the recorded timing, and /clock for nodes on sim time; with --input also the raw input '
+    'topics of a recorded flight, merged in time. Topics with a single message (biases, parameters) are '
+    'latched (transient_local); the others reliable, volatile. Remap with --ros-args -r FROM:=TO.')
+
+
+def _add_replay_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('output', nargs='?', metavar='OUTPUT_BAG', help='output bag of the estimator to replay')
+    p.add_argument('--input', metavar='BAG', help='also replay this bag (the raw inputs), merged in time')
+    p.add_argument('--rate', type=float, default=1.0, metavar='R',
+                   help='playback speed factor (2 = twice as fast; default 1)')
+    p.add_argument('--loop', action='store_true', help='start again at the end, until interrupted')
+    p.add_argument('--start', type=float, default=0.0, metavar='S',
+                   help='skip the first S seconds of the bags (default 0)')
+    p.add_argument('--wait-for', action='append', default=[], metavar='TOPIC', dest='wait_for',
+                   help='first wait until TOPIC has a subscriber (repeatable), e.g. the node under test')
+    p.add_argument('--delay', type=float, default=1.0, metavar='S',
+                   help='then wait S seconds before the first message, for discovery to settle (default 1)')
+    p.add_argument('--no-clock', dest='clock', action='store_false', help='do not publish /clock')
+
+
+def _add_replay(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser('replay', help=_REPLAY_HELP, description=_REPLAY_DESCRIPTION)
+    _add_replay_args(p)
+    p.set_defaults(func=cmd_replay)
+
+
+def replay_parser() -> argparse.ArgumentParser:
+    """The parser of the `replay` executable (the same arguments as `fse replay`)."""
+    p = argparse.ArgumentParser(prog='replay', description=_REPLAY_DESCRIPTION)
+    _add_replay_args(p)
+    return p
 
 
 # --------------------------------------------------------------------------------------------------
@@ -215,6 +266,13 @@ def cmd_config(args: argparse.Namespace) -> int:
         layers.append(('--set', config.parse_set(args.sets)))
     print(config.to_params_yaml(config.validate(layers)), end='')
     return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """`fse replay [OUTPUT_BAG] [--input BAG] [--rate R] [--loop] [--start S]`: imports rclpy now."""
+    from . import replay
+
+    return replay.run(args, args.ros_args)
 
 
 # --------------------------------------------------------------------------------------------------

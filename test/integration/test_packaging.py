@@ -23,7 +23,7 @@ from flight_state_estimator import __version__, config
 
 ROOT = Path(__file__).resolve().parents[2]
 PKG = 'flight_state_estimator'
-EXECUTABLES = ('estimator', 'fse')
+EXECUTABLES = ('estimator', 'fse', 'replay')
 _IGNORE = shutil.ignore_patterns('.git', '.venv', 'build', 'install', 'log', '__pycache__', '*.egg-info',
                                  '.pytest_cache', '.ruff_cache', 'demo_output', 'dist')
 
@@ -81,7 +81,7 @@ def test_package_xml_is_format_3_ament_python():
     assert root.findtext('version') == __version__
     exec_depends = {e.text for e in root.findall('exec_depend')}
     assert {'rclpy', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'diagnostic_msgs', 'std_msgs', 'tf2_msgs',
-            'python3-numpy', 'python3-scipy', 'python3-yaml'} <= exec_depends
+            'std_srvs', 'rosgraph_msgs', 'python3-numpy', 'python3-scipy', 'python3-yaml'} <= exec_depends
     assert [e.text for e in root.findall('test_depend')] == ['python3-pytest']
     assert root.find('export').findtext('build_type') == 'ament_python'
 
@@ -98,6 +98,7 @@ def test_setup_py_version_and_entry_points():
     assert f"version='{__version__}'" in text
     assert "'estimator = flight_state_estimator.node:main'" in text
     assert "'fse = flight_state_estimator.cli:main'" in text
+    assert "'replay = flight_state_estimator.replay:main'" in text
 
 
 # ------------------------------------------------------------------------------------------ colcon
@@ -156,6 +157,7 @@ def test_wheel_carries_scripts_configs_and_the_ament_marker(wheel):
     assert {f'{data}/{PKG}/package.xml', f'{data}/ament_index/resource_index/packages/{PKG}'} <= names
     assert 'estimator = flight_state_estimator.node:main' in entry_points
     assert 'fse = flight_state_estimator.cli:main' in entry_points
+    assert 'replay = flight_state_estimator.replay:main' in entry_points
     pins = ' '.join(requires)
     assert 'ros-jazzy-rclpy[fastrtps]==7.1.6' in pins and 'rosbags==0.11.9' in pins
     assert 'ros-jazzy-common-interfaces==5.3.6' in pins

@@ -151,7 +151,7 @@ print(json.dumps(heavy))
 """
 
 
-@pytest.mark.parametrize('argv', [['--help'], ['estimate', '--help'], ['--version']])
+@pytest.mark.parametrize('argv', [['--help'], ['estimate', '--help'], ['replay', '--help'], ['--version']])
 def test_help_imports_nothing_heavy(argv):
     """`fse --help` must start fast: no numpy, scipy, rosbags, rclpy or even yaml is imported."""
     proc = subprocess.run([sys.executable, '-c', _PROBE, *argv], capture_output=True, text=True, cwd=ROOT,
@@ -159,12 +159,38 @@ def test_help_imports_nothing_heavy(argv):
     assert json.loads(proc.stdout.splitlines()[-1]) == []
 
 
-def test_only_the_node_imports_rclpy():
+def test_only_the_node_and_replay_import_rclpy():
     import ast
 
+    importers = set()
     for path in sorted((ROOT / 'flight_state_estimator').rglob('*.py')):
         tree = ast.parse(path.read_text())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or '' for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-        if path.name != 'node.py':
-            assert not any(n.split('.')[0] == 'rclpy' for n in names), f'{path} imports rclpy'
+        if any(n.split('.')[0] == 'rclpy' for n in names):
+            importers.add(path.relative_to(ROOT).as_posix())
+    assert importers == {'flight_state_estimator/node.py', 'flight_state_estimator/replay.py'}
+
+
+def test_ros_args_only_apply_to_replay(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(['info', 'bag', '--ros-args', '-r', 'a:=b'])
+    assert exit_info.value.code == 2 and '--ros-args only applies to fse replay' in capsys.readouterr().err
+    assert cli.split_ros_args(['BAG', '--rate', '2', '--ros-args', '-r', 'a:=b']) == (
+        ['BAG', '--rate', '2'], ['--ros-args', '-r', 'a:=b'])
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['replay'], 'give an output bag to replay, --input BAG, or both'),
+    (['replay', 'x', '--rate', '0'], '--rate must be > 0, got 0'),
+    (['replay', 'x', '--start', '-1', '--delay', '-2'], '--start must be >= 0, got -1; --delay must be >= 0'),
+])
+def test_replay_arguments_are_checked_in_one_line(argv, message, capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('fse: error: ') and message in err and len(err.splitlines()) == 1
+
+
+def test_replay_of_a_missing_bag_is_a_bag_error(tmp_path, capsys):
+    assert cli.main(['replay', str(tmp_path / 'nothing')]) == 4
+    assert 'no such file or directory' in capsys.readouterr().err
