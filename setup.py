@@ -42,6 +42,7 @@ setup(
         'console_scripts': [
             'estimator = flight_state_estimator.node:main',
             'fse = flight_state_estimator.cli:main',
+            'replay = flight_state_estimator.replay:main',
         ],
     },
 )
