@@ -29,7 +29,7 @@ estimator:
       period: 5.0          # s on the node clock (/clock with use_sim_time); 0 = on request only; default 5.0
       min_window: 5.0      # s of data before the periodic estimates start; default 5.0
       max_rate: 2000.0     # Hz: each topic's ring buffer holds window x max_rate samples; default 2000.0
-      queue_depth: 1000    # messages, history depth of each input subscription; default 1000
+      queue_depth: 10000   # messages, history depth of each input subscription; default 10000
       jump_threshold: 1.0  # s: a stamp jump this large restarts the buffers; default 1.0
       qos:                 # input subscriptions: sensor_data (best effort) | reliable
         imu: sensor_data   # default sensor_data

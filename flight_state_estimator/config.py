@@ -149,8 +149,8 @@ SCHEMA: tuple[Entry, ...] = (
     _live('max_rate', 'float', 2000.0, 'Hz', 'highest input rate the ring buffers hold a full window '
           'of: each topic keeps at most window x max_rate samples (bounded memory); faster input '
           'shortens the window (counted as overruns).', minimum=0.0, exclusive=True),
-    _live('queue_depth', 'int', 1000, 'messages', 'history depth of each input subscription: '
-          'absorbs bursts while the Python callbacks catch up.', minimum=1),
+    _live('queue_depth', 'int', 10000, 'messages', 'history depth of each input subscription: holds '
+          'what arrives while the node publishes an estimate or the machine is busy.', minimum=1),
     _live('jump_threshold', 'float', 1.0, 's', 'a stamp this far behind the newest of its topic (or an '
           'IMU stamp this far ahead) is a jump in time: the buffers restart from it.', minimum=0.0,
           exclusive=True),
@@ -258,7 +258,7 @@ class LiveSettings:
     period: float = 5.0
     min_window: float = 5.0
     max_rate: float = 2000.0
-    queue_depth: int = 1000
+    queue_depth: int = 10000
     jump_threshold: float = 1.0
     qos: Mapping[str, str] = field(default_factory=lambda: {'imu': 'sensor_data', 'pose': 'reliable',
                                                             'air_data': 'reliable'})

@@ -29,7 +29,9 @@ comes from the data, as in bag mode.
 
 from __future__ import annotations
 
+import logging
 import math
+import signal
 import threading
 import time
 from collections.abc import Sequence
@@ -47,7 +49,7 @@ from .core.records import AirDataSeries, FlightRecord, ImuSeries, OutputSeries, 
 from .errors import BagError, ConfigError
 
 __all__ = ['COUNTERS', 'TOPIC_KEYS', 'LiveBuffers', 'LiveEstimator', 'LiveResult', 'RingBuffer', 'Snapshot',
-           'check_settings', 'sorted_unique', 'warm_start']
+           'check_settings', 'estimating_process_init', 'run_estimate', 'sorted_unique', 'warm_start']
 
 TOPIC_KEYS = ('imu', 'pose', 'air_data')
 WIDTHS = {'imu': 6, 'pose': 7, 'air_data': 3}  # (wx wy wz ax ay az), (x y z qx qy qz qw), (x y z)
@@ -286,6 +288,7 @@ class LiveResult:
     cost: float
     seconds: float  # wall time of the estimate
     warm_started: tuple[str, ...]  # names given an initial guess from the previous estimate
+    warnings: tuple[tuple[str, tuple], ...] = ()  # (template, args) the core logged meanwhile
 
     def describe(self) -> str:
         """One line for logs and the service response."""
@@ -315,22 +318,76 @@ class LiveEstimator:
         guess = {**o.initial_guess, **warm}
         return replace(o, pose=pose, air_data=air, initial_guess=guess, window=None), tuple(warm)
 
-    def estimate(self, snapshot: Snapshot) -> LiveResult:
-        """Estimate one window. Raises FseError (InputError, EstimationError) like bag mode; an output
-        that is not finite is an InputError too, so nothing non-finite is ever published."""
-        from .bagio import output_streams
-        from .core import estimator
-
-        options, warm = self.options_for(snapshot)
-        started = time.perf_counter()
-        est = estimator.estimate(snapshot.record, options)
-        outputs = est.outputs()
-        output_streams(outputs)  # the finiteness and shape checks of the writer, before publishing
-        summary = outputs.summary
-        result = LiveResult(outputs, bool(est.converged), str(est.message), int(summary['iterations']),
-                            float(summary['cost']), time.perf_counter() - started, warm)
+    def accept(self, result: LiveResult) -> None:
+        """Remember a finished estimate: the next window warm-starts from it if it converged."""
         self.previous = result if result.converged else None
+
+    def estimate(self, snapshot: Snapshot) -> LiveResult:
+        """Estimate one window here (the node's worker hands ``run_estimate`` to a process instead)."""
+        options, warm = self.options_for(snapshot)
+        result, _ = run_estimate(snapshot.record, options, warm)
+        self.accept(result)
         return result
+
+
+Batches = list[tuple[str, list[bytes]]]  # (topic, serialized messages) in publishing order
+
+
+def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[str, ...],
+                 encode: tuple[Any, Any, frozenset[str]] | None = None) -> tuple[LiveResult, Batches]:
+    """One window's batch estimate (paper Eq. 17 iterations, ``core.estimator.estimate``).
+
+    With ``encode`` = (``bagio.TopicNames``, ``bagio.FrameNames``, topics wanted) the output messages of
+    those topics come back serialized, as the node publishes them; without, only the checks run.
+    Raises FseError (InputError, EstimationError) as in bag mode; a non-finite output is an InputError,
+    so nothing non-finite is ever published. The warnings the core logs come back in
+    ``LiveResult.warnings`` (the node logs them once each). A plain function of picklable arguments,
+    so it can run in another process.
+    """
+    from .bagio import output_streams
+    from .core import estimator
+
+    catch = _WarningCatcher()
+    logger = logging.getLogger('flight_state_estimator')
+    logger.addHandler(catch)
+    try:
+        started = time.perf_counter()
+        est = estimator.estimate(record, options)
+        outputs = est.outputs()
+        topics, frames, wanted = encode or (None, None, frozenset())
+        streams = output_streams(outputs, *(topics, frames) if encode else ())  # checks finiteness first
+        batches = [(topic, [bytes(raw) for _, raw in items])
+                   for topic, _, items in streams if topic in wanted]
+        seconds = time.perf_counter() - started
+    finally:
+        logger.removeHandler(catch)
+    summary = outputs.summary
+    result = LiveResult(outputs, bool(est.converged), str(est.message), int(summary['iterations']),
+                        float(summary['cost']), seconds, warm, tuple(catch.caught))
+    return result, batches
+
+
+class _WarningCatcher(logging.Handler):
+    """Collects (template, args) of the warnings logged during one estimate."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.caught: list[tuple[str, tuple]] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        args = record.args if isinstance(record.args, tuple) else ()
+        plain = tuple(a if isinstance(a, (int, float)) else str(a) for a in args)  # picklable
+        self.caught.append((str(record.msg), plain))
+
+
+def estimating_process_init() -> None:
+    """Initializer of the node's estimating process: signals are for the node, which shuts it down;
+    the warnings travel back with each result instead of going to stderr."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logger = logging.getLogger('flight_state_estimator')
+    logger.setLevel(logging.WARNING)
+    logger.propagate = False
 
 
 def _shifted(windows: tuple[tuple[float, float], ...], shift: float) -> tuple[tuple[float, float], ...]:

@@ -233,15 +233,23 @@ class _LivePublishers:
             plan.append((t.tf, tf_type, series))
         self.publishers = {topic: node.create_publisher(kind, topic, qos) for topic, kind, qos in plan}
 
+    @property
+    def encode(self) -> tuple[Any, Any, frozenset[str]]:
+        """What ``live.run_estimate`` needs to serialize the messages of the topics published here."""
+        return self.settings.topics, self.settings.frames, frozenset(self.publishers)
+
     def publish(self, outputs: Any) -> int:
-        """Encode every message of one estimate first (a failure publishes nothing), then publish them;
-        /fse/parameters goes last, so it marks a complete batch. Returns the number published."""
+        """Encode every message of one estimate first (a failure publishes nothing), then publish."""
         from .bagio import output_streams
 
         streams = output_streams(outputs, self.settings.topics, self.settings.frames)
-        batches = [(self.publishers[topic], [bytes(raw) for _, raw in items])
-                   for topic, _, items in streams if topic in self.publishers]
-        for publisher, payloads in batches:
+        return self.publish_batches([(topic, [bytes(raw) for _, raw in items])
+                                     for topic, _, items in streams if topic in self.publishers])
+
+    def publish_batches(self, batches: list[tuple[str, list[bytes]]]) -> int:
+        """Publish serialized messages per topic, in order (/fse/parameters last: a complete batch)."""
+        for topic, payloads in batches:
+            publisher = self.publishers[topic]
             for payload in payloads:
                 publisher.publish(payload)
         return sum(len(payloads) for _, payloads in batches)
@@ -286,6 +294,7 @@ class LiveSession:
         self._force = self._stopping = False
         self._outcome: tuple[bool, str] = (False, 'no estimate yet')
         self.outputs = _LivePublishers(node, settings)
+        self._pool = _estimating_process()
         self._diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._subscribe()
         if settings.live.period > 0:
@@ -396,8 +405,8 @@ class LiveSession:
                 self.state.ok, self.state.message = False, reason
             return False, reason
         try:
-            result = self.estimator.estimate(snapshot)
-            count = self.outputs.publish(result.outputs)
+            result, batches = self._estimate_elsewhere(snapshot)
+            count = self.outputs.publish_batches(batches)
         except FseError as err:
             message = ' '.join(str(err).split())
             self.log.warning(f'live: estimate failed: {message}')
@@ -405,12 +414,33 @@ class LiveSession:
                 self.state.failed += 1
                 self.state.ok, self.state.message = False, message
             return False, message
+        package_log = logging.getLogger('flight_state_estimator')
+        for template, args in result.warnings:
+            package_log.warning(template, *args)  # once per kind (_OnceFilter)
         text = result.describe()
         (self.log.info if result.converged else self.log.warning)(f'live: published {count} messages; {text}')
         with self._cond:
             self.state.estimates += 1
             self.state.last, self.state.ok, self.state.message = result, result.converged, text
         return result.converged, text
+
+    def _estimate_elsewhere(self, snapshot: Any) -> tuple[Any, list[tuple[str, list[bytes]]]]:
+        """The estimate and its serialized messages from the estimating process, which has a GIL of
+        its own: the input callbacks keep their pace while it works."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        from . import live
+
+        options, warm = self.estimator.options_for(snapshot)
+        try:
+            future = self._pool.submit(live.run_estimate, snapshot.record, options, warm, self.outputs.encode)
+            result, batches = future.result()
+        except BrokenProcessPool as err:
+            self.log.error(f'live: the estimating process ended ({err}); starting a new one')
+            self._pool = _estimating_process()
+            raise InputError('the estimating process ended; this estimate is lost') from err
+        self.estimator.accept(result)
+        return result, batches
 
     # -------------------------------------------------------------------------- status
     def _on_status(self) -> None:
@@ -450,6 +480,7 @@ class LiveSession:
         for thread in self._threads:
             if thread.is_alive():
                 thread.join()
+        self._pool.shutdown(wait=True, cancel_futures=True)
 
     def finish(self) -> int:
         """The final estimate over the buffer: published, and written to output_bag if set; exit code."""
@@ -481,6 +512,20 @@ class LiveSession:
         helper = getattr(self, '_helper', None)
         if helper is not None:
             helper.destroy_node()
+
+
+def _estimating_process() -> Any:
+    """A one-process pool for the estimates (spawned: no fork of a process with DDS threads), started
+    now so the first estimate does not wait for its imports."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from . import live
+
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
+                               initializer=live.estimating_process_init)
+    pool.submit(int)
+    return pool
 
 
 def _status_values(status: dict[str, Any], state: _LiveState) -> list[tuple[str, str]]:

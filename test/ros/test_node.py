@@ -264,7 +264,7 @@ def test_live_mode_without_data_exits_3_at_sigint_and_writes_no_bag(tmp_path):
     code, log = finish(proc, timeout=30)
     log = ''.join(lines) + log
     assert code == 3 and 'Traceback' not in log, log
-    assert 'live: subscribed to /imu (sensor_data, depth 1000)' in log
+    assert 'live: subscribed to /imu (sensor_data, depth 10000)' in log
     errors = [line for line in log.splitlines() if 'ERROR' in line]
     assert len(errors) == 1 and 'too little data for the final estimate' in errors[0]
     assert f'nothing written to {out}' in errors[0]

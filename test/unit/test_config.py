@@ -492,7 +492,7 @@ def test_to_params_yaml_round_trips(tmp_path):
 def test_live_keys_have_their_defaults():
     live = config.build_settings(check()).live
     assert (live.window, live.period, live.min_window, live.max_rate) == (30.0, 5.0, 5.0, 2000.0)
-    assert (live.queue_depth, live.jump_threshold) == (1000, 1.0)
+    assert (live.queue_depth, live.jump_threshold) == (10_000, 1.0)
     assert live.qos == {'imu': 'sensor_data', 'pose': 'reliable', 'air_data': 'reliable'}
     assert live.capacity == 60_001  # a full window at max_rate, plus one
 

@@ -203,18 +203,27 @@ def test_warm_start_takes_the_previous_state_at_the_new_window_start(flight):
     assert guess['pose_roll_bias'] == previous['pose_roll_bias'] and len(warm) == 17
 
 
-def test_a_warm_started_window_converges_faster_to_the_same_estimate(flight):
+def test_a_warm_started_window_starts_near_the_solution_and_ends_at_the_same_estimate(flight):
+    from flight_state_estimator.core.estimator import evaluate
+    from flight_state_estimator.core.problem import build_problem, initial_values
+
     b = buffers(window=15.0)
     feed_flight(b, _cut(flight.record, 16.0))
     warm = live.LiveEstimator(settings().estimator)
     warm.estimate(b.snapshot()[0])
     feed_flight(b, _cut(flight.record, 24.0))
     snapshot = b.snapshot()[0]
-    hot = warm.estimate(snapshot)
-    cold = live.LiveEstimator(settings().estimator).estimate(snapshot)
-    assert hot.converged and cold.converged and hot.warm_started and not cold.warm_started
-    assert hot.iterations < cold.iterations
-    for h, c in zip(hot.outputs.parameters, cold.outputs.parameters):
+    cold = live.LiveEstimator(settings().estimator)
+
+    def first_cost(estimator: live.LiveEstimator) -> float:
+        problem = build_problem(snapshot.record, estimator.options_for(snapshot)[0])
+        return evaluate(problem, initial_values(problem), jacobian=False).cost
+
+    start_warm, start_cold = first_cost(warm), first_cost(cold)
+    hot, plain = warm.estimate(snapshot), cold.estimate(snapshot)
+    assert hot.converged and plain.converged and hot.warm_started and not plain.warm_started
+    assert start_warm < 1.2 * hot.cost < start_cold / 100  # the previous window knew this state
+    for h, c in zip(hot.outputs.parameters, plain.outputs.parameters):
         assert h.name == c.name and abs(h.value - c.value) < 0.01 * c.std_error, h.name
 
 
