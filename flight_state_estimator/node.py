@@ -15,10 +15,12 @@ bag (``bagio.messages`` encoders), so topics and bag cannot disagree.
 Live mode (no ``input_bag``): raw subscriptions to the input topics feed ``live.LiveBuffers`` (bounded
 ring buffers; the callbacks only decode a stamp and a few floats from the CDR bytes, see
 ``bagio.messages.imu_sample_from_cdr``). One SingleThreadedExecutor runs those callbacks and the
-timers; a worker thread runs each estimate on a snapshot of the buffers and publishes it, so no callback
-waits for an estimate. The std_srvs/Trigger service ``~/estimate`` waits for the estimate it asked for
-(it lives on a hidden helper node with its own executor thread: rclpy's executors stop taking messages
-while a coroutine callback is pending, and its MultiThreadedExecutor loses messages at a few kHz).
+timers; a worker thread takes a snapshot of the buffers, has a spawned estimating process estimate it
+(``live.run_estimate``: a GIL of its own, so the callbacks keep their pace) and publishes the result,
+so no callback waits for an estimate. The std_srvs/Trigger service ``~/estimate`` waits for the
+estimate it asked for (it lives on a hidden helper node with its own executor thread: rclpy's
+executors stop taking messages while a coroutine callback is pending, and its MultiThreadedExecutor
+loses messages at a few kHz).
 SIGINT / SIGTERM end the spin; a final estimate over the buffer is published and written to
 ``output_bag`` (atomically); a second signal aborts (exit 130, nothing written).
 """
