@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -382,12 +383,20 @@ class _WarningCatcher(logging.Handler):
 
 def estimating_process_init() -> None:
     """Initializer of the node's estimating process: signals are for the node, which shuts it down;
-    the warnings travel back with each result instead of going to stderr."""
+    the warnings travel back with each result instead of going to stderr; and it ends by itself when
+    the node is gone (killed: it would otherwise wait for work forever)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logger = logging.getLogger('flight_state_estimator')
     logger.setLevel(logging.WARNING)
     logger.propagate = False
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _exit_with_parent(parent: int, every: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(every)
+    os._exit(0)
 
 
 def _shifted(windows: tuple[tuple[float, float], ...], shift: float) -> tuple[tuple[float, float], ...]:

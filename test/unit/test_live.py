@@ -295,3 +295,27 @@ def _outputs_with(rows):
                           np.zeros((0, 6, 6)))
     biases = BiasEstimate(0.0, *([np.zeros(3)] * 6))
     return OutputSeries(odom, None, biases, rows)
+
+
+def test_run_estimate_in_a_spawned_process_gives_the_messages_the_node_publishes(flight):
+    """The node's estimating process: arguments and results must pickle; warnings come back."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from flight_state_estimator import bagio
+
+    b = buffers()
+    feed_flight(b, _cut(flight.record, 8.0))
+    snapshot = b.snapshot()[0]
+    estimator = live.LiveEstimator(settings().estimator)
+    options, warm = estimator.options_for(snapshot)
+    encode = (bagio.TopicNames(), bagio.FrameNames(), frozenset({'/fse/odometry', '/fse/parameters'}))
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
+                             initializer=live.estimating_process_init) as pool:
+        result, batches = pool.submit(live.run_estimate, snapshot.record, options, warm, encode).result()
+    here, _ = live.run_estimate(snapshot.record, options, warm)
+    assert [topic for topic, _ in batches] == ['/fse/odometry', '/fse/parameters']  # parameters last
+    assert len(batches[0][1]) == len(snapshot.record.imu.t) and len(batches[1][1]) == 1
+    assert (result.cost, result.converged, result.message) == (here.cost, here.converged, here.message)
+    np.testing.assert_array_equal(result.outputs.odometry.position, here.outputs.odometry.position)
+    assert any('correlate beyond 0.95' in template for template, _ in result.warnings)
