@@ -439,6 +439,7 @@ class LiveSession:
             result, batches = future.result()
         except BrokenProcessPool as err:
             self.log.error(f'live: the estimating process ended ({err}); starting a new one')
+            self._pool.shutdown(wait=False)
             self._pool = _estimating_process()
             raise InputError('the estimating process ended; this estimate is lost') from err
         self.estimator.accept(result)
