@@ -181,7 +181,7 @@ def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight,
     client = listener.node.create_client(Trigger, '/estimator/estimate')
     node = spawn('flight_state_estimator.node', '--ros-args', '--params-file',
                  ROOT / 'config' / 'xv5_transition.yaml', '-p', 'use_sim_time:=true',
-                 '-p', 'live.period:=4.0', '-p', f'output_bag:={out}')
+                 '-p', 'live.period:=5.0', '-p', 'live.min_window:=2.0', '-p', f'output_bag:={out}')
     assert client.wait_for_service(timeout_sec=30), 'the live node did not come up'
     code, log = finish(spawn('flight_state_estimator.replay', '--input', bag, '--rate', '4', '--delay', '0.5',
                              '--wait-for', '/imu', '--wait-for', '/pose', '--wait-for', '/air_data'))
@@ -194,7 +194,8 @@ def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight,
     assert listener.spin_until(settled, 15), status[-1:] and diagnostics(status[-1][0])
     last, header = diagnostics(status[-1][0]), status[-1][0].header
     assert last['dropped'] == '0' and last['pose.received'] == '400' and last['air_data.received'] == '400'
-    assert int(last['estimates']) >= 3  # 20 s of /clock in 5 s of wall time, one estimate per 4 s of /clock
+    # 20 s of /clock in 5 s of wall time: one estimate per 5 s of /clock (a wall-clock timer: 1 or 2)
+    assert int(last['estimates']) >= 3
     assert stamp_ns(header) <= int(m.seconds_to_ns(reference.odometry.t[-1]))  # node time = /clock, not wall
 
     assert listener.quiet(odometry, 1.0, 15)  # the last periodic batch is through
