@@ -23,6 +23,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
 from flight_state_estimator.core.records import FlightRecord, OutputSeries
 from flight_state_estimator.errors import BagError, InputError
+from flight_state_estimator.files import replace_into
 
 from . import messages as m
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
@@ -84,16 +85,7 @@ def _write_bag(path: str | Path, streams: Sequence[_Stream], *, storage: str, ov
             connections = [writer.add_connection(s.topic, s.msgtype, typestore=m.TYPESTORE) for s in streams]
             for ns, connection, data in _merged(streams, connections):
                 writer.write(connection, ns, data)  # type: ignore[arg-type]
-        if target.exists() or target.is_symlink():
-            old = tmpdir / '.replaced'
-            os.rename(target, old)
-            try:
-                os.rename(staged, target)
-            except BaseException:
-                os.rename(old, target)
-                raise
-        else:
-            os.rename(staged, target)
+        replace_into(staged, target, tmpdir / '.replaced')
     except (WriterError, OSError) as err:
         raise BagError(f'Writing {target}: {" ".join(str(err).split())}') from err
     finally:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError, ReportError
+from ..files import replace_into
 
 __all__ = ['HTML_SUFFIXES', 'PDF_SUFFIX', 'check_target', 'figure_dir', 'report_targets', 'write_report']
 
@@ -101,7 +102,7 @@ def write_report(
             modules['pdf'].write_pdf(staged, data, figures, info)
             written.append((staged, main.with_suffix(PDF_SUFFIX)))
         for staged, target in written:
-            _replace(staged, target, staging)
+            replace_into(staged, target, staging / f'.replaced-{target.name}')
     except OSError as err:
         raise ReportError(f'Writing {main}: {" ".join(str(err).split())}') from err
     finally:
@@ -144,17 +145,3 @@ def _stage_html(staging: Path, page: Path, html_text: str,
     staged_page = staging / page.name
     staged_page.write_text(html_text, encoding='utf-8')
     return [(staged_page, page), (folder, figure_dir(page))]
-
-
-def _replace(staged: Path, target: Path, staging: Path) -> None:
-    """Rename ``staged`` onto ``target``; an old target is moved aside first and restored on failure."""
-    if not (target.exists() or target.is_symlink()):
-        os.rename(staged, target)
-        return
-    old = staging / f'.replaced-{target.name}'
-    os.rename(target, old)
-    try:
-        os.rename(staged, target)
-    except BaseException:
-        os.rename(old, target)
-        raise
