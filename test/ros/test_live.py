@@ -7,10 +7,7 @@ flight 4x faster than real time together with /clock, so the periodic estimates 
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,16 +22,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
-DOMAIN_ID = 90 + os.getpid() % 70
-ROS_ENV = {'ROS_DOMAIN_ID': str(DOMAIN_ID), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
 NS = 1_000_000_000
 DURATION = 20.0  # s of simulated flight
-
-
-@pytest.fixture(autouse=True)
-def _ros_env(monkeypatch):
-    for key, value in ROS_ENV.items():
-        monkeypatch.setenv(key, value)
 
 
 @pytest.fixture(scope='module')
@@ -51,39 +40,12 @@ def flight(tmp_path_factory):
     return bag, out, result.outputs
 
 
-@pytest.fixture
-def spawn():
-    """spawn(module, *args) -> a process running this checkout's module; all stopped afterwards."""
-    procs: list[subprocess.Popen] = []
-
-    def start(module: str, *args: object) -> subprocess.Popen:
-        env = {**os.environ, **ROS_ENV,
-               'PYTHONPATH': os.pathsep.join(filter(None, [str(ROOT), os.environ.get('PYTHONPATH')]))}
-        proc = subprocess.Popen([sys.executable, '-m', module, *map(str, args)], env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        procs.append(proc)
-        return proc
-
-    yield start
-    for proc in procs:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-
-
-def finish(proc: subprocess.Popen, sig: int | None = None, timeout: float = 40.0) -> tuple[int, str]:
-    if sig is not None:
-        proc.send_signal(sig)
-    out, _ = proc.communicate(timeout=timeout)
-    return proc.returncode, out
-
-
 class Listener:
     """A node in this process: records what arrives (message, monotonic arrival time) per topic."""
 
     def __init__(self) -> None:
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        rclpy.init(context=self.context)  # domain from ROS_DOMAIN_ID (conftest)
         self.node = rclpy.create_node('fse_test_live_listener', context=self.context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -162,7 +124,8 @@ def assert_odometry_matches(received, reference, factor: float = 0.05) -> None:
     assert np.all(np.abs(v - ref.velocity) <= factor * sd_vel)
 
 
-def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight, tmp_path, spawn, listener):
+def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight, tmp_path, spawn, listener,
+                                                                          finish):
     """Acceptance: live node and publisher in separate processes; the published odometry (on request)
     and the bag written at SIGTERM match the bag-mode estimate within 5% of its standard errors."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -222,7 +185,7 @@ def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight,
 # ------------------------------------------------------------------------------------------ replay
 
 
-def test_replay_publishes_every_message_with_its_recorded_stamp_and_clock(flight, spawn, listener):
+def test_replay_publishes_every_message_with_its_recorded_stamp_and_clock(flight, spawn, listener, finish):
     """Acceptance: a subscriber in another process receives every message of an output bag with the
     recorded stamps, and /clock ticks through every recorded time at the rate asked for."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -264,7 +227,7 @@ def test_replay_publishes_every_message_with_its_recorded_stamp_and_clock(flight
     assert slope == pytest.approx(rate, rel=0.1)
 
 
-def test_replay_from_an_offset_in_a_loop_until_interrupted(flight, spawn, listener):
+def test_replay_from_an_offset_in_a_loop_until_interrupted(flight, spawn, listener, finish):
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
 

@@ -7,10 +7,7 @@ domain id of its own with discovery limited to localhost.
 
 from __future__ import annotations
 
-import os
 import re
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -28,14 +25,6 @@ from flight_state_estimator.node import EstimatorNode
 pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[2]
-DOMAIN_ID = 20 + os.getpid() % 70
-ROS_ENV = {'ROS_DOMAIN_ID': str(DOMAIN_ID), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-
-
-@pytest.fixture(autouse=True)
-def _ros_env(monkeypatch):
-    for key, value in ROS_ENV.items():
-        monkeypatch.setenv(key, value)
 
 
 @pytest.fixture
@@ -46,7 +35,7 @@ def make_node():
     def make(*ros_args: str) -> EstimatorNode:
         context = Context()
         args = ['estimator', '--ros-args', *map(str, ros_args)]
-        rclpy.init(args=args, context=context, domain_id=DOMAIN_ID)
+        rclpy.init(args=args, context=context)  # domain from ROS_DOMAIN_ID (conftest)
         node = EstimatorNode(context=context)
         made.append((node, context))
         return node
@@ -157,19 +146,6 @@ def test_wildcard_section_works_with_a_namespace(make_node, tmp_path):
 # ------------------------------------------------------------------------------------------ processes
 
 
-def run_node(*ros_args: object, timeout: float = 120.0) -> subprocess.Popen:
-    env = {**os.environ, **ROS_ENV, 'PYTHONPATH': os.pathsep.join(filter(None, [str(ROOT),
-                                                                                 os.environ.get('PYTHONPATH')]))}
-    return subprocess.Popen([sys.executable, '-m', 'flight_state_estimator.node', '--ros-args',
-                             *map(str, ros_args)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-
-
-def finish(proc: subprocess.Popen, timeout: float = 120.0) -> tuple[int, str]:
-    out, _ = proc.communicate(timeout=timeout)
-    return proc.returncode, out
-
-
 class Listener:
     """Subscribes (reliable, transient_local, deep history) to the node's odometry and parameters."""
 
@@ -178,7 +154,7 @@ class Listener:
         from nav_msgs.msg import Odometry
 
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        rclpy.init(context=self.context)  # domain from ROS_DOMAIN_ID (conftest)
         self.node = rclpy.create_node('fse_test_listener', context=self.context)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100_000,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -213,7 +189,7 @@ def imu_count(bag: Path) -> int:
 
 
 @pytest.mark.slow
-def test_bag_mode_publishes_latched_results_and_writes_the_bag(xv5_bag, tmp_path, listener):
+def test_bag_mode_publishes_latched_results_and_writes_the_bag(xv5_bag, tmp_path, listener, run_node, finish):
     from flight_state_estimator import bagio
 
     out = tmp_path / 'out'
@@ -239,7 +215,7 @@ def test_bag_mode_publishes_latched_results_and_writes_the_bag(xv5_bag, tmp_path
 
 
 @pytest.mark.slow
-def test_keep_alive_serves_until_interrupted_then_exits_0(xv5_bag, listener):
+def test_keep_alive_serves_until_interrupted_then_exits_0(xv5_bag, listener, run_node, finish):
     import signal
 
     proc = run_node('--params-file', ROOT / 'config' / 'xv5_transition.yaml', '-p', f'input_bag:={xv5_bag}',
@@ -254,7 +230,7 @@ def test_keep_alive_serves_until_interrupted_then_exits_0(xv5_bag, listener):
 
 
 @pytest.mark.slow
-def test_live_mode_without_data_exits_3_at_sigint_and_writes_no_bag(tmp_path):
+def test_live_mode_without_data_exits_3_at_sigint_and_writes_no_bag(tmp_path, run_node, finish):
     """Without input_bag the node runs live; interrupted before any data came, it cannot write the
     output bag asked for: one error line, exit 3, nothing on disk."""
     import signal
@@ -277,7 +253,7 @@ def test_live_mode_without_data_exits_3_at_sigint_and_writes_no_bag(tmp_path):
 
 
 @pytest.mark.slow
-def test_live_mode_refuses_bag_windows_before_subscribing():
+def test_live_mode_refuses_bag_windows_before_subscribing(run_node, finish):
     config_file = ROOT / 'config' / 'xv5_transition.yaml'
     code, log = finish(run_node('--params-file', config_file, '-p', 'window.end:=10.0'))
     assert code == 2 and 'Traceback' not in log
@@ -291,7 +267,7 @@ def test_use_sim_time_is_rclpys_parameter_and_reaches_the_settings(make_node):
 
 
 @pytest.mark.slow
-def test_bad_parameters_exit_2_naming_the_keys(tmp_path):
+def test_bad_parameters_exit_2_naming_the_keys(tmp_path, run_node, finish):
     code, log = finish(run_node('-p', 'gravity:=-1', '-p', 'pose.postion_sigma:=[1.0,1.0,1.0]',
                                 '-p', f'input_bag:={tmp_path}'))
     assert code == 2 and 'Traceback' not in log
@@ -299,7 +275,7 @@ def test_bad_parameters_exit_2_naming_the_keys(tmp_path):
 
 
 @pytest.mark.slow
-def test_params_file_rcl_cannot_parse_is_one_error_line(tmp_path):
+def test_params_file_rcl_cannot_parse_is_one_error_line(tmp_path, run_node, finish):
     path = tmp_path / 'empty_map.yaml'
     path.write_text('estimator:\n  ros__parameters:\n    prior: {}\n    gravity: 9.8\n')  # rcl refuses this
     code, log = finish(run_node('--params-file', path))
@@ -316,7 +292,7 @@ def test_empty_map_as_last_key_reaches_the_node_and_is_named(make_node, tmp_path
 
 
 @pytest.mark.slow
-def test_existing_output_bag_is_refused(xv5_bag, tmp_path):
+def test_existing_output_bag_is_refused(xv5_bag, tmp_path, run_node, finish):
     (tmp_path / 'out').mkdir()
     code, log = finish(run_node('--params-file', ROOT / 'config' / 'xv5_transition.yaml',
                                 '-p', f'input_bag:={xv5_bag}', '-p', f'output_bag:={tmp_path / "out"}'))
