@@ -251,6 +251,10 @@ def _status(result: object, to_log: bool = False) -> int:
     summary = getattr(result.outputs, 'summary', {}) or {}
     where = f'; wrote {result.output_bag}' if result.output_bag else '; no output bag (give -o OUT)'
     where += ''.join(f', {path}' for path in getattr(result, 'report', []))
+    if getattr(result, 'diverged', False):
+        print(f'fse: error: {_one_line(result.message)}{where} (the last good estimate, flagged diverged)',
+              file=sys.stderr)
+        return result.exit_code
     if result.converged:
         iterations = summary.get('iterations')
         tail = f' after {iterations} iterations' if iterations is not None else ''
@@ -280,7 +284,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     record, truth = None, None
     if args.input:
         record = pipeline.read_record(args.input, settings.topics, args.progress, need_pose=False,
-                                      need_air_data=False)
+                                      need_air_data=False, settings=settings)
+        record = pipeline.repair(record, settings).record
         truth = pipeline.load_truth_flight(args.input)
     sources = {'output bag': args.bag, 'input bag': args.input or '(none: estimates only)'}
     paths = pipeline.write_report(args.output, outputs, record, truth, args.progress, pdf=args.pdf,

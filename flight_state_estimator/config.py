@@ -31,12 +31,14 @@ from pathlib import Path
 from typing import Any
 
 from .core.options import (
+    GAP_POLICIES,
     PARAMETER_NAMES,
     PARAMETER_UNITS,
     AirDataOptions,
     EstimatorOptions,
     ImuOptions,
     PoseOptions,
+    RepairOptions,
     SolverOptions,
 )
 from .errors import ConfigError
@@ -189,6 +191,29 @@ SCHEMA: tuple[Entry, ...] = (
           '(velocity random walk), for honest error bars; 0 = perfect IMU.', minimum=0.0),
     Entry('imu.gyro_noise_density', 'float', 0.0, 'rad/s/sqrt(Hz)', 'Rate-gyro white noise (angle '
           'random walk); 0 = perfect IMU.', minimum=0.0),
+    Entry('imu.accel_range', 'float', 0.0, 'm/s^2', 'Accelerometer measuring range (full scale, per '
+          'axis): a sample at or beyond it is saturated and dropped, its interval left to imu.gap_policy; '
+          '0 = not checked.', minimum=0.0),
+    Entry('imu.gyro_range', 'float', 0.0, 'rad/s', 'Rate-gyro measuring range (full scale, per axis), as '
+          'imu.accel_range; 0 = not checked.', minimum=0.0),
+    Entry('imu.gap_factor', 'float', 5.0, '', 'An IMU interval longer than this many times the local '
+          'sample interval (median of the neighbouring intervals) is a gap; a change of rate is not.',
+          minimum=1.0, exclusive=True),
+    Entry('imu.gap_policy', 'choice', 'bridge', '', 'IMU gaps: bridge (interpolate across gaps up to '
+          'imu.max_bridge, with a warning naming each), error (stop, naming the gap) or split (estimate '
+          'the longest gap-free part, with a warning).', choices=GAP_POLICIES),
+    Entry('imu.max_bridge', 'float', 0.5, 's', 'Longest IMU gap the bridge policy interpolates across; a '
+          'longer one is an error naming it.', minimum=0.0),
+    Entry('input.max_bad_fraction', 'float', 0.01, '', 'Most samples of a topic that may be repaired '
+          '(non-finite ones dropped, backwards stamps sorted, repeated stamps dropped) before the topic '
+          'is refused; 0 = refuse any.', minimum=0.0),
+    Entry('input.clock_jump', 'float', 1.0, 's', 'A header stamp this far behind its predecessor is a '
+          'clock jump, not a reordered message: an error, or with imu.gap_policy split the longest part.',
+          minimum=0.0, exclusive=True),
+    Entry('input.stamp_offset_limit', 'float', 1.0, 's', 'Warn when the header stamps of a topic differ '
+          'from its record (log) times by more than this (median).', minimum=0.0),
+    Entry('input.use_record_times', 'bool', False, '', 'Use the record (log) times of the bag instead of '
+          'the header stamps (for sensors stamped on another clock).'),
     Entry('pose.position_sigma', 'vec3', [0.0, 0.0, 0.0], 'm', 'Position noise of /pose, ENU x, y, z; '
           '0 = component not measured.', minimum=0.0),
     Entry('pose.estimate_position_bias', 'flags3', [False, False, False], '', 'Estimate a constant '
@@ -293,6 +318,8 @@ class Settings:
     report: str = ''
     live: LiveSettings = field(default_factory=LiveSettings)
     values: Mapping[str, Any] = field(default_factory=dict)
+    use_record_times: bool = False  # input.use_record_times: bag record times instead of header stamps
+    stamp_offset_limit: float = 1.0  # input.stamp_offset_limit, s
 
 
 def build_settings(values: Mapping[str, Any]) -> Settings:
@@ -308,6 +335,8 @@ def build_settings(values: Mapping[str, Any]) -> Settings:
         keep_alive=values['keep_alive'], linger=values['linger'], report=values['report'],
         live=live_settings(values),
         values=dict(values),
+        use_record_times=values['input.use_record_times'],
+        stamp_offset_limit=values['input.stamp_offset_limit'],
     )
 
 
@@ -349,6 +378,11 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
         prior={k.split('.', 1)[1]: tuple(x) for k, x in v.items() if k.startswith('prior.')},
         window=window,
         gravity=v['gravity'],
+        repair=RepairOptions(
+            max_bad_fraction=v['input.max_bad_fraction'], clock_jump=v['input.clock_jump'],
+            accel_range=v['imu.accel_range'], gyro_range=v['imu.gyro_range'], gap_factor=v['imu.gap_factor'],
+            gap_policy=v['imu.gap_policy'], max_bridge=v['imu.max_bridge'],
+        ),
     )
 
 

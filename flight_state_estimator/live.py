@@ -347,14 +347,22 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
     """
     from .bagio import output_streams
     from .core import estimator
+    from .core.repair import repair_record
+    from .pipeline import check_finite_outputs
 
     catch = _WarningCatcher()
     logger = logging.getLogger('flight_state_estimator')
     logger.addHandler(catch)
     try:
         started = time.perf_counter()
-        est = estimator.estimate(record, options)
+        topics = encode[0] if encode else None
+        names = {key: getattr(topics, key) for key in ('imu', 'pose', 'air_data')} if topics else None
+        repaired = repair_record(record, options, names)  # the buffers hold sorted, unique, finite samples
+        est = estimator.estimate(repaired.record, repaired.options)
         outputs = est.outputs()
+        outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
+        outputs.summary['diverged'] = bool(est.solution.diverged)
+        check_finite_outputs(outputs)
         topics, frames, wanted = encode or (None, None, frozenset())
         streams = output_streams(outputs, *(topics, frames) if encode else ())  # checks finiteness first
         batches = [(topic, [bytes(raw) for _, raw in items])

@@ -510,6 +510,8 @@ class LiveSession:
             bagio.write_output(s.output_bag, result.outputs, topics=s.topics, frames=s.frames,
                                storage=s.output_storage, overwrite=s.overwrite)
             self.log.info(f'live: wrote {s.output_bag} ({s.output_storage})')
+        if result.outputs.summary.get('diverged'):
+            return pipeline.EXIT_DIVERGED
         return 0 if result.converged else pipeline.EXIT_NOT_CONVERGED
 
     def destroy(self) -> None:
@@ -646,10 +648,12 @@ def run_bag_mode(node: EstimatorNode, settings: config.Settings) -> int:
     result = pipeline.run(settings)
     count = node.publish_outputs(result.outputs, settings)
     node.get_logger().info(f'published {count} messages (transient_local) on the output topics')
-    code = 0
-    if not result.converged:
+    code = result.exit_code
+    if result.diverged:
+        node.get_logger().error(f'{" ".join(result.message.split())} (published: the last good estimate, '
+                                'flagged diverged)')
+    elif not result.converged:
         node.get_logger().warning(f'not converged: {" ".join(result.message.split())}')
-        code = pipeline.EXIT_NOT_CONVERGED
     node.wait_delivered()
     try:
         if settings.keep_alive:

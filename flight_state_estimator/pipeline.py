@@ -1,11 +1,13 @@
 """One estimate end to end, shared by the CLI and the ROS node.
 
 Data flow (one way): settings -> ``bagio.read_flight`` (bag -> ``FlightRecord`` arrays, ROS frames)
--> ``core.estimator.estimate`` (the paper's quasi-linearization) -> ``OutputSeries`` ->
-``bagio.write_output`` (atomic output bag) and, when ``report`` is set, ``report.write_report``. Not
-converging is a status of the result, not an error: the outputs are written and the caller reports it
-(exit code ``EXIT_NOT_CONVERGED``). Progress (reading, iterations, figures) goes to an optional
-``progress.Progress``.
+-> ``core.repair.repair_record`` (the one place that cleans recorded data: counted, logged repairs or
+a one-line InputError) -> ``core.estimator.estimate`` (the paper's quasi-linearization) ->
+``OutputSeries`` (checked finite: ``check_finite_outputs``) -> ``bagio.write_output`` (atomic output
+bag) and, when ``report`` is set, ``report.write_report``. Not converging is a status of the result,
+not an error: the outputs are written and the caller reports it (exit code ``EXIT_NOT_CONVERGED``);
+so is a divergence, where the last good estimate is written (exit code ``EXIT_DIVERGED``). Progress
+(reading, iterations, figures) goes to an optional ``progress.Progress``.
 """
 
 from __future__ import annotations
@@ -17,14 +19,16 @@ from pathlib import Path
 from typing import Any
 
 from .config import Settings, check_runnable
-from .errors import BagError, FseError
+from .errors import BagError, EstimationError, FseError
 from .progress import Progress
 
-__all__ = ['EXIT_NOT_CONVERGED', 'RunResult', 'load_truth', 'load_truth_flight', 'parameter_table',
-           'read_record', 'run', 'write_report']
+__all__ = ['EXIT_DIVERGED', 'EXIT_NOT_CONVERGED', 'RunResult', 'check_finite_outputs', 'load_truth',
+           'load_truth_flight', 'parameter_table', 'read_record', 'repair', 'run', 'write_report']
 
 #: Exit code of `fse estimate` / the node when the estimate did not converge (output still written).
 EXIT_NOT_CONVERGED = 6
+#: Exit code when the iteration diverged: the last good estimate is written, flagged (= EstimationError).
+EXIT_DIVERGED = EstimationError.exit_code
 
 log = logging.getLogger('flight_state_estimator')
 
@@ -38,6 +42,12 @@ class RunResult:
     message: str
     output_bag: str  # '' when none was written
     report: list[str] = field(default_factory=list)  # report files written
+    diverged: bool = False  # the iteration diverged: outputs are its last good estimate
+
+    @property
+    def exit_code(self) -> int:
+        """0, EXIT_NOT_CONVERGED or EXIT_DIVERGED."""
+        return EXIT_DIVERGED if self.diverged else 0 if self.converged else EXIT_NOT_CONVERGED
 
 
 def run(settings: Settings, progress: Progress | None = None, *, report_pdf: bool = False) -> RunResult:
@@ -54,9 +64,14 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
     pose, air = settings.estimator.pose, settings.estimator.air_data
     record = read_record(settings.input_bag, settings.topics, progress,
                          need_pose=any(pose.position_sigma) or any(pose.attitude_sigma),
-                         need_air_data=any(air.sigma))
-    est = _estimate(record, settings, progress)
+                         need_air_data=any(air.sigma), settings=settings)
+    repaired = repair(record, settings)
+    record = repaired.record
+    est = _estimate(record, repaired.options, settings, progress)
     outputs = est.outputs()
+    outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
+    outputs.summary['diverged'] = bool(est.solution.diverged)
+    check_finite_outputs(outputs)
     if settings.output_bag:
         bagio.write_output(
             settings.output_bag, outputs, topics=settings.topics, frames=settings.frames,
@@ -70,21 +85,37 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
         written = write_report(settings.report, outputs, record, truth, progress, pdf=report_pdf,
                                overwrite=settings.overwrite, sources=sources)
         log.info('wrote the report %s', ', '.join(written))
-    return RunResult(outputs, bool(est.converged), str(est.message), settings.output_bag, written)
+    return RunResult(outputs, bool(est.converged), str(est.message), settings.output_bag, written,
+                     diverged=bool(est.solution.diverged))
 
 
-def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool) -> Any:
-    """``bagio.read_flight`` with its progress shown as the task 'reading <path>' (messages)."""
+def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool,
+                settings: Settings | None = None) -> Any:
+    """``bagio.read_flight`` with its progress shown as the task 'reading <path>' (messages).
+
+    With ``settings`` the input rules are left to ``repair`` (call it next), and the record times are
+    handled as ``input.use_record_times`` / ``input.stamp_offset_limit`` say.
+    """
     from . import bagio
 
     task = progress.task(f'reading {path}', 'messages')
+    extra = {} if settings is None else {'check': False, 'use_record_times': settings.use_record_times,
+                                         'stamp_offset_limit': settings.stamp_offset_limit}
     record = bagio.read_flight(path, topics, need_pose=need_pose, need_air_data=need_air_data,
-                               progress=task.update)
+                               progress=task.update, **extra)
     task.close()
     return record
 
 
-def _estimate(record: Any, settings: Settings, progress: Progress) -> Any:
+def repair(record: Any, settings: Settings) -> Any:
+    """``core.repair.repair_record`` with the topic names of the settings (a ``Repaired``)."""
+    from .core.repair import repair_record
+
+    names = {key: getattr(settings.topics, key) for key in ('imu', 'pose', 'air_data')}
+    return repair_record(record, settings.estimator, names)
+
+
+def _estimate(record: Any, options: Any, settings: Settings, progress: Progress) -> Any:
     """The estimate, its iterations shown as a task (silent as plain lines: the core logs each)."""
     from .core import estimator
 
@@ -94,9 +125,53 @@ def _estimate(record: Any, settings: Settings, progress: Progress) -> Any:
     def on_iteration(report: Any) -> None:
         task.update(report.iteration, most, f'cost {report.cost:.6g}, step {report.max_step_sigma:.3g} sigma')
 
-    est = estimator.estimate(record, settings.estimator, progress=on_iteration)
+    est = estimator.estimate(record, options, progress=on_iteration)
     task.close()
     return est
+
+
+def check_finite_outputs(outputs: Any) -> None:
+    """EstimationError naming the first non-finite output (nothing is written or published then).
+
+    The estimator rejects non-finite steps; what can still reach here is an information matrix so
+    close to singular at the solution that its inverse (the error bars) overflows.
+    """
+    import json
+
+    import numpy as np
+
+    o = outputs.odometry
+    names = ('position', 'orientation', 'velocity', 'angular_velocity', 'pose_covariance', 'twist_covariance')
+    arrays = [(f'odometry.{name}', o.t, getattr(o, name)) for name in names]
+    arrays.append(('odometry.t', o.t, o.t))
+    if outputs.wind is not None:
+        arrays += [('wind.velocity', outputs.wind.t, outputs.wind.velocity), ('wind.t', outputs.wind.t,
+                                                                               outputs.wind.t)]
+    for name, t, values in arrays:
+        values = np.asarray(values, dtype=np.float64)
+        bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise EstimationError(f'the estimate has non-finite values in {name} at stamp '
+                                  f'{float(t[i]):.9f} s (sample {i}): {_SINGULAR_HINT}')
+    b = outputs.biases
+    for name in ('accel', 'accel_std', 'gyro', 'gyro_std', 'attitude', 'attitude_std'):
+        if not np.isfinite(np.asarray(getattr(b, name), dtype=np.float64)).all():
+            raise EstimationError(f'the estimate has non-finite values in biases.{name}: {_SINGULAR_HINT}')
+    for row in outputs.parameters:
+        for attr in ('value', 'std_error', 'std_error_cramer_rao'):
+            if not np.isfinite(float(getattr(row, attr))):
+                raise EstimationError(f'the estimate of {row.name} has a non-finite {attr}: {_SINGULAR_HINT}')
+    try:
+        json.dumps(outputs.summary, default=lambda v: v.tolist() if hasattr(v, 'tolist') else str(v),
+                   allow_nan=False)
+    except ValueError as err:
+        raise EstimationError(f'the estimate summary holds a non-finite number ({err}): '
+                              f'{_SINGULAR_HINT}') from err
+
+
+_SINGULAR_HINT = ('the information matrix is (nearly) singular at the solution; fix the parameters the data '
+                  'cannot determine (parameters.fixed) or give priors (prior.<name>); nothing was written')
 
 
 def write_report(path: str, outputs: Any, record: Any, truth: Any, progress: Progress | None = None, *,

@@ -13,7 +13,10 @@ Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its conte
 from __future__ import annotations
 
 import logging
+import shutil
 import struct
+import tempfile
+import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,6 +36,7 @@ from flight_state_estimator.core.records import (
     OutputSeries,
     WindSeries,
 )
+from flight_state_estimator.core.repair import Repair, stamp_offset_repair
 from flight_state_estimator.errors import BagError, InputError
 
 from . import messages as m
@@ -42,6 +46,17 @@ __all__ = ['BagTopics', 'ProgressHook', 'RawMessage', 'TopicKind', 'bag_topics',
            'read_flight', 'read_output']
 
 _log = logging.getLogger(__name__)
+
+def _storage_errors() -> tuple[type[BaseException], ...]:
+    """The error bases of the storage libraries below rosbags (apsw: sqlite3; lz4, zstd: mcap chunks)."""
+    found: list[type[BaseException]] = []
+    for module, name in (('apsw', 'Error'), ('zstandard', 'ZstdError'), ('lz4.frame', 'LZ4FrameError')):
+        try:
+            found.append(getattr(__import__(module, fromlist=[name]), name))
+        except (ImportError, AttributeError):
+            pass
+    return tuple(found)
+
 
 #: What rosbags (and the storage below it) raises for unreadable, foreign or corrupt files.
 ROSBAGS_ERRORS: tuple[type[BaseException], ...] = (
@@ -53,6 +68,12 @@ ROSBAGS_ERRORS: tuple[type[BaseException], ...] = (
     OSError,
     EOFError,
     struct.error,
+    # what corrupt content raises inside rosbags and its storage libraries:
+    OverflowError,
+    ValueError,
+    IndexError,
+    zlib.error,
+    *_storage_errors(),
 )
 
 
@@ -81,31 +102,146 @@ def _one_line(err: BaseException) -> str:
 
 
 @contextmanager
-def open_bag(path: str | Path) -> Iterator[AnyReader]:
-    """Open any bag for reading; rosbags errors become ``BagError('Reading <path>: ...')``."""
+def open_bag(path: str | Path, repairs: list[Repair] | None = None) -> Iterator[AnyReader]:
+    """Open any bag for reading; rosbags errors become ``BagError('Reading <path>: ...')``.
+
+    Two repairs, each logged and appended to ``repairs``; the input is never modified: a rosbag2
+    directory without metadata.yaml (still being recorded, or its recorder was killed) is read from its
+    .mcap / .db3 files directly; an .mcap without its footer (truncated, or still being written) is
+    read from a copy cut after its last complete record, with a footer added.
+    """
     path = Path(path)
     if not path.exists():
         raise BagError(
             f'Reading {path}: no such file or directory; give a rosbag2 directory, an .mcap / .db3 '
             'file or a ROS 1 .bag'
         )
+    with tempfile.TemporaryDirectory(prefix='fse-salvage-') as scratch:
+        targets = _readable_paths(path, Path(scratch), repairs if repairs is not None else [])
+        with _opened(path, targets) as reader:
+            yield reader
+
+
+@contextmanager
+def _opened(path: Path, targets: list[Path]) -> Iterator[AnyReader]:
     try:
-        reader = AnyReader([path], default_typestore=m.TYPESTORE)
+        reader = AnyReader(targets, default_typestore=m.TYPESTORE)
         reader.open()
     except ROSBAGS_ERRORS as err:
         raise BagError(
             f'Reading {path}: {_one_line(err)} (not a readable rosbag2 directory, .mcap / .db3 '
-            'file or ROS 1 .bag)'
+            f'file or ROS 1 .bag{_corrupt_hint(err)})'
         ) from err
     try:
         yield reader
     except ROSBAGS_ERRORS as err:
-        raise BagError(f'Reading {path}: {_one_line(err)}') from err
+        raise BagError(f'Reading {path}: {_one_line(err)} (the bag is corrupt or truncated: re-copy it '
+                       f'from the recorder{_corrupt_hint(err)})') from err
     finally:
         try:
             reader.close()
         except ROSBAGS_ERRORS:  # pragma: no cover - closing a file we read
             pass
+
+
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+_MCAP_DATA_END, _MCAP_LAST_OPCODE = 0x0F, 0x10
+#: DataEnd (crc 0) + Footer (no summary, crc 0) + magic: what a cut .mcap needs to be read by a scan.
+_MCAP_TAIL = (bytes([_MCAP_DATA_END]) + (4).to_bytes(8, 'little') + bytes(4)
+              + bytes([0x02]) + (20).to_bytes(8, 'little') + bytes(20) + _MCAP_MAGIC)
+
+
+def _corrupt_hint(err: BaseException) -> str:
+    if 'malformed' in str(err) or type(err).__module__.startswith('apsw'):
+        return '; an interrupted sqlite3 recording can often be recovered with `sqlite3 FILE .recover`'
+    return ''
+
+
+def _readable_paths(path: Path, scratch: Path, repairs: list[Repair]) -> list[Path]:
+    """What to hand to rosbags for ``path`` (see ``open_bag``): itself, or its storage files / copies."""
+    files = [path] if path.is_file() else []
+    directory_without_metadata = path.is_dir() and not (path / 'metadata.yaml').exists()
+    if path.is_dir():
+        files = sorted([*path.glob('*.mcap'), *path.glob('*.db3')])
+    if not files:
+        return [path]  # rosbags says what is missing
+    cut = [f for f in files if f.suffix == '.mcap' and _mcap_without_footer(f)]
+    if not directory_without_metadata and not cut:
+        return [path]
+    if directory_without_metadata:
+        text = (f'{path}: no metadata.yaml (still being recorded, or its recorder was stopped hard): reading '
+                f'{", ".join(f.name for f in files)} directly')
+        _log.warning('%s', text)
+        repairs.append(Repair('bag', 'no_metadata', len(files), None, text))
+    out = []
+    for f in files:
+        out.append(_salvage_mcap(f, scratch, repairs) if f in cut else f)
+    return out
+
+
+def _mcap_without_footer(path: Path) -> bool:
+    with path.open('rb') as fh:
+        head = fh.read(8)
+        if head != _MCAP_MAGIC or path.stat().st_size < 16:
+            return False  # not an mcap at all: rosbags says so
+        fh.seek(-8, 2)
+        return fh.read(8) != _MCAP_MAGIC
+
+
+def _salvage_mcap(path: Path, scratch: Path, repairs: list[Repair]) -> Path:
+    """A copy of a cut .mcap up to its last complete top-level record, with a footer: readable by a scan."""
+    size = path.stat().st_size
+    end, chunks = 8, 0
+    with path.open('rb') as fh:
+        fh.seek(8)
+        while True:
+            head = fh.read(9)
+            if len(head) < 9:
+                break
+            opcode, length = head[0], int.from_bytes(head[1:], 'little')
+            stop = end + 9 + length
+            if opcode == 0 or opcode >= _MCAP_LAST_OPCODE or stop > size or opcode == _MCAP_DATA_END:
+                break
+            chunks += opcode == 0x06
+            end = stop
+            fh.seek(stop)
+        if not chunks:
+            raise BagError(f'Reading {path}: the .mcap file ends after {size} bytes without its footer and '
+                           'holds no complete chunk of messages (cut before anything was written): nothing '
+                           'to recover')
+        target = scratch / path.name
+        with target.open('wb') as out:
+            fh.seek(0)
+            shutil.copyfileobj(_limited(fh, end), out)
+            out.write(_MCAP_TAIL)
+    text = (f'{path}: the .mcap file has no footer (truncated, or still being recorded): read its {chunks} '
+            f'complete chunks ({end} of {size} bytes) from a repaired copy; messages after them are lost')
+    _log.warning('%s', text)
+    repairs.append(Repair('bag', 'mcap_salvaged', chunks, None, text))
+    return target
+
+
+def _limited(fh: Any, count: int) -> Any:
+    """A file-like object reading the first ``count`` bytes of ``fh`` (from its current position)."""
+    class Limited:
+        left = count
+
+        def read(self, n: int = -1) -> bytes:
+            n = self.left if n < 0 else min(n, self.left)
+            data = fh.read(n)
+            self.left -= len(data)
+            return data
+
+    return Limited()
+
+
+def _same_type(reader: AnyReader, kind: TopicKind) -> str:
+    """' did you mean X (of that type)?' for topics of the expected type, else ''."""
+    names = sorted(name for name, info in reader.topics.items() if info.msgtype == kind.msgtype)
+    if not names:
+        return f' no topic of type {kind.msgtype} is present;'
+    shown = ' or '.join(names[:3])
+    return f' did you mean {shown} (of type {kind.msgtype}: topics.{kind.key}:={names[0]})?'
 
 
 def _topics_present(reader: AnyReader) -> str:
@@ -122,8 +258,8 @@ def _select(reader: AnyReader, path: Path, topic: str, kind: TopicKind, *, requi
     if not connections:
         if required:
             raise InputError(
-                f'{path}: required topic {topic} ({kind.msgtype}) not in the bag; topics present: '
-                f'{_topics_present(reader)}; remap it with the config key topics.{kind.key}'
+                f'{path}: required topic {topic} ({kind.msgtype}) not in the bag;{_same_type(reader, kind)} '
+                f'topics present: {_topics_present(reader)}; remap it with the config key topics.{kind.key}'
             )
         return None
     wrong = sorted({c.msgtype for c in connections if c.msgtype != kind.msgtype})
@@ -177,14 +313,22 @@ class _Counter:
 
 
 def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                 progress: ProgressHook | None = None) -> dict[str, m.Decoded]:
-    """Read the raw payloads of every selected topic in one pass, then decode each topic."""
+                 progress: ProgressHook | None = None,
+                 record_ns: dict[str, list[int]] | None = None) -> dict[str, m.Decoded]:
+    """Read the raw payloads of every selected topic in one pass, then decode each topic.
+
+    ``record_ns``, when given, receives the record (log) time of every message per topic key.
+    """
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
-    key_of = {c.id: key for key, (_, _, conns) in selected.items() for c in conns}  # one bag: ids unique
+    times: dict[str, list[int]] = record_ns if record_ns is not None else {}
+    times.update({key: [] for key in selected})
+    key_of = {(id(c.owner), c.id): key for key, (_, _, conns) in selected.items() for c in conns}
     all_connections = [c for _, _, conns in selected.values() for c in conns]
     counter = _Counter(sum(c.msgcount for c in all_connections), progress)
-    for connection, _, raw in reader.messages(connections=all_connections):
-        raws[key_of[connection.id]].append(raw)
+    for connection, ns, raw in reader.messages(connections=all_connections):
+        key = key_of[id(connection.owner), connection.id]
+        raws[key].append(raw)
+        times[key].append(ns)
         counter.tick()
     counter.finish()
     decoded: dict[str, m.Decoded] = {}
@@ -205,6 +349,9 @@ def read_flight(
     need_pose: bool,
     need_air_data: bool,
     progress: ProgressHook | None = None,
+    check: bool = True,
+    use_record_times: bool = False,
+    stamp_offset_limit: float | None = None,
 ) -> FlightRecord:
     """Read the input topics of a recorded flight into a FlightRecord (float seconds of header stamps).
 
@@ -213,6 +360,11 @@ def read_flight(
     None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
     type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
     ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
+
+    ``check=False`` leaves the input rules (finite values, increasing stamps) to ``core.repair``, which
+    repairs what it can. ``use_record_times``: the bag's record times replace the header stamps.
+    ``stamp_offset_limit`` (s): header stamps that far from the record times are a warning. Those and
+    the bag-level repairs of ``open_bag`` go into ``FlightRecord.repairs``.
     """
     path = Path(path)
     wanted = [
@@ -220,14 +372,18 @@ def read_flight(
         (POSE_KIND, topics.pose, need_pose),
         (AIR_DATA_KIND, topics.air_data, need_air_data),
     ]
-    with open_bag(path) as reader:
+    repairs: list[Repair] = []
+    record_ns: dict[str, list[int]] = {}
+    with open_bag(path, repairs) as reader:
         selected: dict[str, tuple[str, TopicKind, list]] = {}
         for kind, topic, required in wanted:
             connections = _select(reader, path, topic, kind, required=required)
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
-        decoded = _read_topics(reader, selected, progress)
+        decoded = _read_topics(reader, selected, progress, record_ns)
+    decoded = _stamps_against_record_times(decoded, record_ns, dict((k.key, t) for k, t, _ in wanted),
+                                           use_record_times, stamp_offset_limit, repairs)
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -237,7 +393,8 @@ def read_flight(
         try:
             if len(d.stamps_ns) == 0:
                 raise InputError(_empty_text(path, topic, listed[kind.key]))
-            m.check_series(topic, d.stamps_ns, d.fields, source=str(path))
+            if check:
+                m.check_series(topic, d.stamps_ns, d.fields, source=str(path))
         except InputError as err:
             if required:
                 raise
@@ -249,7 +406,27 @@ def read_flight(
         pose=m.pose_series(series['pose']) if 'pose' in series else None,
         air_data=m.air_data_series(series['air_data']) if 'air_data' in series else None,
         source=str(path),
+        repairs=repairs,
     )
+
+
+def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[str, list[int]],
+                                 topics: dict[str, str], use_record_times: bool, limit: float | None,
+                                 repairs: list[Repair]) -> dict[str, m.Decoded]:
+    """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""
+    if limit is None and not use_record_times:
+        return decoded
+    out = {}
+    for key, d in decoded.items():
+        recorded = np.asarray(record_ns[key], dtype=np.int64)
+        with np.errstate(invalid='ignore'):
+            repair = stamp_offset_repair(topics[key], m.ns_to_seconds(d.stamps_ns), m.ns_to_seconds(recorded),
+                                         limit if limit is not None else float('inf'), use_record_times)
+        if repair is not None:
+            _log.warning('%s: %s: %s', repair.topic, repair.kind, repair.detail)
+            repairs.append(repair)
+        out[key] = m.Decoded(recorded, d.fields) if use_record_times else d
+    return out
 
 
 def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:

@@ -171,6 +171,12 @@ class Solution:
     converged: bool
     message: str
     history: list[IterationReport] = field(default_factory=list)
+    diverged: bool = False  # stopped at the last good estimate: no step could be taken from it
+
+
+def _finite(ev: Evaluation) -> bool:
+    """Residuals and influence functions finite: a candidate that is not is rejected, never propagated."""
+    return bool(np.isfinite(ev.r).all() and (ev.J is None or np.isfinite(ev.J).all()))
 
 
 def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
@@ -207,6 +213,9 @@ def solve(problem: Problem, values: ParameterValues,
     opts = problem.options.solver
     names = problem.layout.free_names
     ev = evaluate(problem, values)
+    if not _finite(ev):
+        raise EstimationError('the initial guess gives non-finite residuals or influence functions: check '
+                              'initial_guess.<name> and the data for extreme values')
     info = ev.J.T @ ev.J
     check_identifiable(problem, info)
     damping, growth = 0.0, 2.0
@@ -228,9 +237,15 @@ def solve(problem: Problem, values: ParameterValues,
             if damping > 1e10:
                 msg = (f'diverged: no damped step lowers the cost {ev.cost:.6g} at iteration {iteration}; '
                        'improve the initial guess (initial_guess.<name>) or check the sigmas')
-                return Solution(ev, False, msg, history)
+                return Solution(ev, False, msg, history, diverged=True)
         old_cost, used_damping = ev.cost, damping
-        ev = evaluate(problem, candidate.values)
+        accepted = evaluate(problem, candidate.values)
+        if not _finite(accepted):
+            msg = (f'diverged: the step of iteration {iteration} gives non-finite influence functions; '
+                   f'stopped at the last good estimate (cost {ev.cost:.6g}): improve the initial guess '
+                   '(initial_guess.<name>) or check the data for extreme values')
+            return Solution(ev, False, msg, history, diverged=True)
+        ev = accepted
         sigma_steps = np.abs(step) / se
         worst = int(np.argmax(sigma_steps))
         report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], used_damping)

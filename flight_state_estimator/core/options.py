@@ -14,6 +14,7 @@ __all__ = [
     'EstimatorOptions',
     'ImuOptions',
     'PoseOptions',
+    'RepairOptions',
     'SolverOptions',
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
@@ -82,6 +83,30 @@ class SolverOptions:
     uncertainty: str = 'process_noise'  # 'process_noise' (honest, default) or 'cramer_rao' (paper)
 
 
+GAP_POLICIES = ('bridge', 'error', 'split')
+
+
+@dataclass(frozen=True)
+class RepairOptions:
+    """How recorded data are cleaned before the estimate (``core.repair``); see the README's Bad input.
+
+    max_bad_fraction: most samples per topic that may be dropped or re-sorted (non-finite, duplicate
+    or backwards stamps) before the topic is refused. clock_jump (s): a stamp this far behind its
+    predecessor is a clock jump, not a reordering. accel_range (m/s^2), gyro_range (rad/s): the IMU's
+    measuring range, a sample at or beyond it is saturated and dropped; 0 = not checked. gap_factor: an
+    IMU interval longer than this many times the local sample interval is a gap. gap_policy: bridge
+    (interpolate across gaps up to max_bridge s), error, or split (estimate the longest gap-free part).
+    """
+
+    max_bad_fraction: float = 0.01
+    clock_jump: float = 1.0
+    accel_range: float = 0.0
+    gyro_range: float = 0.0
+    gap_factor: float = 5.0
+    gap_policy: str = 'bridge'
+    max_bridge: float = 0.5
+
+
 @dataclass(frozen=True)
 class EstimatorOptions:
     """All the estimator needs to know besides the data.
@@ -100,6 +125,7 @@ class EstimatorOptions:
     prior: dict[str, tuple[float, float]] = field(default_factory=dict)
     window: tuple[float, float] | None = None
     gravity: float = 9.80665  # m/s^2
+    repair: RepairOptions = field(default_factory=RepairOptions)
 
 
 #: Every public parameter name with its unit. Initial conditions are at the first IMU sample of the

@@ -70,6 +70,7 @@ class FlightRecord:
     pose: PoseSeries | None = None
     air_data: AirDataSeries | None = None
     source: str = ''  # where it came from, for messages (bag path or 'live')
+    repairs: list = field(default_factory=list)  # core.repair.Repair made on the way in (reader, repair)
 
 
 @dataclass

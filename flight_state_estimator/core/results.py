@@ -245,6 +245,8 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'residuals': dict(summary.get('residuals', {})),
         'high_correlations': [{'a': a, 'b': b, 'correlation': c}
                               for a, b, c in summary.get('high_correlations', [])],
+        'diverged': bool(summary.get('diverged', False)),
+        'repairs': list(summary.get('repairs', [])),
     }
 
 

@@ -15,6 +15,7 @@ from flight_state_estimator.core.options import (
     EstimatorOptions,
     ImuOptions,
     PoseOptions,
+    RepairOptions,
     SolverOptions,
 )
 from flight_state_estimator.errors import ConfigError
@@ -42,7 +43,14 @@ def test_schema_covers_every_estimator_option():
                         ('solver', SolverOptions)]:
         for f in dataclasses.fields(cls):
             assert f'{prefix}.{f.name}' in covered, f'{cls.__name__}.{f.name} has no config key'
-    top = {f.name for f in dataclasses.fields(EstimatorOptions)} - {'imu', 'pose', 'air_data', 'solver'}
+    repair_keys = {'max_bad_fraction': 'input.max_bad_fraction', 'clock_jump': 'input.clock_jump',
+                   'accel_range': 'imu.accel_range', 'gyro_range': 'imu.gyro_range',
+                   'gap_factor': 'imu.gap_factor', 'gap_policy': 'imu.gap_policy',
+                   'max_bridge': 'imu.max_bridge'}
+    assert {f.name for f in dataclasses.fields(RepairOptions)} == set(repair_keys)
+    assert set(repair_keys.values()) <= covered
+    grouped = {'imu', 'pose', 'air_data', 'solver', 'repair'}
+    top = {f.name for f in dataclasses.fields(EstimatorOptions)} - grouped
     assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
 
 
