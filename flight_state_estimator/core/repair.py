@@ -21,7 +21,8 @@ the estimate's summary). The policy (README: Bad input), per topic:
 
 The estimated window (``options.window``) is cut here, so gaps and jumps outside it do not matter; the
 returned options then have no window and zero-weight windows relative to the first sample kept.
-Stamps are float s on the header clock; messages show them with 9 decimals, as the bag has them.
+Stamps are float s on the header clock; messages show them to the microsecond (float s resolve no finer
+at epoch times).
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ class Repaired(NamedTuple):
 
 
 def _stamp(t: float | None) -> str:
-    return 'unknown' if t is None or not math.isfinite(t) else f'{t:.9f} s'
+    return 'unknown' if t is None or not math.isfinite(t) else f'{t:.6f} s'
 
 
 # ------------------------------------------------------------------------------------------ gaps

@@ -88,7 +88,7 @@ def test_too_many_bad_samples_is_an_error_naming_the_topic_and_fraction():
     rec = record()
     rec.imu.angular_velocity[100:120, 0] = np.nan
     with pytest.raises(InputError, match=r'/imu: 20 of 1000 samples \(2%\) are bad \(20 non finite from '
-                                         r'stamp 1001\.000000000 s\); more than input\.max_bad_fraction \(1%\)'):
+                                         r'stamp 1001\.000000 s\); more than input\.max_bad_fraction \(1%\)'):
         repair_record(rec, options(), TOPICS)
     out = repair_record(rec, options(max_bad_fraction=0.05), TOPICS)
     assert kinds(out) == {'non_finite': 20, 'gap_bridged': 1}  # 20 in a row leave a 0.21-s gap: bridged
@@ -126,7 +126,7 @@ def test_pervasive_backwards_stamps_are_an_error():
 def test_a_clock_jump_is_named_or_split_to_the_longest_part():
     rec = record()
     rec.imu.t[700:] -= 50.0  # the clock was set back by 50 s after 7 s
-    with pytest.raises(InputError, match=r'/imu: clock jump: header stamp 957\.000000000 s \(index 700\) '
+    with pytest.raises(InputError, match=r'/imu: clock jump: header stamp 957\.000000 s \(index 700\) '
                                          r'is 49\.990000 s behind .* imu\.gap_policy: split'):
         repair_record(rec, options(), TOPICS)
     out = repair_record(rec, options(gap_policy='split'), TOPICS)
@@ -140,7 +140,7 @@ def test_saturated_samples_are_dropped_and_a_long_run_is_a_gap():
     out = repair_record(rec, options(accel_range=156.9), TOPICS)
     assert kinds(out) == {'saturated': 3} and out.record.imu.t.size == 997
     rec.imu.linear_acceleration[200:280, 2] = 160.0  # 0.8 s clipped
-    with pytest.raises(InputError, match=r'/imu: IMU gap of 0\.810000 s from stamp 1001\.990000000 s .* '
+    with pytest.raises(InputError, match=r'/imu: IMU gap of 0\.810000 s from stamp 1001\.990000 s .* '
                                          r'longer than imu\.max_bridge'):
         repair_record(rec, options(accel_range=156.9), TOPICS)
     out = repair_record(rec, options(accel_range=156.9, gap_policy='split'), TOPICS)
@@ -164,7 +164,7 @@ def test_bridge_interpolates_at_the_local_interval_and_names_the_gap():
     out = repair_record(gapped(), options(), TOPICS)
     (r,) = out.repairs
     assert r.kind == 'gap_bridged' and r.first_stamp == pytest.approx(T0 + 2.99)
-    assert '1002.990000000 s to 1003.200000000 s (0.210000 s)' in r.detail
+    assert '1002.990000 s to 1003.200000 s (0.210000 s)' in r.detail
     t = out.record.imu.t
     assert t.size == 1000 and np.allclose(np.diff(t), 0.01)
     for k in range(3):
@@ -174,14 +174,14 @@ def test_bridge_interpolates_at_the_local_interval_and_names_the_gap():
 
 
 def test_error_policy_stops_naming_the_gap():
-    with pytest.raises(InputError, match=r'^/imu: IMU gap of 0\.210000 s from stamp 1002\.990000000 s to '
-                                         r'1003\.200000000 s .*imu\.gap_policy is error'):
+    with pytest.raises(InputError, match=r'^/imu: IMU gap of 0\.210000 s from stamp 1002\.990000 s to '
+                                         r'1003\.200000 s .*imu\.gap_policy is error'):
         repair_record(gapped(), options(gap_policy='error'), TOPICS)
 
 
 def test_split_keeps_the_longest_part_and_moves_zero_weight_windows():
-    opts = dataclasses.replace(options(gap_policy='split'),
-                               pose=PoseOptions(position_sigma=(1.0, 1.0, 1.0), zero_weight_windows=((4.0, 5.0),)))
+    pose = PoseOptions(position_sigma=(1.0, 1.0, 1.0), zero_weight_windows=((4.0, 5.0),))
+    opts = dataclasses.replace(options(gap_policy='split'), pose=pose)
     out = repair_record(gapped(), opts, TOPICS)
     assert out.record.imu.t[0] == pytest.approx(T0 + 3.2) and out.record.imu.t[-1] == pytest.approx(T0 + 9.99)
     assert np.allclose(out.options.pose.zero_weight_windows, [(0.8, 1.8)])
@@ -201,8 +201,8 @@ def test_the_window_is_cut_first_so_gaps_outside_it_do_not_matter():
 def test_a_measured_source_without_samples_in_the_window_is_an_error():
     rec = record()
     rec.pose.t += 100.0
-    with pytest.raises(InputError, match=r'/pose: no samples inside the estimated IMU window 1000\.000000000 s '
-                                         r'to 1009\.990000000 s \(its 100 samples span 1100'):
+    with pytest.raises(InputError, match=r'/pose: no samples inside the estimated IMU window 1000\.000000 s '
+                                         r'to 1009\.990000 s \(its 100 samples span 1100'):
         repair_record(rec, options(), TOPICS)
 
 
@@ -211,7 +211,8 @@ def test_an_unused_source_without_samples_in_the_window_is_a_warning(caplog):
     rec.air_data.t -= 100.0
     with caplog.at_level(logging.WARNING):
         out = repair_record(rec, options(), TOPICS)
-    assert out.record.air_data is None and '/air_data: no samples inside the estimated IMU window' in caplog.text
+    assert out.record.air_data is None
+    assert '/air_data: no samples inside the estimated IMU window' in caplog.text
 
 
 def test_clean_input_is_returned_unchanged():
