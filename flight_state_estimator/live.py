@@ -302,8 +302,9 @@ class LiveResult:
 class LiveEstimator:
     """Runs the batch estimate on snapshots, warm-started from the previous converged one."""
 
-    def __init__(self, options: EstimatorOptions) -> None:
+    def __init__(self, options: EstimatorOptions, topics: Any = None) -> None:
         self.options = options
+        self.topics = topics  # bagio.TopicNames, for the names in repair messages
         self.previous: LiveResult | None = None
 
     def options_for(self, snapshot: Snapshot) -> tuple[EstimatorOptions, tuple[str, ...]]:
@@ -326,7 +327,7 @@ class LiveEstimator:
     def estimate(self, snapshot: Snapshot) -> LiveResult:
         """Estimate one window here (the node's worker hands ``run_estimate`` to a process instead)."""
         options, warm = self.options_for(snapshot)
-        result, _ = run_estimate(snapshot.record, options, warm)
+        result, _ = run_estimate(snapshot.record, options, warm, names=_names(self.topics))
         self.accept(result)
         return result
 
@@ -334,8 +335,13 @@ class LiveEstimator:
 Batches = list[tuple[str, list[bytes]]]  # (topic, serialized messages) in publishing order
 
 
+def _names(topics: Any) -> dict[str, str] | None:
+    return {key: getattr(topics, key) for key in TOPIC_KEYS} if topics is not None else None
+
+
 def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[str, ...],
-                 encode: tuple[Any, Any, frozenset[str]] | None = None) -> tuple[LiveResult, Batches]:
+                 encode: tuple[Any, Any, frozenset[str]] | None = None,
+                 names: dict[str, str] | None = None) -> tuple[LiveResult, Batches]:
     """One window's batch estimate (paper Eq. 17 iterations, ``core.estimator.estimate``).
 
     With ``encode`` = (``bagio.TopicNames``, ``bagio.FrameNames``, topics wanted) the output messages of
@@ -355,8 +361,7 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
     logger.addHandler(catch)
     try:
         started = time.perf_counter()
-        topics = encode[0] if encode else None
-        names = {key: getattr(topics, key) for key in ('imu', 'pose', 'air_data')} if topics else None
+        names = names or _names(encode[0] if encode else None)
         repaired = repair_record(record, options, names)  # the buffers hold sorted, unique, finite samples
         est = estimator.estimate(repaired.record, repaired.options)
         outputs = est.outputs()

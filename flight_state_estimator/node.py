@@ -290,7 +290,7 @@ class LiveSession:
         self.node, self.settings = node, settings
         self.log = node.get_logger()
         self.buffers = live.LiveBuffers(settings.live)
-        self.estimator = live.LiveEstimator(settings.estimator)
+        self.estimator = live.LiveEstimator(settings.estimator, settings.topics)
         self.state = _LiveState()
         self._cond = threading.Condition()
         self._requested = self._started = self._done = 0
