@@ -46,7 +46,7 @@ from .kinematics import (
     states_at,
 )
 from .options import EstimatorOptions
-from .parameters import BLOCK_INDEX, N_FULL, ParameterValues, heading_basis
+from .parameters import ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
 
@@ -74,10 +74,10 @@ class IterationReport:
 class MeasurementTerms:
     """Per-source pieces kept for the error bars: residual, weight, state Jacobian, free Jacobian."""
 
-    r: np.ndarray  # (M, 3)
-    weight: np.ndarray  # (M, 3)
-    H: np.ndarray  # (M, 3, 9)
-    J: np.ndarray | None  # (M, 3, n_free)
+    r: np.ndarray  # (M, d)
+    weight: np.ndarray  # (M, d)
+    H: np.ndarray  # (M, d, 9)
+    J: np.ndarray | None  # (M, d, n_free)
     index: np.ndarray
     alpha: np.ndarray
 
@@ -98,11 +98,11 @@ class Evaluation:
         return 0.5 * float(self.r @ self.r)
 
 
-def _kinematic_jacobian(problem: Problem, values: ParameterValues, st) -> np.ndarray:
-    """(M, 9, N_FULL) d(phi, v, p at the measurement times) / d(internal coordinates)."""
-    S = np.concatenate([st.dphi, st.dv, st.dp], axis=1)
+def _kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi, dv, dp) -> np.ndarray:
+    """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities."""
+    S = np.concatenate([dphi, dv, dp], axis=1)
     S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(values.R0)
-    full = np.zeros(S.shape[:2] + (N_FULL,))
+    full = np.zeros(S.shape[:2] + (layout.n_full,))
     full[:, :, :N_KINEMATIC] = S
     return full
 
@@ -112,18 +112,19 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -
     traj = propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
                      accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
                      gravity=problem.options.gravity, sensitivities=jacobian)
-    free = problem.layout.free
+    layout = problem.layout
     rows_r, rows_J, terms = [], [], []
     for m in problem.measurements:
         st = states_at(traj, m.t)
-        bias = values.block(m.bias_block)
-        r, H, Hb = m.residuals(st, bias)
+        r, H, Hb = m.residuals(st, layout.theta(values, m.block_keys))
         J = None
         if jacobian:
-            J_full = np.einsum('mij,mjk->mik', H, _kinematic_jacobian(problem, values, st))
-            i = 3 * BLOCK_INDEX[m.bias_block]
-            J_full[:, :, i:i + 3] += Hb
-            J = J_full[:, :, free]
+            J_full = np.einsum('mij,mjk->mik', H, _kinematic_jacobian(layout, values, st.dphi, st.dv, st.dp))
+            k = 0
+            for b in m.blocks:
+                J_full[:, :, layout.span(b.key)] += Hb[:, :, k:k + b.size]
+                k += b.size
+            J = J_full[:, :, layout.free]
         terms.append(MeasurementTerms(r, m.weight, H, J, st.index, st.alpha))
         mask = m.weight > 0
         sw = np.sqrt(m.weight)
@@ -193,7 +194,7 @@ def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.n
     full = _step(ev.J, ev.r, damping)
     for scale in (1.0, 0.5, 0.25, 0.125):
         step = scale * full
-        candidate = evaluate(problem, ev.values.stepped(problem.layout.free, step), jacobian=False)
+        candidate = evaluate(problem, problem.layout.stepped(ev.values, step), jacobian=False)
         predicted = -gradient @ step - 0.5 * step @ info @ step
         actual = ev.cost - candidate.cost if np.isfinite(candidate.cost) else -np.inf
         if actual >= 0.0 and predicted > 0.0:
@@ -300,11 +301,8 @@ def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.n
     dx through the normal equations, hence the cross term.
     """
     traj = ev.traj
-    S = np.concatenate([traj.dphi, traj.dv, traj.dp], axis=1)
-    S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(ev.values.R0)
-    full = np.zeros(S.shape[:2] + (N_FULL,))
-    full[:, :, :N_KINEMATIC] = S
-    S = full[:, :, problem.layout.free]
+    layout = problem.layout
+    S = _kinematic_jacobian(layout, ev.values, traj.dphi, traj.dv, traj.dp)[:, :, layout.free]
     P = S @ unc.covariance @ np.swapaxes(S, 1, 2)
     if unc.noise_cross is not None:
         cross = S @ unc.cramer_rao @ np.swapaxes(unc.noise_cross, 1, 2)

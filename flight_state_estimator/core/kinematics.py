@@ -170,6 +170,7 @@ class StatesAt:
     R: np.ndarray
     v: np.ndarray
     p: np.ndarray
+    omega: np.ndarray  # (M, 3) bias-corrected body rates, FRD rad/s
     dphi: np.ndarray | None
     dv: np.ndarray | None
     dp: np.ndarray | None
@@ -190,6 +191,7 @@ def states_at(traj: Trajectory, t_m: np.ndarray) -> StatesAt:
     R = traj.R[k] @ exp_so3(alpha[:, None] * traj.rotvec[k])
     v = w0 * traj.v[k] + w1 * traj.v[k + 1]
     p = w0 * traj.p[k] + w1 * traj.p[k + 1]
+    omega = w0 * traj.omega[k] + w1 * traj.omega[k + 1]
     dphi = dv = dp = None
     if traj.dphi is not None:
         w0, w1 = w0[:, :, None], w1[:, :, None]
@@ -199,7 +201,7 @@ def states_at(traj: Trajectory, t_m: np.ndarray) -> StatesAt:
         dt = traj.t[k + 1] - traj.t[k]
         jr = right_jacobian(alpha[:, None] * traj.rotvec[k])
         dphi[:, :, KIN_GYRO_BIAS] -= (alpha * dt)[:, None, None] * (R @ jr)
-    return StatesAt(index=k, alpha=alpha, R=R, v=v, p=p, dphi=dphi, dv=dv, dp=dp)
+    return StatesAt(index=k, alpha=alpha, R=R, v=v, p=p, omega=omega, dphi=dphi, dv=dv, dp=dp)
 
 
 def _noise_maps(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -1,10 +1,12 @@
 """The parameter vector gamma = (s_0, m_b, s_b) of the paper (Eq. 14), with names, frames and units.
 
-Internally gamma is a set of 3-vectors in the paper's axes (blocks below). The initial attitude is the
-one exception: it is held as a rotation matrix R0 and updated multiplicatively, R0 <- Exp(B c) R0, where
+Internally gamma is a concatenation of blocks in the paper's axes: the kinematic blocks (initial
+conditions and IMU biases, ``KINEMATIC_BLOCKS``) and then the blocks each measurement source declares
+for itself (its biases, and any other parameters of its model). The initial attitude is the one
+exception: it is held as a rotation matrix R0 and updated multiplicatively, R0 <- Exp(B c) R0, where
 c are the three attitude coordinates about the heading frame of R0 (forward-level, right-level, down),
 so no Euler singularity enters the estimate. Publicly every parameter has a ROS name and unit
-(``options.PARAMETER_UNITS``): public = sign * internal for the linear blocks, and roll0, pitch0, yaw0
+(``ParameterBlock``): public = sign * internal for the linear blocks, and roll0, pitch0, yaw0
 are the ROS angles of R0 (their standard errors through the Euler-angle Jacobian).
 
 Fixing roll0 / pitch0 / yaw0 fixes the corresponding heading-frame coordinate (yaw0: rotation about the
@@ -13,7 +15,7 @@ vertical; at level attitude these are exactly roll, pitch and yaw).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -28,40 +30,68 @@ from .frames import (
 )
 from .options import PARAMETER_UNITS
 
-__all__ = ['BLOCKS', 'ParameterLayout', 'ParameterSpec', 'ParameterValues', 'heading_basis']
+__all__ = [
+    'FRD_AS_FLU',
+    'KINEMATIC_BLOCKS',
+    'NED_AS_ENU',
+    'ParameterBlock',
+    'ParameterLayout',
+    'ParameterSpec',
+    'ParameterValues',
+    'heading_basis',
+    'vector_block',
+]
 
-#: Internal blocks of three in gamma order; frames are internal (NED / FRD).
-BLOCKS = (
-    'position0',  # p0, NED, m
-    'velocity0',  # u0, body FRD, m/s
-    'attitude0',  # heading-frame coordinates of the update of R0, rad
-    'accel_bias',  # FRD, m/s^2
-    'gyro_bias',  # FRD, rad/s
-    'pose_position_bias',  # NED, m
-    'pose_attitude_bias',  # euler: (theta, phi, psi) rad; misalignment: FRD rotation vector, rad
-    'air_data_bias',  # FRD, m/s
+@dataclass(frozen=True)
+class ParameterBlock:
+    """A group of internal coordinates with their public names.
+
+    key: unique internal name ('accel_bias', 'pose_position_bias', 'radar_a.bias', ...). Public parameter
+    ``names[j]`` = ``signs[j]`` * internal[``components[j]``]; the internal size is ``len(names)``.
+    ``exists[j]`` False: not part of this estimate (held at 0 and not shown).
+    """
+
+    key: str
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    components: tuple[int, ...]
+    signs: tuple[float, ...]
+    exists: tuple[bool, ...] | None = None
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def present(self, j: int) -> bool:
+        return self.exists is None or bool(self.exists[j])
+
+    def with_exists(self, exists) -> ParameterBlock:
+        return replace(self, exists=tuple(bool(e) for e in exists))
+
+
+# Public (component, sign) per ROS axis: public = sign * internal.
+NED_AS_ENU = ((1, 1.0), (0, 1.0), (2, -1.0))  # public x (east), y (north), z (up)
+FRD_AS_FLU = ((0, 1.0), (1, -1.0), (2, -1.0))
+_IDENTITY = ((0, 1.0), (1, 1.0), (2, 1.0))
+
+
+def vector_block(key: str, names: tuple[str, ...], mapping=_IDENTITY, exists=None) -> ParameterBlock:
+    """A block of public names (units from ``PARAMETER_UNITS``); mapping: (internal component, sign)."""
+    units = tuple(PARAMETER_UNITS.get(n, '') for n in names)
+    components, signs = tuple(c for c, _ in mapping), tuple(s for _, s in mapping)
+    return ParameterBlock(key, tuple(names), units, components, signs,
+                          None if exists is None else tuple(bool(e) for e in exists))
+
+
+#: The kinematic blocks, always first and in this order (core.kinematics' 15 sensitivity columns).
+KINEMATIC_BLOCKS = (
+    vector_block('position0', ('x0', 'y0', 'z0'), NED_AS_ENU),  # p0, NED, m
+    vector_block('velocity0', ('vx0', 'vy0', 'vz0'), FRD_AS_FLU),  # u0, body FRD, m/s
+    vector_block('attitude0', ('roll0', 'pitch0', 'yaw0')),  # heading-frame coordinates of the update of R0
+    vector_block('accel_bias', ('accel_bias_x', 'accel_bias_y', 'accel_bias_z'), FRD_AS_FLU),  # m/s^2
+    vector_block('gyro_bias', ('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z'), FRD_AS_FLU),  # rad/s
 )
-BLOCK_INDEX = {name: i for i, name in enumerate(BLOCKS)}
-N_FULL = 3 * len(BLOCKS)
-
-# Public name, internal component, sign per block: public = sign * internal.
-_NED_AS_ENU = ((1, 1.0), (0, 1.0), (2, -1.0))  # public x (east), y (north), z (up)
-_FRD_AS_FLU = ((0, 1.0), (1, -1.0), (2, -1.0))
-_PUBLIC = {
-    'position0': (('x0', 'y0', 'z0'), _NED_AS_ENU),
-    'velocity0': (('vx0', 'vy0', 'vz0'), _FRD_AS_FLU),
-    'attitude0': (('roll0', 'pitch0', 'yaw0'), ((0, 1.0), (1, 1.0), (2, 1.0))),
-    'accel_bias': (('accel_bias_x', 'accel_bias_y', 'accel_bias_z'), _FRD_AS_FLU),
-    'gyro_bias': (('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z'), _FRD_AS_FLU),
-    'pose_position_bias': (('pose_position_bias_x', 'pose_position_bias_y', 'pose_position_bias_z'),
-                           _NED_AS_ENU),
-    'air_data_bias': (('air_data_bias_x', 'air_data_bias_y', 'air_data_bias_z'), _FRD_AS_FLU),
-}
-_ATTITUDE_BIAS_PUBLIC = {
-    # ROS roll = phi, pitch = -theta, yaw = pi/2 - psi; internal order (theta, phi, psi).
-    'euler': (('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'), ((1, 1.0), (0, -1.0), (2, -1.0))),
-    'misalignment': (('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z'), _FRD_AS_FLU),
-}
+N_KINEMATIC_COORDS = 15
 
 
 @dataclass(frozen=True)
@@ -73,11 +103,7 @@ class ParameterSpec:
     block: str
     component: int  # internal component within the block
     sign: float
-
-    @property
-    def index(self) -> int:
-        """Position in the full internal coordinate vector (length N_FULL)."""
-        return 3 * BLOCK_INDEX[self.block] + self.component
+    index: int  # position in the full internal coordinate vector
 
 
 def heading_basis(R0: np.ndarray) -> np.ndarray:
@@ -98,67 +124,102 @@ def heading_basis(R0: np.ndarray) -> np.ndarray:
 
 @dataclass
 class ParameterValues:
-    """Current value of every internal parameter block (internal axes)."""
+    """Current value of every internal parameter block (internal axes).
+
+    p0 (3,) m NED, u0 (3,) m/s body FRD, R0 (3, 3) body FRD -> NED; ``blocks`` every other block by key
+    (the IMU biases and each source's own parameters), also readable as attributes.
+    """
 
     p0: np.ndarray
     u0: np.ndarray
     R0: np.ndarray
-    accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    pose_position_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    pose_attitude_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    air_data_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    blocks: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key in ('accel_bias', 'gyro_bias'):
+            self.blocks.setdefault(key, np.zeros(3))
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        blocks = self.__dict__.get('blocks')
+        if blocks is not None and name in blocks:
+            return blocks[name]
+        raise AttributeError(name)
 
     def copy(self) -> ParameterValues:
-        return ParameterValues(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+        return ParameterValues(self.p0.copy(), self.u0.copy(), self.R0.copy(),
+                               {k: v.copy() for k, v in self.blocks.items()})
 
-    def block(self, name: str) -> np.ndarray:
-        """The internal 3-vector of a linear block (not attitude0)."""
-        return {'position0': self.p0, 'velocity0': self.u0}.get(name, getattr(self, name, None))
-
-    def stepped(self, free: np.ndarray, step: np.ndarray) -> ParameterValues:
-        """A copy with step (len(free)) added on the free internal coordinates; R0 multiplicatively."""
-        out = self.copy()
-        full = np.zeros(N_FULL)
-        full[free] = step
-        att = full[3 * BLOCK_INDEX['attitude0']: 3 * BLOCK_INDEX['attitude0'] + 3]
-        out.R0 = exp_so3(heading_basis(self.R0) @ att) @ self.R0
-        for name in BLOCKS:
-            if name == 'attitude0':
-                continue
-            i = 3 * BLOCK_INDEX[name]
-            out.block(name)[...] += full[i:i + 3]
-        return out
+    def block(self, key: str) -> np.ndarray:
+        """The internal vector of a linear block (not attitude0)."""
+        if key == 'position0':
+            return self.p0
+        if key == 'velocity0':
+            return self.u0
+        return self.blocks[key]
 
 
 class ParameterLayout:
-    """Which parameters exist and which are free, and the public <-> internal mapping."""
+    """Which parameters exist and which are free, and the public <-> internal mapping.
 
-    def __init__(self, specs: list[ParameterSpec], free_names: set[str], attitude_model: str):
-        self.specs = specs
-        self.attitude_model = attitude_model
-        self.by_name = {s.name: s for s in specs}
-        self.free_specs = [s for s in specs if s.name in free_names]
+    The internal coordinate vector is the concatenation of the blocks (kinematic blocks first); its
+    length is ``n_full``. ``free`` indexes the estimated coordinates in it.
+    """
+
+    def __init__(self, blocks: list[ParameterBlock], fixed: set[str]):
+        self.blocks = list(blocks)
+        self.block_by_key = {b.key: b for b in self.blocks}
+        self.offsets: dict[str, int] = {}
+        self.specs: list[ParameterSpec] = []
+        offset = 0
+        for b in self.blocks:
+            self.offsets[b.key] = offset
+            for j, name in enumerate(b.names):
+                if b.present(j):
+                    self.specs.append(ParameterSpec(name, b.units[j], b.key, b.components[j], b.signs[j],
+                                                    offset + b.components[j]))
+            offset += b.size
+        self.n_full = offset
+        self.by_name = {s.name: s for s in self.specs}
+        self.free_specs = [s for s in self.specs if s.name not in fixed]
         self.free = np.array([s.index for s in self.free_specs], dtype=int)
 
     @classmethod
-    def build(cls, exists: dict[str, tuple[bool, bool, bool]], fixed: set[str], attitude_model: str):
-        """exists: block -> which of its three public components are part of the estimate."""
-        specs, free = [], set()
-        for block in BLOCKS:
-            names, mapping = (_ATTITUDE_BIAS_PUBLIC[attitude_model] if block == 'pose_attitude_bias'
-                              else _PUBLIC[block])
-            for j, (name, (comp, sign)) in enumerate(zip(names, mapping)):
-                if not exists.get(block, (False,) * 3)[j]:
-                    continue
-                specs.append(ParameterSpec(name, PARAMETER_UNITS[name], block, comp, sign))
-                if name not in fixed:
-                    free.add(name)
-        return cls(specs, free, attitude_model)
+    def build(cls, blocks: list[ParameterBlock], fixed: set[str]) -> ParameterLayout:
+        """The kinematic blocks followed by ``blocks`` (one per key: sources may share a block)."""
+        unique: dict[str, ParameterBlock] = {b.key: b for b in KINEMATIC_BLOCKS}
+        for b in blocks:
+            unique.setdefault(b.key, b)
+        return cls(list(unique.values()), fixed)
 
     @property
     def free_names(self) -> list[str]:
         return [s.name for s in self.free_specs]
+
+    def span(self, key: str) -> slice:
+        """Internal coordinates of a block."""
+        i = self.offsets[key]
+        return slice(i, i + self.block_by_key[key].size)
+
+    def initial(self, p0: np.ndarray, u0: np.ndarray, R0: np.ndarray) -> ParameterValues:
+        """Values with every non-kinematic block at zero."""
+        blocks = {b.key: np.zeros(b.size) for b in self.blocks[len(KINEMATIC_BLOCKS):]}
+        blocks.update(accel_bias=np.zeros(3), gyro_bias=np.zeros(3))
+        return ParameterValues(np.asarray(p0, float), np.asarray(u0, float), np.asarray(R0, float), blocks)
+
+    def theta(self, values: ParameterValues, keys: tuple[str, ...]) -> np.ndarray:
+        """The concatenated internal values of some linear blocks."""
+        return np.concatenate([values.block(k) for k in keys]) if keys else np.zeros(0)
+
+    def stepped(self, values: ParameterValues, step: np.ndarray) -> ParameterValues:
+        """A copy with ``step`` (one per free coordinate) added; R0 multiplicatively."""
+        out = values.copy()
+        full = np.zeros(self.n_full)
+        full[self.free] = step
+        out.R0 = exp_so3(heading_basis(values.R0) @ full[self.span('attitude0')]) @ values.R0
+        for b in self.blocks:
+            if b.key != 'attitude0':
+                out.block(b.key)[...] += full[self.span(b.key)]
+        return out
 
     def public_values(self, values: ParameterValues) -> dict[str, float]:
         """Every existing parameter's public value (ROS frames and units)."""
@@ -172,17 +233,17 @@ class ParameterLayout:
         return out
 
     def public_jacobian(self, values: ParameterValues) -> np.ndarray:
-        """T (n_specs, N_FULL): d(public values) / d(internal coordinates) at ``values``."""
-        T = np.zeros((len(self.specs), N_FULL))
+        """T (n_specs, n_full): d(public values) / d(internal coordinates) at ``values``."""
+        T = np.zeros((len(self.specs), self.n_full))
         euler = euler_from_R(values.R0)
         # d(theta, phi, psi) = E^-1 dphi_n, dphi_n = B dc; ROS roll = phi, pitch = -theta, yaw = -psi + c.
         with np.errstate(all='ignore'):
             d_euler = np.linalg.solve(euler_rate_matrix(euler), heading_basis(values.R0))
         d_rpy = np.array([d_euler[1], -d_euler[0], -d_euler[2]])
-        i_att = 3 * BLOCK_INDEX['attitude0']
+        att = self.span('attitude0')
         for row, s in enumerate(self.specs):
             if s.block == 'attitude0':
-                T[row, i_att:i_att + 3] = d_rpy[s.component]
+                T[row, att] = d_rpy[s.component]
             else:
                 T[row, s.index] = s.sign
         return T

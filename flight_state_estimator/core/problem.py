@@ -116,10 +116,11 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         tp = pose.t[sel] - t_origin
         if wants_position:
             measurements.append(position_measurement(tp, pose.position[sel], po.position_sigma,
-                                                     rel_windows(po.zero_weight_windows), 'pose'))
+                                                     rel_windows(po.zero_weight_windows), 'pose',
+                                                     po.estimate_position_bias))
         if wants_attitude:
             m = attitude_measurement(tp, pose.orientation[sel], po.attitude_sigma, po.attitude_model,
-                                     rel_windows(po.zero_weight_windows), 'pose')
+                                     rel_windows(po.zero_weight_windows), 'pose', po.estimate_attitude_bias)
             if m.kind == 'euler':
                 steep = int((np.abs(m.value[:, 0]) > MAX_EULER_PITCH).sum())
                 if steep:
@@ -133,7 +134,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         sel = inside(ad.t - t_origin)
         if sel.any():
             air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
-                                       rel_windows(ao.zero_weight_windows), 'air_data')
+                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias)
     if any(s > 0 for s in ao.sigma):
         if air is None:
             raise InputError('the config measures air data (air_data.sigma > 0) but the record has no '
@@ -145,32 +146,18 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
     if not any(m.weight.any() for m in measurements):
         raise InputError('nothing is measured: every sigma is 0 (pose.position_sigma, pose.attitude_sigma, '
                          'air_data.sigma); give at least one measured component')
-    layout = _layout(options)
+    layout = _layout(options, measurements)
     return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
                    air_data=air, layout=layout, options=options)
 
 
-def _measured_and(sigma, flags) -> tuple[bool, bool, bool]:
-    """Per component: measured (sigma > 0) and the flag set."""
-    return tuple(bool(s > 0 and e) for s, e in zip(sigma, flags))
-
-
-def _layout(options: EstimatorOptions) -> ParameterLayout:
-    po, ao, io = options.pose, options.air_data, options.imu
-    exists = {
-        'position0': (True,) * 3,
-        'velocity0': (True,) * 3,
-        'attitude0': (True,) * 3,
-        'accel_bias': (True,) * 3,
-        'gyro_bias': (True,) * 3,
-        'pose_position_bias': _measured_and(po.position_sigma, po.estimate_position_bias),
-        'pose_attitude_bias': _measured_and(po.attitude_sigma, po.estimate_attitude_bias),
-        'air_data_bias': _measured_and(ao.sigma, ao.estimate_bias),
-    }
+def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:
+    """The kinematic blocks and every weighted source's own blocks; IMU biases fixed where asked."""
+    io = options.imu
     fixed = set(options.fixed)
     fixed |= {f'accel_bias_{a}' for a, e in zip('xyz', io.estimate_accel_bias) if not e}
     fixed |= {f'gyro_bias_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
-    layout = ParameterLayout.build(exists, fixed, po.attitude_model)
+    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed)
     for name in set(options.prior) | set(options.initial_guess):
         if name not in layout.by_name:
             log.warning('parameter %s is not part of this estimate (its component is not measured or its '
@@ -221,5 +208,5 @@ def initial_values(problem: Problem) -> ParameterValues:
         u0 = R0.T @ v_n
     elif problem.air_data is not None:
         u0 = problem.air_data.value[0].copy()  # calm air assumed for the first guess
-    values = ParameterValues(p0=np.asarray(p0, float), u0=np.asarray(u0, float), R0=R0)
+    values = problem.layout.initial(p0, u0, R0)
     return problem.layout.apply_public(values, problem.options.initial_guess)

@@ -19,10 +19,6 @@ from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, W
 
 __all__ = ['Estimate', 'display_value', 'fit_summary', 'format_parameter_table', 'truth_error']
 
-#: Sign of the ROS component against the internal one (NED / FRD / paper Euler angles) per label.
-_PUBLIC_SIGN = {'pose.z': -1.0, 'pose.pitch': -1.0, 'pose.yaw': -1.0, 'pose.rot_y': -1.0, 'pose.rot_z': -1.0,
-                'air_data.y': -1.0, 'air_data.z': -1.0}
-
 _BLOCK_TO_ENU = np.zeros((6, 9))
 _BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
 _BLOCK_TO_ENU[3:6, 0:3] = ENU_FROM_NED  # rotation about the fixed axes
@@ -90,7 +86,7 @@ class Estimate:
                 w = term.weight[:, j]
                 if not (w > 0).any():
                     continue
-                r = term.r[w > 0, j] * _PUBLIC_SIGN.get(label, 1.0)
+                r = term.r[w > 0, j] * (m.public_signs[j] if m.public_signs else 1.0)
                 out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
                               'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
         return out
@@ -161,7 +157,7 @@ class Estimate:
         if air is None:
             return None
         st = states_at(self.trajectory, air.t)
-        va = air.value - self.values.air_data_bias
+        va = air.value - self.values.blocks.get('air_data_bias', np.zeros(3))
         w = st.v - np.einsum('mij,mj->mi', st.R, va)
         return WindSeries(t=air.t + self.problem.t_origin, velocity=w @ ENU_FROM_NED.T)
 
@@ -177,7 +173,7 @@ class Estimate:
 
         accel, accel_se = vec([f'accel_bias_{a}' for a in 'xyz'])
         gyro, gyro_se = vec([f'gyro_bias_{a}' for a in 'xyz'])
-        if self.problem.layout.attitude_model == 'misalignment':
+        if self.problem.options.pose.attitude_model == 'misalignment':
             att, att_se = vec([f'pose_misalignment_{a}' for a in 'xyz'])
         else:
             att, att_se = vec(['pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'])
@@ -198,7 +194,7 @@ class Estimate:
             't_start': float(self.t[0]),
             't_end': float(self.t[-1]),
             'uncertainty': self.problem.options.solver.uncertainty,
-            'attitude_model': self.problem.layout.attitude_model,
+            'attitude_model': self.problem.options.pose.attitude_model,
             'measured': self.measured_components(),
             'priors': self.priors(),
             'residuals': self.residual_statistics(),

@@ -64,8 +64,8 @@ def test_evaluate_jacobian_matches_central_differences(model, pitch):
         h = 1e-6
         e = np.zeros(free.size)
         e[c] = h
-        rp = evaluate(problem, values.stepped(free, e), jacobian=False).r
-        rm = evaluate(problem, values.stepped(free, -e), jacobian=False).r
+        rp = evaluate(problem, problem.layout.stepped(values, e), jacobian=False).r
+        rm = evaluate(problem, problem.layout.stepped(values, -e), jacobian=False).r
         fd = (rp - rm) / (2 * h)
         scale = np.abs(fd).max()
         assert np.abs(fd - ev.J[:, c]).max() <= 1e-6 * scale + 1e-9, problem.layout.free_names[c]
