@@ -363,8 +363,9 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
         started = time.perf_counter()
         names = names or _names(encode[0] if encode else None)
         repaired = repair_record(record, options, names)  # the buffers hold sorted, unique, finite samples
-        est = estimator.estimate(repaired.record, repaired.options)
-        outputs = est.outputs()
+        with np.errstate(all='ignore'):  # the estimator checks finiteness itself (see pipeline)
+            est = estimator.estimate(repaired.record, repaired.options)
+            outputs = est.outputs()
         outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
         outputs.summary['diverged'] = bool(est.solution.diverged)
         check_finite_outputs(outputs)

@@ -125,7 +125,10 @@ def _estimate(record: Any, options: Any, settings: Settings, progress: Progress)
     def on_iteration(report: Any) -> None:
         task.update(report.iteration, most, f'cost {report.cost:.6g}, step {report.max_step_sigma:.3g} sigma')
 
-    est = estimator.estimate(record, options, progress=on_iteration)
+    import numpy as np
+
+    with np.errstate(all='ignore'):  # overflow in a rejected step: the estimator checks finiteness itself
+        est = estimator.estimate(record, options, progress=on_iteration)
     task.close()
     return est
 
@@ -153,7 +156,7 @@ def check_finite_outputs(outputs: Any) -> None:
         if np.any(bad):
             i = int(np.argmax(bad))
             raise EstimationError(f'the estimate has non-finite values in {name} at stamp '
-                                  f'{float(t[i]):.9f} s (sample {i}): {_SINGULAR_HINT}')
+                                  f'{float(t[i]):.6f} s (sample {i}): {_SINGULAR_HINT}')
     b = outputs.biases
     for name in ('accel', 'accel_std', 'gyro', 'gyro_std', 'attitude', 'attitude_std'):
         if not np.isfinite(np.asarray(getattr(b, name), dtype=np.float64)).all():

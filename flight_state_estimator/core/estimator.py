@@ -142,7 +142,8 @@ def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     names = problem.layout.free_names
     d = np.diag(info)
     if not np.isfinite(info).all():
-        raise EstimationError('the information matrix is not finite; check the data for extreme values')
+        raise EstimationError('the information matrix is not finite; check initial_guess.<name> and the '
+                              'data for extreme values')
     zero = [names[i] for i in np.flatnonzero(d <= 0.0)]
     if zero:
         raise EstimationError(f'no measurement depends on {", ".join(zero)}: fix them (parameters.fixed) or '
