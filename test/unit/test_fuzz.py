@@ -1,0 +1,173 @@
+"""Fuzz: record -> repair -> estimate, in process, over damaged message arrays and random configs.
+
+Whatever the input, the pipeline either returns an estimate whose every output array is finite, or
+raises one of the documented errors (InputError, EstimationError, ConfigError). Nothing else: no
+other exception, no NaN. The flights are short slices of a simulated XV-5 flight so each example
+takes a fraction of a second. Reproducible by default (derandomized, 150 examples, about 30 s); explore more with
+``FSE_FUZZ_EXAMPLES=500 FSE_FUZZ_RANDOM=1 python -m pytest test/unit/test_fuzz.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from flight_state_estimator import config
+from flight_state_estimator.core import estimate
+from flight_state_estimator.core.options import PARAMETER_NAMES
+from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
+from flight_state_estimator.core.repair import repair_record
+from flight_state_estimator.errors import ConfigError, EstimationError, InputError
+from flight_state_estimator.simulate import simulate
+
+DOCUMENTED = (InputError, EstimationError, ConfigError)
+EXAMPLES = int(os.environ.get('FSE_FUZZ_EXAMPLES', '150'))
+FLIGHT = simulate('xv5_transition', 0, duration=20.0).record
+EULER_NAMES = [n for n in PARAMETER_NAMES if 'misalignment' not in n]
+
+finite_scale = st.sampled_from([1.0, 1.0, 1.0, -1.0, 1e3, 1e-6, 1e8, 0.0])
+bad_value = st.sampled_from([np.nan, np.inf, -np.inf, 1e30, -1e30, 0.0])
+
+
+def damage(data: st.DataObject, t: np.ndarray, arrays: list[np.ndarray], label: str) -> np.ndarray:
+    """Random defects in place: bad values, extreme scaling, repeated, swapped and random stamps."""
+    n = t.size
+    if n == 0:
+        return t
+    for _ in range(data.draw(st.sampled_from([0, 0, 0, 1, 1, 3]), label=f'{label} defects')):
+        kind = data.draw(st.sampled_from(['value', 'repeat', 'scale', 'swap', 'value', 'stamp', 'shift']),
+                         label=label)
+        i = data.draw(st.integers(0, n - 1), label=f'{label} index')
+        if kind == 'value':
+            a = arrays[data.draw(st.integers(0, len(arrays) - 1))]
+            a[i, data.draw(st.integers(0, a.shape[1] - 1))] = data.draw(bad_value)
+        elif kind == 'scale':
+            j = data.draw(st.integers(i, min(n, i + 50)))
+            for a in arrays:
+                a[i:j] *= data.draw(finite_scale)
+        elif kind == 'repeat' and i > 0:
+            t[i] = t[i - 1]
+        elif kind == 'swap' and i + 1 < n:
+            t[[i, i + 1]] = t[[i + 1, i]]
+        elif kind == 'stamp':
+            t[i] = data.draw(st.sampled_from([np.nan, np.inf, t[0] - 100.0, t[-1] + 100.0, 0.0]))
+        elif kind == 'shift':
+            t[i:] += data.draw(st.sampled_from([-30.0, -0.5, 0.3, 2.0, 1e6]))
+    return t
+
+
+def record(data: st.DataObject) -> FlightRecord:
+    """A slice of the simulated flight, possibly decimated, with damaged arrays."""
+    n_all = FLIGHT.imu.t.size
+    n = data.draw(st.sampled_from([400, 200, 800, 60, 400, 300, 150, 800, 12, 0]), label='IMU samples')
+    step = data.draw(st.sampled_from([1, 1, 2, 5]), label='decimation')
+    start = data.draw(st.integers(0, max(0, n_all - n * step - 1)), label='start')
+    sl = slice(start, start + n * step, step)
+    imu = ImuSeries(FLIGHT.imu.t[sl].copy(), FLIGHT.imu.angular_velocity[sl].copy(),
+                    FLIGHT.imu.linear_acceleration[sl].copy())
+    damage(data, imu.t, [imu.angular_velocity, imu.linear_acceleration], 'imu')
+    out = FlightRecord(imu)
+    if imu.t.size and data.draw(st.sampled_from([True] * 9 + [False]), label='pose'):
+        p = FLIGHT.pose
+        keep = (p.t >= FLIGHT.imu.t[sl][0] - 1.0) & (p.t <= FLIGHT.imu.t[sl][-1] + 1.0)
+        out.pose = PoseSeries(p.t[keep].copy(), p.position[keep].copy(), p.orientation[keep].copy())
+        damage(data, out.pose.t, [out.pose.position, out.pose.orientation], 'pose')
+    if imu.t.size and data.draw(st.sampled_from([True, True, False]), label='air data'):
+        a = FLIGHT.air_data
+        keep = (a.t >= FLIGHT.imu.t[sl][0]) & (a.t <= FLIGHT.imu.t[sl][-1])
+        out.air_data = AirDataSeries(a.t[keep].copy(), a.velocity[keep].copy())
+        damage(data, out.air_data.t, [out.air_data.velocity], 'air data')
+    return out
+
+
+sigma = st.sampled_from([0.6, 0.0, 0.0035, 0.0, 3.0, 1e-4, 1e3])
+
+
+def sigmas(data: st.DataObject, usual: list[float], label: str) -> list[float]:
+    """Mostly a usual setting, sometimes three random sigmas."""
+    if data.draw(st.sampled_from([True, True, True, False]), label=label):
+        return usual
+    return [data.draw(sigma) for _ in range(3)]
+
+
+def configuration(data: st.DataObject) -> dict:
+    """Flat config keys: random sigmas, fixed parameters, window, priors, repair and solver options."""
+    flat: dict = {
+        'pose.position_sigma': sigmas(data, [0.6, 0.6, 0.6], 'position sigma'),
+        'pose.attitude_sigma': sigmas(data, [0.0035, 0.0035, 0.0], 'attitude sigma'),
+        'air_data.sigma': sigmas(data, [0.0, 0.0, 0.0], 'air-data sigma'),
+        'imu.accel_noise_density': data.draw(st.sampled_from([0.0, 0.002, 1.0])),
+        'imu.gyro_noise_density': data.draw(st.sampled_from([0.0, 0.0001, 0.1])),
+        'parameters.fixed': data.draw(st.lists(st.sampled_from(EULER_NAMES), max_size=4, unique=True)),
+        'solver.max_iterations': data.draw(st.sampled_from([30, 3, 1, 8])),
+        'solver.uncertainty': data.draw(st.sampled_from(['process_noise', 'cramer_rao'])),
+        'imu.gap_policy': data.draw(st.sampled_from(['split', 'bridge', 'error'])),
+        'input.max_bad_fraction': data.draw(st.sampled_from([0.5, 0.01, 1.0, 0.0])),
+        'imu.gyro_range': data.draw(st.sampled_from([0.0, 0.0, 0.05, 10.0])),
+        'pose.estimate_position_bias': [data.draw(st.booleans()) for _ in range(3)],
+        'air_data.estimate_bias': [data.draw(st.booleans()) for _ in range(3)],
+    }
+    if data.draw(st.sampled_from([False, False, False, True]), label='window'):
+        flat['window.start'] = data.draw(st.sampled_from([0.5, 0.0, 1.0, 100.0]))
+        flat['window.end'] = flat['window.start'] + data.draw(st.sampled_from([3.0, 0.4, 1e3]))
+    for name in data.draw(st.lists(st.sampled_from(EULER_NAMES), max_size=3, unique=True), label='priors'):
+        flat[f'prior.{name}'] = [data.draw(st.sampled_from([0.0, 0.1, -5.0, 1e6])),
+                                 data.draw(st.sampled_from([1e-9, 0.01, 1.0, 1e9]))]
+    for name in data.draw(st.lists(st.sampled_from(EULER_NAMES), max_size=2, unique=True), label='guesses'):
+        flat[f'initial_guess.{name}'] = data.draw(st.sampled_from([0.0, 3.0, -1e4, 1e12]))
+    return flat
+
+
+def all_outputs_finite(outputs) -> list[str]:
+    """Names of the output arrays that hold a non-finite value."""
+    o = outputs.odometry
+    named = {f'odometry.{f.name}': getattr(o, f.name) for f in dataclasses.fields(o)}
+    if outputs.wind is not None:
+        named.update({'wind.t': outputs.wind.t, 'wind.velocity': outputs.wind.velocity})
+    b = outputs.biases
+    named.update({f'biases.{f.name}': getattr(b, f.name) for f in dataclasses.fields(b)})
+    for row in outputs.parameters:
+        named[f'parameters.{row.name}'] = [row.value, row.std_error, row.std_error_cramer_rao]
+    return [name for name, a in named.items() if not np.isfinite(np.asarray(a, dtype=float)).all()]
+
+
+@settings(max_examples=EXAMPLES, deadline=None, derandomize=not os.environ.get('FSE_FUZZ_RANDOM'),
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(st.data())
+def test_pipeline_gives_a_finite_estimate_or_a_documented_error(data):
+    rec = record(data)
+    flat = configuration(data)
+    try:
+        options = config.estimator_options(config.validate([('fuzz', flat)]))
+        repaired = repair_record(rec, options)
+        with np.errstate(all='ignore'):
+            est = estimate(repaired.record, repaired.options)
+            outputs = est.outputs()
+    except DOCUMENTED as err:
+        event(f"{type(err).__name__}: {str(err)[:70]}")  # --hypothesis-show-statistics: how examples ended
+        return
+    event('estimate, converged' if est.converged else 'estimate, not converged')
+    assert all_outputs_finite(outputs) == [], est.message
+    assert np.all(np.diff(outputs.odometry.t) > 0)
+
+
+def test_clean_slices_estimate():
+    """The fuzz's base case is a working estimate (so the fuzz is not all errors)."""
+    flat = {'pose.position_sigma': [0.6, 0.6, 0.6], 'pose.attitude_sigma': [0.0035, 0.0035, 0.0]}
+    options = config.estimator_options(config.validate([('fuzz', flat)]))
+    est = estimate(FLIGHT, options)
+    assert est.converged and all_outputs_finite(est.outputs()) == []
+
+
+@pytest.mark.parametrize('n', [0, 1, 9])
+def test_too_short_records_are_input_errors(n):
+    imu = ImuSeries(FLIGHT.imu.t[:n], FLIGHT.imu.angular_velocity[:n], FLIGHT.imu.linear_acceleration[:n])
+    options = config.estimator_options(config.validate([('fuzz', {'pose.position_sigma': [1.0, 1.0, 1.0]})]))
+    with pytest.raises(InputError):
+        repaired = repair_record(FlightRecord(imu, FLIGHT.pose), options)
+        estimate(repaired.record, repaired.options)
