@@ -3,8 +3,8 @@
 Whatever the input, the pipeline either returns an estimate whose every output array is finite, or
 raises one of the documented errors (InputError, EstimationError, ConfigError). Nothing else: no
 other exception, no NaN. The flights are short slices of a simulated XV-5 flight so each example
-takes a fraction of a second. Reproducible by default (derandomized, 150 examples, about 30 s); explore more with
-``FSE_FUZZ_EXAMPLES=500 FSE_FUZZ_RANDOM=1 python -m pytest test/unit/test_fuzz.py``.
+takes a fraction of a second. Reproducible by default (derandomized, 150 examples, about 30 s);
+explore more with ``FSE_FUZZ_EXAMPLES=500 FSE_FUZZ_RANDOM=1 python -m pytest test/unit/test_fuzz.py``.
 """
 
 from __future__ import annotations
