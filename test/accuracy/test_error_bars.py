@@ -3,7 +3,10 @@ error (within the factor 1.5 of DESIGN.md), while the plain Cramer-Rao bound doe
 
 Initial conditions are checked too on the XV-5 and GNSS + AHRS flights; on the wake-vortex flight the
 along-track initial velocity is limited by the light turbulence outside the wake (1-s correlated,
-treated as white noise here), which the README states (benchmarks/paper_cases.py prints them all)."""
+treated as white noise here), which the README states (benchmarks/paper_cases.py prints them all).
+
+30 seeds fit CI; `benchmarks/error_bars.py --seeds 50` prints the per-parameter table of the README
+for XV-5 and GNSS + AHRS (50 seeds take minutes)."""
 
 import numpy as np
 import pytest
