@@ -71,7 +71,8 @@ def table(scenario: str, result: dict) -> str:
     """A markdown table: parameter, spread / se, spread / Cramer-Rao, worst |error| / se."""
     lines = [f'### {scenario}: {result["seeds"]} seeds, {result["converged"]} converged, '
              f'median estimate {result["median_seconds"]:.2f} s', '',
-             '| parameter | spread / se | spread / Cramer-Rao | worst error / se |', '| --- | --- | --- | --- |']
+             '| parameter | spread / se | spread / Cramer-Rao | worst error / se |',
+             '| --- | --- | --- | --- |']
     for i, name in enumerate(result['names']):
         lines.append(f'| `{name}` | {result["ratio"][i]:.2f} | {result["ratio_cramer_rao"][i]:.2f} | '
                      f'{result["worst"][i]:.1f} |')
