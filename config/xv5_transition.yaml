@@ -57,6 +57,8 @@ estimator:
       estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
       accel_noise_density: 0.002   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
       gyro_noise_density: 0.0001   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+      accel_bias_random_walk: 0.0  # m/s^2/sqrt(s), bias drift linking segments (random_walk); default 0.0
+      gyro_bias_random_walk: 0.0   # rad/s/sqrt(s), rate-gyro bias drift (random_walk); default 0.0
 
     pose:
       position_sigma: [0.6, 0.6, 0.6]      # m, radar noise ENU x, y, z; 0 = not measured; default [0, 0, 0]
@@ -89,5 +91,12 @@ estimator:
       initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
       condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
       uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+
+    segments:              # multiple shooting for long records (core/segments.py)
+      length: 0.0          # s per segment; 0 = automatic (one segment up to auto_single s); default 0.0
+      auto_single: 90.0    # s: records up to this long are one segment (the paper's method); default 90.0
+      auto_length: 20.0    # s per segment for longer records; default 20.0
+      bias_model: shared   # IMU biases: shared (constant) | random_walk (linked per segment); default shared
+      windows: []          # manoeuvres estimated jointly, [start, end, ...] s; [] = whole record; default []
 
     gravity: 9.80665       # m/s^2; default 9.80665

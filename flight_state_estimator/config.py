@@ -37,6 +37,7 @@ from .core.options import (
     EstimatorOptions,
     ImuOptions,
     PoseOptions,
+    SegmentOptions,
     SolverOptions,
 )
 from .errors import ConfigError
@@ -68,6 +69,7 @@ PACKAGE = 'flight_state_estimator'
 ATTITUDE_MODELS = ('euler', 'misalignment')
 STORAGES = ('mcap', 'sqlite3')
 UNCERTAINTIES = ('process_noise', 'cramer_rao')
+BIAS_MODELS = ('shared', 'random_walk')
 QOS_CHOICES = ('sensor_data', 'reliable')
 _EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
 _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
@@ -189,6 +191,11 @@ SCHEMA: tuple[Entry, ...] = (
           '(velocity random walk), for honest error bars; 0 = perfect IMU.', minimum=0.0),
     Entry('imu.gyro_noise_density', 'float', 0.0, 'rad/s/sqrt(Hz)', 'Rate-gyro white noise (angle '
           'random walk); 0 = perfect IMU.', minimum=0.0),
+    Entry('imu.accel_bias_random_walk', 'float', 0.0, 'm/s^2/sqrt(s)', 'Accelerometer bias drift '
+          '(datasheet bias random walk): links the segments\' biases when segments.bias_model is '
+          'random_walk.', minimum=0.0),
+    Entry('imu.gyro_bias_random_walk', 'float', 0.0, 'rad/s/sqrt(s)', 'Rate-gyro bias drift (rate '
+          'random walk), for segments.bias_model random_walk.', minimum=0.0),
     Entry('pose.position_sigma', 'vec3', [0.0, 0.0, 0.0], 'm', 'Position noise of /pose, ENU x, y, z; '
           '0 = component not measured.', minimum=0.0),
     Entry('pose.estimate_position_bias', 'flags3', [False, False, False], '', 'Estimate a constant '
@@ -225,6 +232,19 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('solver.uncertainty', 'choice', 'process_noise', '', 'Standard errors reported: process_noise '
           '(honest, accounts for integrated IMU noise) or cramer_rao (the paper\'s bound).',
           choices=UNCERTAINTIES),
+    Entry('segments.length', 'float', 0.0, 's', 'Multiple shooting: length of each segment (own '
+          'initial conditions, continuity defects weighted by the IMU noise); 0 = automatic: one segment '
+          '(the paper\'s method) up to segments.auto_single s of data, else segments.auto_length s.',
+          minimum=0.0),
+    Entry('segments.auto_single', 'float', 90.0, 's', 'Automatic segmenting: records (or manoeuvres) up to '
+          'this long are one segment.', minimum=0.0),
+    Entry('segments.auto_length', 'float', 20.0, 's', 'Automatic segmenting: segment length for longer '
+          'records.', minimum=0.0, exclusive=True),
+    Entry('segments.bias_model', 'choice', 'shared', '', 'IMU biases across segments: shared (constant) or '
+          'random_walk (each segment its own, linked by imu.*_bias_random_walk).', choices=BIAS_MODELS),
+    Entry('segments.windows', 'windows', [], 's', 'Manoeuvres estimated jointly (shared biases, own '
+          'initial conditions): flat start, end pairs from the first IMU sample; [] = the whole record.',
+          minimum=0.0),
     Entry('gravity', 'float', 9.80665, 'm/s^2', 'Gravity magnitude.', minimum=0.0, exclusive=True),
 )
 
@@ -329,6 +349,8 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             estimate_gyro_bias=tuple(v['imu.estimate_gyro_bias']),
             accel_noise_density=v['imu.accel_noise_density'],
             gyro_noise_density=v['imu.gyro_noise_density'],
+            accel_bias_random_walk=v['imu.accel_bias_random_walk'],
+            gyro_bias_random_walk=v['imu.gyro_bias_random_walk'],
         ),
         pose=PoseOptions(
             position_sigma=tuple(v['pose.position_sigma']),
@@ -344,6 +366,9 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
         ),
         solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
+        segments=SegmentOptions(length=v['segments.length'], auto_single=v['segments.auto_single'],
+                                auto_length=v['segments.auto_length'], bias_model=v['segments.bias_model'],
+                                windows=_pairs(v['segments.windows'])),
         fixed=tuple(v['parameters.fixed']),
         initial_guess={k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('initial_guess.')},
         prior={k.split('.', 1)[1]: tuple(x) for k, x in v.items() if k.startswith('prior.')},

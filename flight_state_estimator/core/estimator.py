@@ -346,15 +346,23 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     unidentifiable parameters; non-convergence is reported in the result (``converged``, ``message``).
     """
     from .results import Estimate  # results imports this module's types
+    from .segments import plan_segments, solve_segmented
 
     problem = build_problem(record, options)
-    values = _search_heading(problem, initial_values(problem))
+    plan = plan_segments(problem.t, options, problem.t_shift)
     log.info('estimating %d free parameters from %d IMU samples (%.1f s at %.0f Hz): %s',
              problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
              ', '.join(problem.layout.free_names))
-    solution = solve(problem, values, progress)
-    log.info(solution.message)
-    unc = uncertainty(problem, solution.evaluation)
+    if plan.count > 1:
+        log.info('multiple shooting: %d segments (%d linked), biases %s', plan.count, sum(plan.linked),
+                 options.segments.bias_model)
+        solution, unc = solve_segmented(problem, plan, progress)
+        log.info(solution.message)
+    else:
+        values = _search_heading(problem, initial_values(problem))
+        solution = solve(problem, values, progress)
+        log.info(solution.message)
+        unc = uncertainty(problem, solution.evaluation)
     result = Estimate(problem, solution, unc)
     pairs = sorted(result.high_correlations(), key=lambda p: -abs(p[2]))
     if pairs:

@@ -14,6 +14,7 @@ __all__ = [
     'EstimatorOptions',
     'ImuOptions',
     'PoseOptions',
+    'SegmentOptions',
     'SolverOptions',
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
@@ -38,6 +39,8 @@ class ImuOptions:
     estimate_gyro_bias: Flags3 = (True, True, True)
     accel_noise_density: float = 0.0
     gyro_noise_density: float = 0.0
+    accel_bias_random_walk: float = 0.0  # m/s^2/sqrt(s): bias drift between segments (random_walk model)
+    gyro_bias_random_walk: float = 0.0  # rad/s/sqrt(s)
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,23 @@ class SolverOptions:
 
 
 @dataclass(frozen=True)
+class SegmentOptions:
+    """Multiple shooting (``core.segments``): how the record is split and how the biases link.
+
+    length: s per segment; 0 = automatic: one segment (the paper's method) for records up to
+    ``auto_single`` s, segments of ``auto_length`` s beyond. bias_model: 'shared' (constant biases) or
+    'random_walk' (each segment its own, linked by the IMU's bias random walk). windows: manoeuvres as
+    (start, end) s from the first IMU sample, estimated jointly with shared biases; () = the whole record.
+    """
+
+    length: float = 0.0
+    auto_single: float = 90.0
+    auto_length: float = 20.0
+    bias_model: str = 'shared'
+    windows: Windows = ()
+
+
+@dataclass(frozen=True)
 class EstimatorOptions:
     """All the estimator needs to know besides the data.
 
@@ -95,6 +115,7 @@ class EstimatorOptions:
     pose: PoseOptions = field(default_factory=PoseOptions)
     air_data: AirDataOptions = field(default_factory=AirDataOptions)
     solver: SolverOptions = field(default_factory=SolverOptions)
+    segments: SegmentOptions = field(default_factory=SegmentOptions)
     fixed: tuple[str, ...] = ()
     initial_guess: dict[str, float] = field(default_factory=dict)
     prior: dict[str, tuple[float, float]] = field(default_factory=dict)

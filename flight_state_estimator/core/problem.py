@@ -46,6 +46,7 @@ class Problem:
     air_data: Measurement | None
     layout: ParameterLayout
     options: EstimatorOptions
+    t_shift: float = 0.0  # s from the record's first IMU sample to this problem's first sample
 
     @property
     def imu_rate(self) -> float:
@@ -148,7 +149,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                          'air_data.sigma); give at least one measured component')
     layout = _layout(options, measurements)
     return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
-                   air_data=air, layout=layout, options=options)
+                   air_data=air, layout=layout, options=options, t_shift=shift)
 
 
 def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:

@@ -115,7 +115,9 @@ class Estimate:
     # --- outputs in ROS frames -------------------------------------------------------------------
     def odometry(self) -> OdometrySeries:
         traj = self.trajectory
-        P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
+        P = getattr(self.uncertainty, 'states', None)
+        if P is None:
+            P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
         pose_cov = _BLOCK_TO_ENU @ P @ _BLOCK_TO_ENU.T
         Rt = np.swapaxes(traj.R, 1, 2)
         u = np.einsum('nij,nj->ni', Rt, traj.v)
@@ -200,6 +202,7 @@ class Estimate:
             'residuals': self.residual_statistics(),
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
+            'segments': getattr(self.uncertainty, 'segment_rows', []),
         }
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:

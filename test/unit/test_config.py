@@ -15,6 +15,7 @@ from flight_state_estimator.core.options import (
     EstimatorOptions,
     ImuOptions,
     PoseOptions,
+    SegmentOptions,
     SolverOptions,
 )
 from flight_state_estimator.errors import ConfigError
@@ -39,10 +40,11 @@ def write(tmp_path: Path, text: str, name: str = 'c.yaml') -> Path:
 def test_schema_covers_every_estimator_option():
     covered = {e.key for e in config.SCHEMA}
     for prefix, cls in [('imu', ImuOptions), ('pose', PoseOptions), ('air_data', AirDataOptions),
-                        ('solver', SolverOptions)]:
+                        ('solver', SolverOptions), ('segments', SegmentOptions)]:
         for f in dataclasses.fields(cls):
             assert f'{prefix}.{f.name}' in covered, f'{cls.__name__}.{f.name} has no config key'
-    top = {f.name for f in dataclasses.fields(EstimatorOptions)} - {'imu', 'pose', 'air_data', 'solver'}
+    top = {f.name for f in dataclasses.fields(EstimatorOptions)} - {'imu', 'pose', 'air_data', 'solver',
+                                                                     'segments'}
     assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
 
 

@@ -1,0 +1,525 @@
+"""Multiple shooting: long records as a chain of segments in one Gauss-Newton problem (paper Eq. 17).
+
+Over minutes to hours a single trajectory from one initial condition cannot follow the data: the IMU's
+white noise integrates into a random walk that no constant parameter can absorb. The record is split
+into segments, each with its own initial conditions (position, velocity, attitude at its first sample);
+the instrument biases are shared by all segments (``bias_model: shared``) or each segment has its own,
+linked to the previous one by a random-walk prior (``random_walk``). Consecutive segments are linked by
+their continuity defects, the state at the end of segment s-1 minus the initial state of segment s,
+
+    d_s = (Log(R_end R0_s^T), v_end - R0_s u0_s, p_end - p0_s)        (nav rotation vector, NED)
+
+which is exactly the IMU noise integrated over segment s-1, so each defect is weighted by the inverse of
+that noise covariance (``kinematics.noise_covariance``, from the IMU noise densities). Every segment is
+evaluated by the single-shooting ``estimator.evaluate`` on its own slice of the data; the normal matrix
+is block-banded (each segment touches its own and its neighbour's initial conditions) plus the dense
+global columns (biases and source parameters) and is factorised sparsely (``scipy.sparse.linalg.splu``),
+so the cost per iteration grows linearly with the record's length. One segment is the paper's method.
+
+Error bars are the inverse of this normal matrix (selected blocks, by sparse solves): the defects model
+the integrated IMU noise between segments, so with segments short enough that the random walk inside
+one stays below the measurement noise, the bound is honest (the README measures it).
+Manoeuvres (``windows``) are groups of segments with no defect between groups: several manoeuvres of one
+flight share the instrument biases in one joint estimate (multiple-manoeuvre analysis).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from ..errors import EstimationError
+from .estimator import (
+    PROGRESS_RECORD,
+    Evaluation,
+    IterationReport,
+    MeasurementTerms,
+    Solution,
+    Uncertainty,
+    _kinematic_jacobian,
+    _search_heading,
+    evaluate,
+)
+from .frames import log_so3, right_jacobian_inv, skew
+from .kinematics import Trajectory, imu_noise_gradients
+from .measurements import Measurement
+from .options import EstimatorOptions
+from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
+from .problem import Problem, initial_values
+
+__all__ = ['SegmentPlan', 'plan_segments', 'solve_segmented']
+
+log = logging.getLogger('flight_state_estimator')
+
+N_IC = 9  # position0, velocity0, attitude0 coordinates
+IC = slice(0, N_IC)
+BIAS = slice(9, 15)
+_IC_NAMES = tuple(n for b in KINEMATIC_BLOCKS[:3] for n in b.names)
+_BIAS_NAMES = tuple(n for b in KINEMATIC_BLOCKS[3:] for n in b.names)
+GAP_FACTOR = 5.0  # an IMU interval this many times the median starts a new, unlinked segment
+
+
+@dataclass(frozen=True)
+class SegmentPlan:
+    """IMU sample ranges of the segments: segment s spans samples start[s] .. stop[s] (inclusive);
+    linked[s]: a continuity defect ties it to segment s-1 (False for the first, after a gap, and at the
+    start of each manoeuvre)."""
+
+    start: tuple[int, ...]
+    stop: tuple[int, ...]
+    linked: tuple[bool, ...]
+
+    @property
+    def count(self) -> int:
+        return len(self.start)
+
+
+def _runs_of(t: np.ndarray, keep: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges [a, b] of consecutive kept samples without an IMU gap inside."""
+    dt = np.diff(t)
+    gap = dt > GAP_FACTOR * np.median(dt)
+    runs, a = [], None
+    for k in range(t.size):
+        if keep[k] and a is None:
+            a = k
+        end = (not keep[k]) or k == t.size - 1 or gap[k]
+        if a is not None and end:
+            b = k if keep[k] else k - 1
+            if b > a:
+                runs.append((a, b))
+            a = None
+    return runs
+
+
+def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0) -> SegmentPlan:
+    """Split the IMU samples (t s from the window start) into segments of about ``segments.length`` s.
+
+    Manoeuvre windows (s from the first IMU sample of the record: ``t_shift`` converts) and IMU gaps
+    start unlinked groups; within a group the segments are linked. Length 0: one segment per group
+    for groups up to ``AUTO_SINGLE`` s, otherwise segments of ``AUTO_LENGTH`` s.
+    """
+    so = options.segments
+    keep = np.ones(t.size, dtype=bool)
+    if so.windows:
+        rel = t + t_shift
+        keep = np.zeros(t.size, dtype=bool)
+        for a, b in so.windows:
+            keep |= (rel >= a) & (rel <= b)
+    starts, stops, linked = [], [], []
+    for a, b in _runs_of(t, keep):
+        span = t[b] - t[a]
+        length = so.length if so.length > 0 else (span if span <= so.auto_single else so.auto_length)
+        n = max(1, int(round(span / length)))
+        edges = np.searchsorted(t, t[a] + span * np.arange(n + 1) / n)
+        edges[0], edges[-1] = a, b
+        edges = np.unique(edges)
+        for j in range(edges.size - 1):
+            starts.append(int(edges[j]))
+            stops.append(int(edges[j + 1]))
+            linked.append(j > 0)
+    if not starts:
+        raise EstimationError('no IMU samples inside segments.windows; check the manoeuvre windows (s from '
+                              'the first IMU sample)')
+    return SegmentPlan(tuple(starts), tuple(stops), tuple(linked))
+
+
+def _slice_measurement(m: Measurement, sel: np.ndarray, t0: float) -> Measurement:
+    """The samples ``sel`` of a measurement, times from ``t0``: every per-sample array field is cut."""
+    n = m.t.size
+    cut = {f.name: getattr(m, f.name)[sel] for f in fields(m)
+           if isinstance(getattr(m, f.name), np.ndarray) and getattr(m, f.name).shape[:1] == (n,)}
+    cut['t'] = m.t[sel] - t0
+    return replace(m, **cut)
+
+
+@dataclass
+class _Segment:
+    """One segment's own problem (its data, times from its first sample) and where its coordinates go."""
+
+    problem: Problem
+    start: int
+    stop: int
+    linked: bool
+    cols: np.ndarray  # (n_full,) index in the stacked coordinate vector, -1 where held fixed
+    defect_factor: np.ndarray | None = None  # Cholesky factor of the defect covariance into this segment
+
+
+def _segments(problem: Problem, plan: SegmentPlan, shared_bias: bool) -> tuple[list[_Segment], int]:
+    """The per-segment problems and the stacked coordinate numbering.
+
+    Coordinates: first the free coordinates of the problem's own layout (segment 0's initial conditions,
+    the biases, every source parameter), then per later segment its 9 initial-condition coordinates and,
+    for random-walk biases, its own free bias coordinates.
+    """
+    layout = problem.layout
+    base_free = {int(i): c for c, i in enumerate(layout.free)}
+    n = layout.free.size
+    out = []
+    t = problem.t
+    for s in range(plan.count):
+        a, b = plan.start[s], plan.stop[s]
+        last = s == plan.count - 1 or plan.start[s + 1] != b
+        t_lo, t_hi = t[a], t[b]
+        ms = []
+        for m in problem.measurements:
+            sel = (m.t >= t_lo) & ((m.t <= t_hi) if last else (m.t < t_hi))
+            ms.append(_slice_measurement(m, sel, t_lo))
+        air = None
+        if problem.air_data is not None:
+            sel = (problem.air_data.t >= t_lo) & (problem.air_data.t <= t_hi)
+            air = _slice_measurement(problem.air_data, sel, t_lo)
+        cols = np.full(layout.n_full, -1)
+        for i, c in base_free.items():
+            cols[i] = c
+        if s > 0:
+            fixed = {sp_.name for sp_ in layout.specs if sp_.name not in layout.free_names}
+            fixed -= set(_IC_NAMES)
+            opts = replace(problem.options, prior={}, initial_guess={})
+            seg_layout = ParameterLayout(layout.blocks, fixed)
+            cols[IC] = np.arange(n, n + N_IC)
+            n += N_IC
+            if not shared_bias:
+                for i in range(BIAS.start, BIAS.stop):
+                    if i in base_free:
+                        cols[i] = n
+                        n += 1
+        else:
+            opts, seg_layout = problem.options, layout
+        seg_problem = Problem(t=t[a:b + 1] - t_lo, t_origin=problem.t_origin + t_lo,
+                              gyro=problem.gyro[a:b + 1], accel=problem.accel[a:b + 1], measurements=ms,
+                              air_data=air, layout=seg_layout, options=opts, t_shift=problem.t_shift + t_lo)
+        out.append(_Segment(seg_problem, a, b, plan.linked[s], cols))
+    return out, n
+
+
+@dataclass
+class _Stacked:
+    """The whole problem evaluated: cost pieces, the sparse normal matrix and the gradient."""
+
+    values: list[ParameterValues]
+    evaluations: list[Evaluation]
+    r_extra: np.ndarray  # whitened defect and bias random-walk residuals
+    normal: sp.csc_matrix | None
+    gradient: np.ndarray | None
+
+    @property
+    def cost(self) -> float:
+        own = sum(float(ev.r @ ev.r) for ev in self.evaluations)
+        return 0.5 * (own + float(self.r_extra @ self.r_extra))
+
+
+class _Assembler:
+    """Sums J^T J and J^T r of dense row blocks over a few stacked columns into a sparse matrix."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.rows, self.cols, self.data = [], [], []
+        self.gradient = np.zeros(n)
+
+    def add(self, J: np.ndarray, r: np.ndarray, cols: np.ndarray) -> None:
+        if J.size == 0:
+            return
+        block = J.T @ J
+        self.rows.append(np.repeat(cols, cols.size))
+        self.cols.append(np.tile(cols, cols.size))
+        self.data.append(block.ravel())
+        np.add.at(self.gradient, cols, J.T @ r)
+
+    def matrix(self) -> sp.csc_matrix:
+        if not self.rows:
+            return sp.csc_matrix((self.n, self.n))
+        ij = (np.concatenate(self.rows), np.concatenate(self.cols))
+        return sp.coo_matrix((np.concatenate(self.data), ij), shape=(self.n, self.n)).tocsc()
+
+
+def end_noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float) -> np.ndarray:
+    """(9, 9) covariance over (phi, v, p) NED of the integrated IMU noise at the last sample of ``traj``
+    (psd = noise density^2), by one adjoint pass: O(N), where the full ``noise_covariance`` scan is
+    O(N log N) 9 x 9 products."""
+    n = traj.t.size
+    lam = np.zeros((3, n, 3, 9))
+    for block in range(3):
+        lam[block, -1, :, 3 * block:3 * block + 3] = np.eye(3)
+    g_gyro, g_accel = imu_noise_gradients(traj, lam[0], lam[1], lam[2])
+    dt = np.diff(traj.t)
+    cov = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
+           + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+    return 0.5 * (cov + cov.T)
+
+
+def _defect(prev: Evaluation, prev_seg: _Segment, seg: _Segment, values: ParameterValues, jacobian: bool):
+    """Whitened continuity defect between two segments, and its Jacobian over their stacked columns."""
+    traj = prev.traj
+    v0 = values.R0 @ values.u0
+    e_phi = log_so3(traj.R[-1] @ values.R0.T)
+    d = np.concatenate([e_phi, traj.v[-1] - v0, traj.p[-1] - values.p0])
+    if seg.defect_factor is None:  # weights fixed at the first trajectory, so the cost stays one function
+        io = seg.problem.options.imu
+        cov = end_noise_covariance(traj, io.gyro_noise_density ** 2, io.accel_noise_density ** 2)
+        seg.defect_factor = np.linalg.cholesky(cov + 1e-9 * np.trace(cov) * np.eye(9))
+    L = seg.defect_factor
+    r = np.linalg.solve(L, d)
+    if not jacobian:
+        return r, None, None
+    layout = prev_seg.problem.layout
+    K = _kinematic_jacobian(layout, prev.values, traj.dphi[-1:], traj.dv[-1:], traj.dp[-1:])[0]
+    D_prev = K.copy()
+    D_prev[0:3] = right_jacobian_inv(-e_phi) @ K[0:3]  # Log(Exp(a) R_end R0^T) ~ e + Jl^-1(e) a
+    B = heading_basis(values.R0)
+    D_next = np.zeros((9, N_IC))
+    D_next[0:3, 6:9] = -right_jacobian_inv(e_phi) @ B  # R0 -> Exp(B c) R0
+    D_next[3:6, 3:6] = -values.R0
+    D_next[3:6, 6:9] = skew(v0) @ B
+    D_next[6:9, 0:3] = -np.eye(3)
+    used = prev_seg.cols >= 0
+    cols = np.concatenate([prev_seg.cols[used], seg.cols[IC]])
+    J = np.linalg.solve(L, np.hstack([D_prev[:, used], D_next]))
+    return r, J, cols
+
+
+def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: ParameterValues,
+               options: EstimatorOptions):
+    """Whitened random-walk prior rows (b_s - b_{s-1}) / (q sqrt(T)) on the free bias coordinates."""
+    io = options.imu
+    T = max(seg.problem.t_origin - seg_prev.problem.t_origin, 1e-9)
+    q = np.concatenate([np.full(3, io.accel_bias_random_walk), np.full(3, io.gyro_bias_random_walk)])
+    idx = [i for i in range(6) if seg.cols[BIAS.start + i] >= 0 and seg_prev.cols[BIAS.start + i] >= 0
+           and seg.cols[BIAS.start + i] != seg_prev.cols[BIAS.start + i]]
+    if not idx:
+        return np.zeros(0), np.zeros((0, 0)), np.zeros(0, dtype=int)
+    b_prev = np.concatenate([vp.accel_bias, vp.gyro_bias])
+    b = np.concatenate([v.accel_bias, v.gyro_bias])
+    sig = q[idx] * np.sqrt(T)
+    r = (b[idx] - b_prev[idx]) / sig
+    k = len(idx)
+    J = np.hstack([np.diag(1.0 / sig), np.diag(-1.0 / sig)])
+    cols = np.concatenate([seg.cols[BIAS.start + np.array(idx)], seg_prev.cols[BIAS.start + np.array(idx)]])
+    return r, J.reshape(k, 2 * k), cols
+
+
+def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool) -> _Stacked:
+    evaluations, extra = [], []
+    asm = _Assembler(n) if jacobian else None
+    for s, seg in enumerate(segs):
+        ev = evaluate(seg.problem, values[s], jacobian=jacobian)
+        evaluations.append(ev)
+        if jacobian:
+            asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
+        if s > 0 and seg.linked:
+            r, J, cols = _defect(evaluations[s - 1], segs[s - 1], seg, values[s], jacobian)
+            extra.append(r)
+            if jacobian:
+                asm.add(J, r, cols)
+        if s > 0:
+            r, J, cols = _bias_walk(segs[s - 1], seg, values[s - 1], values[s], seg.problem.options)
+            extra.append(r)
+            if jacobian:
+                asm.add(J, r, cols)
+    r_extra = np.concatenate(extra) if extra else np.zeros(0)
+    return _Stacked(values, evaluations, r_extra, asm.matrix() if jacobian else None,
+                    asm.gradient if jacobian else None)
+
+
+def _stepped(segs: list[_Segment], values: list[ParameterValues], step: np.ndarray) -> list[ParameterValues]:
+    """Each segment's values with its part of the stacked step added (shared coordinates in all)."""
+    out = []
+    for seg, v in zip(segs, values):
+        layout = seg.problem.layout
+        out.append(layout.stepped(v, step[seg.cols[layout.free]]))
+    return out
+
+
+def _solve_normal(N: sp.csc_matrix, g: np.ndarray, damping: float) -> np.ndarray:
+    d = N.diagonal()
+    A = N + sp.diags(damping * d + 1e-12 * max(d.max(), 1e-300))
+    try:
+        return -splu(A.tocsc()).solve(g)
+    except RuntimeError as err:  # exactly singular
+        raise EstimationError(f'the multiple-shooting normal matrix is singular ({err}); a segment has '
+                              'nothing that determines its initial conditions: lengthen segments.length or '
+                              'measure position/attitude in every segment') from err
+
+
+def _initial(segs: list[_Segment]) -> list[ParameterValues]:
+    """First guesses: the start of each manoeuvre from its data (with the heading search); a linked
+    segment continues the previous guess's trajectory, with position, velocity and attitude replaced by
+    its own data where it measures them."""
+    values: list[ParameterValues] = []
+    for s, seg in enumerate(segs):
+        guess = initial_values(seg.problem)
+        if not seg.linked:
+            start = _search_heading(seg.problem, guess)
+            if values:  # a later manoeuvre: shared parameters as found so far
+                v = values[-1].copy()
+                v.p0, v.u0, v.R0 = start.p0, start.u0, start.R0
+                start = v
+            values.append(start)
+            continue
+        v = values[-1].copy()
+        tr = evaluate(segs[s - 1].problem, values[-1], jacobian=False).traj
+        v.R0, v.p0, v_n = tr.R[-1], tr.p[-1], tr.v[-1]
+        measured = {m.kind: m for m in seg.problem.measurements if m.weight.size and m.weight.any()}
+        if 'position' in measured:
+            w0 = measured['position'].weight[0] > 0
+            v.p0 = np.where(w0, guess.p0, v.p0)
+            v_n = np.where(w0, guess.R0 @ guess.u0, v_n)
+        att = measured.get('euler') or measured.get('misalignment')
+        if att is not None and (att.weight[0] > 0).all():
+            v.R0 = guess.R0
+        v.u0 = v.R0.T @ v_n
+        values.append(v)
+    return values
+
+
+def solve_segmented(problem: Problem, plan: SegmentPlan,
+                    progress: Callable[[IterationReport], None] | None = None):
+    """Multiple-shooting estimate: returns (Solution over the whole record, Uncertainty)."""
+    shared = problem.options.segments.bias_model == 'shared'
+    io = problem.options.imu
+    if io.gyro_noise_density <= 0 or io.accel_noise_density <= 0:
+        raise EstimationError('multiple shooting weights its continuity defects by the integrated IMU noise: '
+                              'set imu.gyro_noise_density and imu.accel_noise_density (> 0), or use one '
+                              'segment (segments.length larger than the record)')
+    if not shared and (io.gyro_bias_random_walk <= 0 or io.accel_bias_random_walk <= 0):
+        raise EstimationError("segments.bias_model 'random_walk' needs imu.accel_bias_random_walk and "
+                              'imu.gyro_bias_random_walk (> 0)')
+    segs, n = _segments(problem, plan, shared)
+    opts = problem.options.solver
+    values = _initial(segs)
+    st = _evaluate(segs, n, values, True)
+    damping, growth = 0.0, 2.0
+    history: list[IterationReport] = []
+    converged = False
+    message = f'not converged after {opts.max_iterations} iterations (solver.max_iterations)'
+    for iteration in range(1, opts.max_iterations + 1):
+        N, g = st.normal, st.gradient
+        while True:
+            step = _solve_normal(N, g, damping)
+            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False)
+            predicted = -(g @ step) - 0.5 * step @ (N @ step)
+            actual = st.cost - cand.cost if np.isfinite(cand.cost) else -np.inf
+            if actual >= 0.0 and predicted > 0.0:
+                break
+            if predicted <= opts.cost_tolerance * max(st.cost, 1e-300):
+                converged, message = True, f'converged: no step lowers the cost (iteration {iteration})'
+                break
+            damping = max(growth * damping, opts.initial_damping)
+            growth *= 2.0
+            if damping > 1e10:
+                message = f'diverged: no damped step lowers the cost {st.cost:.6g} at iteration {iteration}'
+                break
+        if converged or message.startswith('diverged'):
+            break
+        old = st.cost
+        st = _evaluate(segs, n, cand.values, True)
+        se = np.sqrt(np.maximum(1.0 / np.maximum(N.diagonal(), 1e-300), 1e-300))
+        sigma_steps = np.abs(step) / se
+        report = IterationReport(iteration, st.cost, float(sigma_steps.max()), _coord_name(segs, n,
+                                 int(np.argmax(sigma_steps))), damping)
+        history.append(report)
+        log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e', iteration, st.cost,
+                 report.max_step_sigma, report.largest_step, damping, extra={PROGRESS_RECORD: 'iteration'})
+        if progress is not None:
+            progress(report)
+        rho = actual / predicted
+        damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        damping = 0.0 if damping < opts.initial_damping else damping
+        growth = 2.0
+        if (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance:
+            converged, message = True, f'converged after {iteration} iterations'
+            break
+    return _finish(problem, segs, n, st, converged, message, history)
+
+
+def _coord_name(segs: list[_Segment], n: int, c: int) -> str:
+    """The public name of stacked coordinate c, with its segment for the later ones."""
+    for s, seg in enumerate(segs):
+        layout = seg.problem.layout
+        hit = np.flatnonzero(seg.cols[layout.free] == c)
+        if hit.size:
+            name = layout.free_names[int(hit[0])]
+            return name if s == 0 or name not in _IC_NAMES + _BIAS_NAMES else f'{name}@segment{s}'
+    return f'coordinate {c}'
+
+
+def _concatenate(segs: list[_Segment], evs: list[Evaluation],
+                 problem: Problem) -> tuple[Trajectory, list[np.ndarray]]:
+    """The whole-record trajectory (each IMU sample from the segment that starts at or before it) and
+    the IMU sample indices each segment contributes."""
+    keep = [np.arange(seg.start, seg.stop) if s + 1 < len(segs) and segs[s + 1].start == seg.stop
+            else np.arange(seg.start, seg.stop + 1) for s, seg in enumerate(segs)]
+    parts = [(ev.traj, k - seg.start) for seg, ev, k in zip(segs, evs, keep)]
+    idx = np.concatenate(keep)
+
+    def cat(name):
+        return np.concatenate([getattr(tr, name)[i] for tr, i in parts])
+
+    rotvec = np.concatenate([tr.rotvec[np.minimum(i, tr.rotvec.shape[0] - 1)] for tr, i in parts])[:-1]
+    return Trajectory(t=problem.t[idx], R=cat('R'), v=cat('v'), p=cat('p'), omega=cat('omega'), f=cat('f'),
+                      rotvec=rotvec), keep
+
+
+@dataclass
+class SegmentedUncertainty(Uncertainty):
+    """Adds the state covariances computed per segment from selected blocks of the inverse."""
+
+    states: np.ndarray | None = None
+    segment_rows: list[dict] = field(default_factory=list)
+
+
+def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, converged: bool, message: str,
+            history: list[IterationReport]):
+    traj, keep = _concatenate(segs, st.evaluations, problem)
+    terms = []
+    for j in range(len(problem.measurements)):
+        parts = [ev.terms[j] for ev in st.evaluations]
+        index = np.concatenate([p.index + seg.start for p, seg in zip(parts, segs)])
+        terms.append(MeasurementTerms(np.concatenate([p.r for p in parts]),
+                                      np.concatenate([p.weight for p in parts]), None, None, index,
+                                      np.concatenate([p.alpha for p in parts])))
+    r = np.concatenate([ev.r for ev in st.evaluations] + [st.r_extra])
+    whole = Evaluation(st.values[0], traj, r, None, terms, sum(ev.n_prior for ev in st.evaluations))
+    solution = Solution(whole, converged, message, history)
+    solution.segment_values = st.values
+    unc = _uncertainty(problem, segs, n, st, traj, keep)
+    return solution, unc
+
+
+def _uncertainty(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, traj: Trajectory,
+                 keep: list[np.ndarray]) -> SegmentedUncertainty:
+    """Selected blocks of N^-1: the global coordinates, and per segment its own columns for the states."""
+    N = st.normal
+    lu = splu((N + sp.diags(1e-12 * max(N.diagonal().max(), 1e-300) * np.ones(n))).tocsc())
+    n_global = problem.layout.free.size
+
+    def block(cols: np.ndarray) -> np.ndarray:
+        E = np.zeros((n, cols.size))
+        E[cols, np.arange(cols.size)] = 1.0
+        X = lu.solve(E)
+        C = X[cols]
+        return 0.5 * (C + C.T)
+
+    cov_g = block(np.arange(n_global))
+    states = np.zeros((traj.t.size, 9, 9))
+    pos = 0
+    rows = []
+    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+        layout = seg.problem.layout
+        cols = seg.cols[layout.free]
+        C = block(cols)
+        tr = ev.traj
+        count = keep[s].size
+        local = keep[s] - seg.start
+        S = _kinematic_jacobian(layout, ev.values, tr.dphi[local], tr.dv[local], tr.dp[local])
+        S = S[:, :, layout.free]
+        states[pos:pos + count] = S @ C @ np.swapaxes(S, 1, 2)
+        pos += count
+        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
+    w, V = np.linalg.eigh(0.5 * (states + np.swapaxes(states, 1, 2)))
+    states = (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+    return SegmentedUncertainty(cov_g, cov_g, None, None, states, rows)
