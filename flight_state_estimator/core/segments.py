@@ -486,40 +486,96 @@ def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, conver
     whole = Evaluation(st.values[0], traj, r, None, terms, sum(ev.n_prior for ev in st.evaluations))
     solution = Solution(whole, converged, message, history)
     solution.segment_values = st.values
-    unc = _uncertainty(problem, segs, n, st, traj, keep)
+    unc = _uncertainty(problem, segs, st, keep, traj.t.size)
     return solution, unc
 
 
-def _uncertainty(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, traj: Trajectory,
-                 keep: list[np.ndarray]) -> SegmentedUncertainty:
+def selected_covariance(N: sp.spmatrix, n_global: int, local: list[np.ndarray]):
+    """Selected blocks of N^-1 for an arrow matrix: dense global coordinates first, then per-segment
+    blocks ``local`` (index arrays, in order) coupled only to their neighbours and to the globals.
+
+    Returns (Cov_globals, [Cov(L_s)], [Cov(L_s, globals)]) in O(segments) small dense operations: the
+    block-tridiagonal part A is reduced by a forward sweep D_s = A_ss - A_s,s-1 D_s-1^-1 A_s-1,s, the
+    diagonal blocks of its inverse come from the backward sweep
+    S_s = D_s^-1 + D_s^-1 A_s,s+1 S_s+1 A_s+1,s D_s^-1 (the RTS smoother's recursion), and the globals
+    from the Schur complement G - B^T A^-1 B.
+    """
+    N = N.tocsr()
+    g = np.arange(n_global)
+    k = len(local)
+
+    def blk(a, b):
+        return N[a][:, b].toarray()
+
+    G = blk(g, g)
+    if k == 0:
+        return _inv_spd(G), [], []
+    A = [blk(ix, ix) for ix in local]
+    U = [blk(local[s], local[s + 1]) for s in range(k - 1)]  # A_s,s+1
+    B = [blk(ix, g) for ix in local]
+    D_inv, y = [], []
+    for s in range(k):
+        D = A[s] - (U[s - 1].T @ D_inv[-1] @ U[s - 1] if s else 0.0)
+        ys = B[s] - (U[s - 1].T @ D_inv[-1] @ y[-1] if s else 0.0)
+        D_inv.append(_inv_spd(D))
+        y.append(ys)
+    X = [np.empty(0)] * k  # (A^-1 B)_s
+    Sig = [np.empty(0)] * k  # (A^-1)_ss
+    X[-1], Sig[-1] = D_inv[-1] @ y[-1], D_inv[-1]
+    for s in range(k - 2, -1, -1):
+        X[s] = D_inv[s] @ (y[s] - U[s] @ X[s + 1])
+        F = D_inv[s] @ U[s]
+        Sig[s] = D_inv[s] + F @ Sig[s + 1] @ F.T
+    cov_g = _inv_spd(G - sum(b.T @ x for b, x in zip(B, X)))
+    cross = [-x @ cov_g for x in X]
+    own = [sg + x @ cov_g @ x.T for sg, x in zip(Sig, X)]
+    return cov_g, [0.5 * (c + c.T) for c in own], cross
+
+
+def _inv_spd(M: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite block (pseudo-inverse when singular)."""
+    M = 0.5 * (M + M.T)
+    try:
+        Li = np.linalg.solve(np.linalg.cholesky(M), np.eye(M.shape[0]))
+        return Li.T @ Li
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(M, hermitian=True)
+
+
+def _psd_factor(C: np.ndarray) -> np.ndarray:
+    """F with F F^T = C (C symmetric PSD up to rounding), so (S F)(S F)^T is a valid covariance."""
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    return V * np.sqrt(np.maximum(w, 0.0))
+
+
+def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
+                 n_samples: int) -> SegmentedUncertainty:
     """Selected blocks of N^-1: the global coordinates, and per segment its own columns for the states."""
-    N = st.normal
-    lu = splu((N + sp.diags(1e-12 * max(N.diagonal().max(), 1e-300) * np.ones(n))).tocsc())
     n_global = problem.layout.free.size
-
-    def block(cols: np.ndarray) -> np.ndarray:
-        E = np.zeros((n, cols.size))
-        E[cols, np.arange(cols.size)] = 1.0
-        X = lu.solve(E)
-        C = X[cols]
-        return 0.5 * (C + C.T)
-
-    cov_g = block(np.arange(n_global))
-    states = np.zeros((traj.t.size, 9, 9))
+    local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
+    cov_g, own_cov, cross = selected_covariance(st.normal, n_global, local)
+    states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
     for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
-        C = block(cols)
+        if s == 0:
+            C = cov_g[np.ix_(cols, cols)]
+        else:
+            ix = local[s - 1]
+            full = np.zeros((ix.size + n_global,) * 2)
+            full[:n_global, :n_global] = cov_g
+            full[n_global:, n_global:] = own_cov[s - 1]
+            full[n_global:, :n_global] = cross[s - 1]
+            full[:n_global, n_global:] = cross[s - 1].T
+            where = np.where(cols >= n_global, n_global + np.searchsorted(ix, cols), cols)
+            C = full[np.ix_(where, where)]
         tr = ev.traj
-        count = keep[s].size
-        local = keep[s] - seg.start
-        S = _kinematic_jacobian(layout, ev.values, tr.dphi[local], tr.dv[local], tr.dp[local])
-        S = S[:, :, layout.free]
-        states[pos:pos + count] = S @ C @ np.swapaxes(S, 1, 2)
-        pos += count
+        k = keep[s] - seg.start
+        S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
+        SF = (S.reshape(-1, cols.size) @ _psd_factor(C)).reshape(k.size, 9, -1)
+        states[pos:pos + k.size] = SF @ np.swapaxes(SF, 1, 2)
+        pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
-    w, V = np.linalg.eigh(0.5 * (states + np.swapaxes(states, 1, 2)))
-    states = (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
     return SegmentedUncertainty(cov_g, cov_g, None, None, states, rows)
