@@ -46,7 +46,7 @@ from .estimator import (
     evaluate,
 )
 from .frames import log_so3, right_jacobian_inv, skew
-from .kinematics import Trajectory, imu_noise_gradients
+from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
 from .measurements import Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
@@ -206,6 +206,8 @@ class _Stacked:
     r_extra: np.ndarray  # whitened defect and bias random-walk residuals
     normal: sp.csc_matrix | None
     gradient: np.ndarray | None
+    normal_without_defects: sp.csc_matrix | None = None
+    defects: dict = field(default_factory=dict)  # s -> (d r / d x_end (9, 9), J (9, k), cols (k,))
 
     @property
     def cost(self) -> float:
@@ -265,7 +267,7 @@ def _defect(prev: Evaluation, prev_seg: _Segment, seg: _Segment, values: Paramet
     L = seg.defect_factor
     r = np.linalg.solve(L, d)
     if not jacobian:
-        return r, None, None
+        return r, None, None, None
     layout = prev_seg.problem.layout
     K = _kinematic_jacobian(layout, prev.values, traj.dphi[-1:], traj.dv[-1:], traj.dp[-1:])[0]
     D_prev = K.copy()
@@ -279,7 +281,9 @@ def _defect(prev: Evaluation, prev_seg: _Segment, seg: _Segment, values: Paramet
     used = prev_seg.cols >= 0
     cols = np.concatenate([prev_seg.cols[used], seg.cols[IC]])
     J = np.linalg.solve(L, np.hstack([D_prev[:, used], D_next]))
-    return r, J, cols
+    M = np.eye(9)
+    M[0:3, 0:3] = right_jacobian_inv(-e_phi)
+    return r, J, cols, np.linalg.solve(L, M)
 
 
 def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: ParameterValues,
@@ -303,26 +307,31 @@ def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: Parame
 
 
 def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool) -> _Stacked:
-    evaluations, extra = [], []
+    evaluations, extra, defects = [], [], {}
     asm = _Assembler(n) if jacobian else None
+    asm_defects = _Assembler(n) if jacobian else None
     for s, seg in enumerate(segs):
         ev = evaluate(seg.problem, values[s], jacobian=jacobian)
         evaluations.append(ev)
         if jacobian:
             asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
         if s > 0 and seg.linked:
-            r, J, cols = _defect(evaluations[s - 1], segs[s - 1], seg, values[s], jacobian)
+            r, J, cols, H_end = _defect(evaluations[s - 1], segs[s - 1], seg, values[s], jacobian)
             extra.append(r)
             if jacobian:
-                asm.add(J, r, cols)
+                asm_defects.add(J, r, cols)
+                defects[s] = (H_end, J, cols)
         if s > 0:
             r, J, cols = _bias_walk(segs[s - 1], seg, values[s - 1], values[s], seg.problem.options)
             extra.append(r)
             if jacobian:
                 asm.add(J, r, cols)
     r_extra = np.concatenate(extra) if extra else np.zeros(0)
-    return _Stacked(values, evaluations, r_extra, asm.matrix() if jacobian else None,
-                    asm.gradient if jacobian else None)
+    if not jacobian:
+        return _Stacked(values, evaluations, r_extra, None, None)
+    own = asm.matrix()
+    return _Stacked(values, evaluations, r_extra, own + asm_defects.matrix(),
+                    asm.gradient + asm_defects.gradient, own, defects)
 
 
 def _stepped(segs: list[_Segment], values: list[ParameterValues], step: np.ndarray) -> list[ParameterValues]:
@@ -548,9 +557,105 @@ def _psd_factor(C: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.maximum(w, 0.0))
 
 
+#: Above this many stacked coordinates the error bars fall back to the posterior bound (selected
+#: inversion, no dense inverse); below it they include the IMU noise inside the segments.
+MAX_DENSE_COORDINATES = 6000
+
+
+def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The adjoint of one segment's IMU noise: (union columns u, g_gyro, g_accel) with g (n-1, 3, |u|)
+    the gradient of the normal equations' right-hand side J^T r over the columns u with respect to the
+    noise of each interval, through this segment's measurements and the defect at its end."""
+    layout = seg.problem.layout
+    own = seg.cols[layout.free]
+    u = np.unique(np.concatenate([own] + ([defect[2]] if defect is not None else [])))
+    n = ev.traj.t.size
+    lam = np.zeros((n, 9, u.size))
+    where_own = np.searchsorted(u, own)
+    for term in ev.terms:
+        if term.J is None or term.J.size == 0:
+            continue
+        wj = np.zeros(term.J.shape[:2] + (u.size,))
+        wj[:, :, where_own] = term.weight[:, :, None] * term.J
+        lam_m = np.einsum('mji,mjc->mic', term.H, wj)
+        np.add.at(lam, term.index, (1.0 - term.alpha)[:, None, None] * lam_m)
+        np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
+    if defect is not None:
+        H_end, J, cols = defect
+        Ju = np.zeros((9, u.size))
+        Ju[:, np.searchsorted(u, cols)] = J
+        lam[-1] += H_end.T @ Ju
+    g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
+    return u, g_gyro, g_accel
+
+
 def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
                  n_samples: int) -> SegmentedUncertainty:
-    """Selected blocks of N^-1: the global coordinates, and per segment its own columns for the states."""
+    """Error bars of the stacked estimate, as ``estimator.uncertainty`` for one segment.
+
+    The estimate's error is -N^-1 J^T e with e the measurement noise plus the effect of the IMU noise on
+    every residual, the continuity defects included (they are that noise), so its covariance is
+    N^-1 K N^-1 with K = J_own^T J_own + F^T S_w F (J_own: measurement, prior and bias-walk rows; F: the
+    adjoint of each segment's noise). The states add the noise integrated since their segment's start
+    and its correlation with the estimate. Columns of the dense N^-1 are only read per segment.
+    """
+    io = problem.options.imu
+    psd_g, psd_a = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
+    n_global = problem.layout.free.size
+    n = st.normal.shape[0]
+    if n > MAX_DENSE_COORDINATES or problem.options.solver.uncertainty == 'cramer_rao':
+        return _posterior(problem, segs, st, keep, n_samples)
+    n_inv = _inv_spd(st.normal.toarray())
+    K = st.normal_without_defects.tolil()
+    inputs = []
+    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+        u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
+        dt = np.diff(ev.traj.t)
+        extra = (psd_g * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
+                 + psd_a * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+        K[np.ix_(u, u)] = K[np.ix_(u, u)].toarray() + extra
+        inputs.append((u, g_gyro, g_accel))
+    KN = sp.csr_matrix(K) @ n_inv
+    g = np.arange(n_global)
+    cov_g = _sym(n_inv[:, g].T @ KN[:, g])
+    states = np.empty((n_samples, 9, 9))
+    pos = 0
+    rows = []
+    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+        layout = seg.problem.layout
+        cols = seg.cols[layout.free]
+        C = _sym(n_inv[:, cols].T @ KN[:, cols])
+        tr = ev.traj
+        k = keep[s] - seg.start
+        S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
+        u, g_gyro, g_accel = inputs[s]
+        dt = np.diff(tr.t)[:, None, None]
+        noise_cross = propagate_noise_inputs(tr, psd_g * dt * g_gyro, psd_a * dt * g_accel)[k]
+        cross = S @ n_inv[np.ix_(cols, u)] @ np.swapaxes(noise_cross, 1, 2)
+        P = S @ C @ np.swapaxes(S, 1, 2) + noise_covariance(tr, psd_g, psd_a)[k] - cross \
+            - np.swapaxes(cross, 1, 2)
+        states[pos:pos + k.size] = P
+        pos += k.size
+        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
+    cr = _sym(n_inv[np.ix_(g, g)])
+    return SegmentedUncertainty(cr, cov_g, None, None, _clip_psd(states), rows)
+
+
+def _sym(C: np.ndarray) -> np.ndarray:
+    return 0.5 * (C + C.T)
+
+
+def _clip_psd(P: np.ndarray) -> np.ndarray:
+    """Stacked covariances with rounding-level negative eigenvalues set to zero."""
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    w, V = np.linalg.eigh(P)
+    return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+
+
+def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
+               n_samples: int) -> SegmentedUncertainty:
+    """The posterior bound N^-1 by selected inversion (no dense inverse): it leaves out the IMU noise
+    inside the segments, so it is optimistic unless they are short."""
     n_global = problem.layout.free.size
     local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
     cov_g, own_cov, cross = selected_covariance(st.normal, n_global, local)

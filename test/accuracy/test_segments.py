@@ -1,0 +1,76 @@
+"""Multiple shooting against simulated truth: the 120-s GNSS + AHRS flight (split automatically into
+20-s segments) follows the GNSS where one trajectory cannot, and manoeuvres flown apart share their
+instrument biases in one joint estimate."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from flight_state_estimator.config import load_settings
+from flight_state_estimator.core import estimate
+from flight_state_estimator.simulate import simulate
+
+IMU_BIASES = [f'{kind}_bias_{a}' for kind in ('accel', 'gyro') for a in 'xyz']
+
+
+@functools.lru_cache(maxsize=None)
+def gnss_flight(seed: int = 0):
+    return simulate('gnss_ahrs', seed)
+
+
+@functools.lru_cache(maxsize=None)
+def gnss_estimate(*sets: str):
+    return estimate(gnss_flight().record, load_settings('gnss_ahrs', list(sets)).estimator)
+
+
+def errors(est, truth):
+    od = est.odometry()
+    i = np.searchsorted(truth.t, od.t)
+    assert np.allclose(truth.t[i], od.t)
+    position = np.sqrt(np.mean((od.position - truth.position[i]) ** 2, axis=0))
+    rot = Rotation.from_quat(od.orientation).inv() * Rotation.from_quat(truth.orientation[i])
+    return position, np.degrees(np.sqrt(np.mean(rot.magnitude() ** 2)))
+
+
+def test_segments_follow_the_gnss_where_one_trajectory_cannot():
+    truth = gnss_flight().truth
+    segmented = gnss_estimate()
+    single = gnss_estimate('segments.length=1000')
+    assert len(segmented.summary()['segments']) == 6 and single.summary()['segments'] == []
+    pos_seg, att_seg = errors(segmented, truth)
+    pos_one, att_one = errors(single, truth)
+    sigma = np.array([1.5, 1.5, 2.5])  # the simulated GNSS noise, ENU
+    assert (pos_seg < 0.25 * sigma).all() and att_seg < 0.15  # deg
+    assert np.linalg.norm(pos_seg) < 0.5 * np.linalg.norm(pos_one) and att_seg < att_one
+    values, se = segmented.parameter_values(), segmented.standard_errors()
+    for name in IMU_BIASES + [f'pose_misalignment_{a}' for a in 'xyz']:
+        assert abs(values[name] - truth.parameters[name]) < 3.0 * se[name], name
+
+
+def test_odometry_covariance_covers_the_state_errors():
+    truth = gnss_flight().truth
+    od = gnss_estimate().odometry()
+    i = np.searchsorted(truth.t, od.t)
+    err = od.position - truth.position[i]
+    sd = np.sqrt(np.diagonal(od.pose_covariance[:, :3, :3], axis1=1, axis2=2))
+    # Normalised errors over the whole flight: about unit rms (strongly correlated samples, so loose).
+    z = np.sqrt(np.mean((err / sd) ** 2, axis=0))
+    assert ((z > 0.3) & (z < 2.0)).all(), z
+
+
+@pytest.mark.parametrize('windows', [[(0.0, 50.0), (70.0, 120.0)]])
+def test_manoeuvres_estimated_jointly_have_smaller_bias_errors_than_each_alone(windows):
+    truth = gnss_flight().truth
+    flat = ','.join(f'{a},{b}' for a, b in windows)
+    joint = gnss_estimate(f'segments.windows=[{flat}]')
+    assert [r['t'] for r in joint.summary()['segments']] == pytest.approx(
+        [truth.t[0] + a for a, _ in windows], abs=0.01)
+    alone = [gnss_estimate(f'segments.windows=[{a},{b}]') for a, b in windows]
+    values, se = joint.parameter_values(), joint.standard_errors()
+    for name in IMU_BIASES:
+        assert all(se[name] < one.standard_errors()[name] for one in alone), name
+        assert abs(values[name] - truth.parameters[name]) < 3.0 * se[name], name
