@@ -285,8 +285,7 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
         np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
     g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
     dt = np.diff(problem.t)
-    extra = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
-             + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+    extra = gyro_psd * noise_gram(dt, g_gyro) + accel_psd * noise_gram(dt, g_accel)
     cov = m_inv + m_inv @ extra @ m_inv
     cross = propagate_noise_inputs(ev.traj, gyro_psd * dt[:, None, None] * g_gyro,
                                    accel_psd * dt[:, None, None] * g_accel)
@@ -307,10 +306,25 @@ def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.n
     if unc.noise_cross is not None:
         cross = S @ unc.cramer_rao @ np.swapaxes(unc.noise_cross, 1, 2)
         P = P + unc.noise_states - cross - np.swapaxes(cross, 1, 2)
-    P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    # Clip rounding-level negative eigenvalues so the covariances published are valid.
-    w, V = np.linalg.eigh(P)
-    return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+    return clip_psd(P)
+
+
+def clip_psd(P: np.ndarray) -> np.ndarray:
+    """Stacked covariances (..., n, n) symmetrised, with rounding-level negative eigenvalues set to zero
+    so the covariances published are valid; the eigendecomposition only runs when a Cholesky fails."""
+    P = 0.5 * (P + np.swapaxes(P, -1, -2))
+    try:
+        np.linalg.cholesky(P)
+        return P
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
+        return (V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def noise_gram(dt: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """sum_n dt_n g_n^T g_n for g (N, 3, C): one matrix product instead of an einsum over samples."""
+    G = (g * np.sqrt(dt)[:, None, None]).reshape(-1, g.shape[2])
+    return G.T @ G
 
 
 def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValues:

@@ -43,7 +43,9 @@ from .estimator import (
     Uncertainty,
     _kinematic_jacobian,
     _search_heading,
+    clip_psd,
     evaluate,
+    noise_gram,
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
@@ -249,8 +251,7 @@ def end_noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float) ->
         lam[block, -1, :, 3 * block:3 * block + 3] = np.eye(3)
     g_gyro, g_accel = imu_noise_gradients(traj, lam[0], lam[1], lam[2])
     dt = np.diff(traj.t)
-    cov = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
-           + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+    cov = gyro_psd * noise_gram(dt, g_gyro) + accel_psd * noise_gram(dt, g_accel)
     return 0.5 * (cov + cov.T)
 
 
@@ -611,8 +612,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
         u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
         dt = np.diff(ev.traj.t)
-        extra = (psd_g * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
-                 + psd_a * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+        extra = psd_g * noise_gram(dt, g_gyro) + psd_a * noise_gram(dt, g_accel)
         K[np.ix_(u, u)] = K[np.ix_(u, u)].toarray() + extra
         inputs.append((u, g_gyro, g_accel))
     KN = sp.csr_matrix(K) @ n_inv
@@ -638,18 +638,11 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
     cr = _sym(n_inv[np.ix_(g, g)])
-    return SegmentedUncertainty(cr, cov_g, None, None, _clip_psd(states), rows)
+    return SegmentedUncertainty(cr, cov_g, None, None, clip_psd(states), rows)
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
     return 0.5 * (C + C.T)
-
-
-def _clip_psd(P: np.ndarray) -> np.ndarray:
-    """Stacked covariances with rounding-level negative eigenvalues set to zero."""
-    P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    w, V = np.linalg.eigh(P)
-    return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
 
 
 def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
