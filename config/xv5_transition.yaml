@@ -62,6 +62,8 @@ estimator:
       gap_factor: 5.0              # an interval this many times the local one is a gap; default 5.0
       gap_policy: bridge           # bridge (interpolate, up to max_bridge) | error | split (longest part); default bridge
       max_bridge: 0.5              # s, longest gap bridged; longer is an error; default 0.5
+      accel_bias_random_walk: 0.0  # m/s^2/sqrt(s), bias drift linking segments (random_walk); default 0.0
+      gyro_bias_random_walk: 0.0   # rad/s/sqrt(s), rate-gyro bias drift (random_walk); default 0.0
 
     pose:
       position_sigma: [0.6, 0.6, 0.6]      # m, radar noise ENU x, y, z; 0 = not measured; default [0, 0, 0]
@@ -100,5 +102,11 @@ estimator:
       clock_jump: 1.0          # s, a stamp this far back is a clock jump, not a reordering; default 1.0
       stamp_offset_limit: 1.0  # s, warn when header stamps are this far from record times; default 1.0
       use_record_times: false  # use the bag's record times instead of header stamps; default false
+    segments:              # multiple shooting for long records (core/segments.py)
+      length: 0.0          # s per segment; 0 = automatic (one segment up to auto_single s); default 0.0
+      auto_single: 90.0    # s: records up to this long are one segment (the paper's method); default 90.0
+      auto_length: 20.0    # s per segment for longer records; default 20.0
+      bias_model: shared   # IMU biases: shared (constant) | random_walk (linked per segment); default shared
+      windows: []          # manoeuvres estimated jointly, [start, end, ...] s; [] = whole record; default []
 
     gravity: 9.80665       # m/s^2; default 9.80665

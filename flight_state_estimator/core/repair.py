@@ -413,7 +413,10 @@ def _rereferenced(options: EstimatorOptions, shift: float) -> EstimatorOptions:
     pose = dataclasses.replace(options.pose, zero_weight_windows=moved(options.pose.zero_weight_windows))
     air = dataclasses.replace(options.air_data,
                               zero_weight_windows=moved(options.air_data.zero_weight_windows))
-    return dataclasses.replace(options, pose=pose, air_data=air, window=None)
+    # manoeuvre windows all moved, none dropped: an empty list would mean the whole record
+    segments = dataclasses.replace(options.segments,
+                                   windows=tuple((a - shift, b - shift) for a, b in options.segments.windows))
+    return dataclasses.replace(options, pose=pose, air_data=air, segments=segments, window=None)
 
 
 def stamp_offset_repair(topic: str, header: np.ndarray, recorded: np.ndarray, limit: float,

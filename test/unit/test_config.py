@@ -16,6 +16,7 @@ from flight_state_estimator.core.options import (
     ImuOptions,
     PoseOptions,
     RepairOptions,
+    SegmentOptions,
     SolverOptions,
 )
 from flight_state_estimator.errors import ConfigError
@@ -40,7 +41,7 @@ def write(tmp_path: Path, text: str, name: str = 'c.yaml') -> Path:
 def test_schema_covers_every_estimator_option():
     covered = {e.key for e in config.SCHEMA}
     for prefix, cls in [('imu', ImuOptions), ('pose', PoseOptions), ('air_data', AirDataOptions),
-                        ('solver', SolverOptions)]:
+                        ('solver', SolverOptions), ('segments', SegmentOptions)]:
         for f in dataclasses.fields(cls):
             assert f'{prefix}.{f.name}' in covered, f'{cls.__name__}.{f.name} has no config key'
     repair_keys = {'max_bad_fraction': 'input.max_bad_fraction', 'clock_jump': 'input.clock_jump',
@@ -49,7 +50,7 @@ def test_schema_covers_every_estimator_option():
                    'max_bridge': 'imu.max_bridge'}
     assert {f.name for f in dataclasses.fields(RepairOptions)} == set(repair_keys)
     assert set(repair_keys.values()) <= covered
-    grouped = {'imu', 'pose', 'air_data', 'solver', 'repair'}
+    grouped = {'imu', 'pose', 'air_data', 'solver', 'repair', 'segments'}
     top = {f.name for f in dataclasses.fields(EstimatorOptions)} - grouped
     assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
 
