@@ -228,3 +228,12 @@ def test_stamp_offsets_are_named_with_their_size():
     assert r.kind == 'stamp_offset' and '+3600.000000 s (median' in r.detail and r.count == 100
     r = stamp_offset_repair('/imu', header, header - 3600.0, 1.0, True)
     assert r.kind == 'record_times'
+
+
+def test_split_moves_the_manoeuvre_windows_and_keeps_those_before_it():
+    from flight_state_estimator.core.options import SegmentOptions
+
+    opts = dataclasses.replace(options(gap_policy='split'),
+                               segments=SegmentOptions(windows=((1.0, 2.0), (5.0, 7.0))))
+    out = repair_record(gapped(), opts, TOPICS)
+    assert np.allclose(out.options.segments.windows, [(-2.2, -1.2), (1.8, 3.8)])
