@@ -459,7 +459,8 @@ def test_missing_topic_lists_the_topics_present_and_the_config_key(tmp_path):
     with pytest.raises(
         InputError,
         match=r'b: required topic /imu \(sensor_msgs/msg/Imu\) not in the bag; did you mean /sensors/imu '
-        r'\(of type sensor_msgs/msg/Imu: topics\.imu:=/sensors/imu\)\? topics present: /air_data \[geometry_msgs/msg/Vector3Stamped, 80 msgs\], '
+        r'\(of type sensor_msgs/msg/Imu: topics\.imu:=/sensors/imu\)\? topics present: '
+        r'/air_data \[geometry_msgs/msg/Vector3Stamped, 80 msgs\], '
         r'/pose \[.*\], /sensors/imu \[sensor_msgs/msg/Imu, 400 msgs\]; '
         r'remap it with the config key topics\.imu$',
     ):
