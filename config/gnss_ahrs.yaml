@@ -68,6 +68,8 @@ estimator:
                                                    # default all true
       zero_weight_windows: []              # s from first IMU sample: [start, end, start, end, ...] where /pose
                                            # is ignored; [] = none; default []
+      robust_position: true                # positions take part in solver.robust weighting; default true
+      robust_attitude: true                # attitudes take part in solver.robust weighting; default true
 
     air_data:
       sigma: [0.0, 0.0, 0.0]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
@@ -75,6 +77,7 @@ estimator:
                                            # air data as inertial velocity in a 5 m/s wind biases positions)
       estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
       zero_weight_windows: []              # s, [start, end, ...] where air data are not fitted; default []
+      robust: true                         # air data take part in solver.robust weighting; default true
 
     parameters:
       fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []
@@ -90,6 +93,17 @@ estimator:
       step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
       initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
       condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
-      uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+      uncertainty: process_noise # standard errors: process_noise (honest) | cramer_rao (paper's bound) |
+                                 # coloured (bound corrected for residual autocorrelation) |
+                                 # process_noise_coloured; default process_noise
+      robust: none               # robust weighting of outliers / disturbed samples: none | huber | tukey;
+                                 # default none
+      robust_tuning: 0.0         # c in robust scales, 0 = 1.345 (huber) / 4.685 (tukey); default 0.0
+      robust_window: 0.0         # s: also judge the mean residual over this window (sustained
+                                 # disturbances); 0 = per sample only; default 0.0
+      robust_scale: mad          # robust scale per component: mad (of the residuals) | sigma (in use);
+                                 # default mad
+      noise: config              # sigmas: config (as given) | estimated (maximum likelihood); default config
+      weight_tolerance: 1.0e-3   # robust / estimated weights converged below this change; default 1e-3
 
     gravity: 9.80665       # m/s^2; default 9.80665

@@ -67,7 +67,10 @@ NODE_NAME = 'estimator'
 PACKAGE = 'flight_state_estimator'
 ATTITUDE_MODELS = ('euler', 'misalignment')
 STORAGES = ('mcap', 'sqlite3')
-UNCERTAINTIES = ('process_noise', 'cramer_rao')
+UNCERTAINTIES = ('process_noise', 'cramer_rao', 'coloured', 'process_noise_coloured')
+ROBUST_FUNCTIONS = ('none', 'huber', 'tukey')
+ROBUST_SCALES = ('mad', 'sigma')
+NOISE_MODES = ('config', 'estimated')
 QOS_CHOICES = ('sensor_data', 'reliable')
 _EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
 _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
@@ -202,6 +205,10 @@ SCHEMA: tuple[Entry, ...] = (
           'roll, pitch, yaw (misalignment: x, y, z) of /pose (measured components only).'),
     Entry('pose.zero_weight_windows', 'windows', [], 's', 'Time windows where /pose is ignored: flat list '
           'start, end, start, end, ... from the first IMU sample; [] = none.', minimum=0.0),
+    Entry('pose.robust_position', 'bool', True, '', 'The /pose positions take part in the robust '
+          'weighting (solver.robust); false = always their configured weight.'),
+    Entry('pose.robust_attitude', 'bool', True, '', 'The /pose attitudes take part in the robust '
+          'weighting (solver.robust).'),
     Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s', 'Air-data velocity noise, body FLU x, y, z; '
           '0 = not fitted (the air data still give the wind output).', minimum=0.0),
     Entry('air_data.estimate_bias', 'flags3', [False, False, False], '', 'Estimate a constant air-data '
@@ -209,6 +216,8 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
           'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
           minimum=0.0),
+    Entry('air_data.robust', 'bool', True, '', 'The air data take part in the robust weighting '
+          '(solver.robust).'),
     Entry('parameters.fixed', 'names', [], '', 'Parameters held at their initial guess instead of '
           'estimated, e.g. [x0, y0, z0] when no position is measured.'),
     Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
@@ -223,8 +232,26 @@ SCHEMA: tuple[Entry, ...] = (
           'the estimate is refused and the unidentifiable parameters are named.', minimum=1.0,
           exclusive=True),
     Entry('solver.uncertainty', 'choice', 'process_noise', '', 'Standard errors reported: process_noise '
-          '(honest, accounts for integrated IMU noise) or cramer_rao (the paper\'s bound).',
-          choices=UNCERTAINTIES),
+          '(honest, accounts for integrated IMU noise), cramer_rao (the paper\'s bound), coloured (the '
+          'bound corrected for residual autocorrelation, Morelli & Klein) or process_noise_coloured (both '
+          'corrections).', choices=UNCERTAINTIES),
+    Entry('solver.robust', 'choice', 'none', '', 'Robust weighting (iteratively reweighted least squares) '
+          'that down-weights outliers and disturbed samples: none, huber or tukey (biweight; rejects '
+          'beyond c).', choices=ROBUST_FUNCTIONS),
+    Entry('solver.robust_tuning', 'float', 0.0, 'robust scales', 'Tuning constant c of the robust '
+          'function, in units of the robust scale; 0 = 1.345 (huber) or 4.685 (tukey).', minimum=0.0),
+    Entry('solver.robust_window', 'float', 0.0, 's', 'Robust weighting also of sustained deviations: a '
+          'sample is judged by the larger of its own residual and the mean residual over this window '
+          'around it (each against its robust scale); 0 = per sample only.', minimum=0.0),
+    Entry('solver.robust_scale', 'choice', 'mad', '', 'Scale of the robust weighting per source '
+          'component: mad (median absolute deviation of the residuals) or sigma (the sigma in use).',
+          choices=ROBUST_SCALES),
+    Entry('solver.noise', 'choice', 'config', '', 'Noise levels: config (the sigmas given) or estimated '
+          '(maximum likelihood: each fitted sigma set to the rms residual, iterated with the fit).',
+          choices=NOISE_MODES),
+    Entry('solver.weight_tolerance', 'float', 1e-3, '', 'With robust weighting or estimated noise: '
+          'converged when no robust factor and no noise variance (relative) changes more than this.',
+          minimum=0.0, exclusive=True),
     Entry('gravity', 'float', 9.80665, 'm/s^2', 'Gravity magnitude.', minimum=0.0, exclusive=True),
 )
 
@@ -337,11 +364,14 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             attitude_model=v['pose.attitude_model'],
             estimate_attitude_bias=tuple(v['pose.estimate_attitude_bias']),
             zero_weight_windows=_pairs(v['pose.zero_weight_windows']),
+            robust_position=v['pose.robust_position'],
+            robust_attitude=v['pose.robust_attitude'],
         ),
         air_data=AirDataOptions(
             sigma=tuple(v['air_data.sigma']),
             estimate_bias=tuple(v['air_data.estimate_bias']),
             zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
+            robust=v['air_data.robust'],
         ),
         solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
         fixed=tuple(v['parameters.fixed']),

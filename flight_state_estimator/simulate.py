@@ -44,7 +44,7 @@ import os
 import tempfile
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,8 @@ class Truth:
     component pose_position_sigma_x/y/z (m, ENU), pose_attitude_sigma_x/y/z (rad: roll, pitch, yaw for
     the ``euler`` model, body FLU rotation-vector axes for ``misalignment``), air_data_sigma_x/y/z (m/s).
     wake_windows: (start, end) s from the first IMU sample while inside the vortex wake.
+    position_outliers: indices of the pose samples made position outliers (``simulate(outlier_fraction=)``;
+    not kept in the truth file).
     attitude_model: 'euler' (vertical gyro) or 'misalignment' (AHRS), as in ``core.options.PoseOptions``.
     """
 
@@ -118,6 +120,7 @@ class Truth:
     wake_windows: list[tuple[float, float]]
     specific_force: np.ndarray
     attitude_model: str = 'euler'
+    position_outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 @dataclass
@@ -797,16 +800,54 @@ def _check_arguments(scenario: object, seed: object, duration: object) -> float:
     return float(duration)
 
 
-def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> SimulatedFlight:
+def _check_outliers(fraction: object, magnitude: object, burst: object) -> tuple[float, float, float, int]:
+    """Validate the outlier arguments; returns (fraction, smallest, largest, burst) in (1, m, m, samples)."""
+    ok = isinstance(fraction, (int, float)) and not isinstance(fraction, bool) and 0.0 <= fraction <= 0.5
+    if not ok:
+        raise ConfigError(f'outlier_fraction: must be a number in [0, 0.5], got {fraction!r}')
+    if not (isinstance(magnitude, (tuple, list)) and len(magnitude) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in magnitude)
+            and 0.0 <= magnitude[0] <= magnitude[1]):
+        raise ConfigError(f'outlier_magnitude: must be (smallest, largest) m with 0 <= smallest <= largest, '
+                          f'got {magnitude!r}')
+    if isinstance(burst, bool) or not isinstance(burst, (int, np.integer)) or burst < 1:
+        raise ConfigError(f'outlier_burst: must be an integer >= 1 (samples), got {burst!r}')
+    return float(fraction), float(magnitude[0]), float(magnitude[1]), int(burst)
+
+
+def _add_position_outliers(pose: PoseSeries, sensors: _Sensors, fraction: float, smallest: float,
+                           largest: float, burst: int, rng: np.random.Generator) -> np.ndarray:
+    """Add wild points to a ``fraction`` of the measured positions (GNSS multipath, radar glint): in
+    episodes of ``burst`` consecutive samples at random (non-overlapping) places, each episode one error
+    of uniform magnitude in [smallest, largest] m in a uniformly random direction (measured axes only).
+    Returns the indices of the pose samples made outliers."""
+    episodes = pose.t.size // burst
+    count = min(int(round(fraction * pose.t.size / burst)), episodes)
+    start = np.sort(rng.choice(episodes, size=count, replace=False)) * burst
+    direction = rng.standard_normal((count, 3)) * (np.asarray(sensors.position_sigma) > 0.0)
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    error = direction * rng.uniform(smallest, largest, (count, 1))
+    index = (start[:, None] + np.arange(burst)).ravel()
+    pose.position[index] += np.repeat(error, burst, axis=0)
+    return index
+
+
+def simulate(scenario: str, seed: int = 0, *, duration: float | None = None, outlier_fraction: float = 0.0,
+             outlier_magnitude: tuple[float, float] = (20.0, 50.0),
+             outlier_burst: int = 1) -> SimulatedFlight:
     """Simulate one flight of ``scenario`` (one of ``SCENARIOS``) for ``duration`` s (default nominal).
 
     Deterministic for a given seed; other seeds change the sensor noise, the turbulence and the
-    biases (drawn around the nominal values). Raises ``ConfigError`` for an unknown scenario or a
-    bad seed or duration.
+    biases (drawn around the nominal values). ``outlier_fraction`` of the position samples (GNSS,
+    radar) are made outliers of ``outlier_magnitude`` (smallest, largest) m in random directions
+    (``truth.position_outliers``: their indices), in episodes of ``outlier_burst`` consecutive samples
+    with one error each (multipath lasts seconds); the flight is otherwise the same as without them.
+    Raises ``ConfigError`` for an unknown scenario or a bad seed, duration or outlier argument.
     """
     duration_s = _check_arguments(scenario, seed, duration)
-    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(5)
-    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams)
+    fraction, smallest, largest, burst = _check_outliers(outlier_fraction, outlier_magnitude, outlier_burst)
+    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(6)
+    rng_bias, rng_imu, rng_pose, rng_air, rng_wind, rng_outliers = (np.random.default_rng(s) for s in streams)
     sensors = _SENSORS[scenario]
     world = _WORLDS[scenario](duration_s, rng_wind)
     biases = _draw_biases(sensors, rng_bias)
@@ -821,6 +862,9 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> 
         source=f'simulated {scenario} seed {seed}',
     )
     truth = _truth(imu, air, world, sensors, biases, air_wind)
+    if fraction > 0.0 and any(sg > 0.0 for sg in sensors.position_sigma):
+        truth.position_outliers = _add_position_outliers(record.pose, sensors, fraction, smallest, largest,
+                                                         burst, rng_outliers)
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
 
 

@@ -29,11 +29,12 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..errors import EstimationError
+from .coloured import coloured_covariance
 from .frames import exp_so3
 from .kinematics import (
     KIN_ATTITUDE0,
@@ -49,6 +50,7 @@ from .options import EstimatorOptions
 from .parameters import ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
+from .weighting import Reweighting
 
 __all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
 
@@ -68,6 +70,7 @@ class IterationReport:
     max_step_sigma: float  # largest |step| / standard error over the parameters
     largest_step: str  # the parameter that moved most (in standard errors)
     damping: float
+    weight_change: float = 0.0  # largest change of a weight after the step (solver.robust / noise)
 
 
 @dataclass
@@ -107,14 +110,18 @@ def _kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi, 
     return full
 
 
-def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -> Evaluation:
-    """Propagate, then residuals (and Jacobians) of every weighted source and of the priors."""
+def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True,
+             weights: list[np.ndarray] | None = None) -> Evaluation:
+    """Propagate, then residuals (and Jacobians) of every weighted source and of the priors.
+
+    weights: (M, d) per measurement replacing the configured ``m.weight`` (``core.weighting``).
+    """
     traj = propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
                      accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
                      gravity=problem.options.gravity, sensitivities=jacobian)
     layout = problem.layout
-    rows_r, rows_J, terms = [], [], []
-    for m in problem.measurements:
+    terms = []
+    for i, m in enumerate(problem.measurements):
         st = states_at(traj, m.t)
         r, H, Hb = m.residuals(st, layout.theta(values, m.block_keys))
         J = None
@@ -125,16 +132,32 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -
                 J_full[:, :, layout.span(b.key)] += Hb[:, :, k:k + b.size]
                 k += b.size
             J = J_full[:, :, layout.free]
-        terms.append(MeasurementTerms(r, m.weight, H, J, st.index, st.alpha))
-        mask = m.weight > 0
-        sw = np.sqrt(m.weight)
-        rows_r.append((sw * r)[mask])
-        if jacobian:
-            rows_J.append((sw[:, :, None] * J)[mask])
+        weight = m.weight if weights is None else weights[i]
+        terms.append(MeasurementTerms(r, weight, H, J, st.index, st.alpha))
     r_prior, J_prior = problem.layout.prior_residuals(values, problem.options.prior)
+    return _assemble(values, traj, terms, r_prior, J_prior if jacobian else None)
+
+
+def _assemble(values, traj, terms: list[MeasurementTerms], r_prior, J_prior) -> Evaluation:
+    """The whitened rows sqrt(w) r, sqrt(w) J of every weighted sample, then the prior rows."""
+    rows_r, rows_J = [], []
+    for term in terms:
+        mask = term.weight > 0
+        sw = np.sqrt(term.weight)
+        rows_r.append((sw * term.r)[mask])
+        if J_prior is not None:
+            rows_J.append((sw[:, :, None] * term.J)[mask])
     r_all = np.concatenate(rows_r + [r_prior])
-    J_all = np.concatenate(rows_J + [J_prior]) if jacobian else None
+    J_all = np.concatenate(rows_J + [J_prior]) if J_prior is not None else None
     return Evaluation(values, traj, r_all, J_all, terms, r_prior.size)
+
+
+def with_weights(ev: Evaluation, weights: list[np.ndarray]) -> Evaluation:
+    """The same evaluation under other weights (M, d) per measurement, without propagating again."""
+    terms = [replace(term, weight=w) for term, w in zip(ev.terms, weights)]
+    n = ev.r.size - ev.n_prior
+    J_prior = None if ev.J is None else ev.J[n:]
+    return _assemble(ev.values, ev.traj, terms, ev.r[n:], J_prior)
 
 
 def check_identifiable(problem: Problem, info: np.ndarray) -> None:
@@ -172,6 +195,7 @@ class Solution:
     converged: bool
     message: str
     history: list[IterationReport] = field(default_factory=list)
+    reweighting: Reweighting | None = None  # the weights that followed the residuals, if any
 
 
 def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
@@ -184,7 +208,8 @@ def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
         return np.linalg.lstsq(A, -J.T @ r, rcond=None)[0]
 
 
-def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.ndarray, damping: float):
+def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.ndarray, damping: float,
+              weights: list[np.ndarray] | None = None):
     """The (damped) Gauss-Newton step, shortened along its direction while the cost rises.
 
     Returns (step, candidate evaluation, predicted decrease, actual decrease). Far from the solution
@@ -194,7 +219,7 @@ def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.n
     full = _step(ev.J, ev.r, damping)
     for scale in (1.0, 0.5, 0.25, 0.125):
         step = scale * full
-        candidate = evaluate(problem, problem.layout.stepped(ev.values, step), jacobian=False)
+        candidate = evaluate(problem, problem.layout.stepped(ev.values, step), False, weights)
         predicted = -gradient @ step - 0.5 * step @ info @ step
         actual = ev.cost - candidate.cost if np.isfinite(candidate.cost) else -np.inf
         if actual >= 0.0 and predicted > 0.0:
@@ -202,36 +227,65 @@ def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.n
     return step, candidate, predicted, actual
 
 
+def reweighting_for(problem: Problem) -> Reweighting:
+    """The weights that follow the residuals (``solver.robust``, ``solver.noise``) for ``problem``."""
+    ms = problem.measurements
+    return Reweighting.from_options([m.weight for m in ms], problem.options.solver, [m.robust for m in ms],
+                                    [m.t for m in ms])
+
+
 def solve(problem: Problem, values: ParameterValues,
           progress: Callable[[IterationReport], None] | None = None) -> Solution:
-    """Iterate Eq. 17 (with damping when needed) from ``values`` to convergence."""
+    """Iterate Eq. 17 (with damping when needed) from ``values`` to convergence.
+
+    With weights that follow the residuals (``core.weighting``), the configured weights are used until
+    the fit converges; from then on the weights are recomputed after every step (the damping reset, as
+    the cost changes with them) until both the step and the weights have converged.
+    """
     opts = problem.options.solver
     names = problem.layout.free_names
+    reweighting = reweighting_for(problem)
+    weights: list[np.ndarray] | None = None  # None: the configured weights
     ev = evaluate(problem, values)
     info = ev.J.T @ ev.J
     check_identifiable(problem, info)
     damping, growth = 0.0, 2.0
     history: list[IterationReport] = []
+
+    def done(message: str, converged: bool = True) -> Solution:
+        return Solution(ev, converged, message, history, reweighting if reweighting.active else None)
+
     for iteration in range(1, opts.max_iterations + 1):
         info = ev.J.T @ ev.J
         gradient = ev.J.T @ ev.r
         se = np.sqrt(np.maximum(np.diag(np.linalg.pinv(info)), 1e-300))
+        stalled = False
         while True:
-            step, candidate, predicted, actual = _try_step(problem, ev, info, gradient, damping)
+            step, candidate, predicted, actual = _try_step(problem, ev, info, gradient, damping, weights)
             if actual >= 0.0 and predicted > 0.0:
                 break
             if predicted <= opts.cost_tolerance * max(ev.cost, 1e-300):
-                msg = f'converged: no step lowers the cost (iteration {iteration})'
-                return Solution(ev, True, msg, history)
+                stalled = True
+                break
             # Rejected: damp harder (Nielsen's rule), so the step turns towards steepest descent.
             damping = max(growth * damping, opts.initial_damping)
             growth *= 2.0
             if damping > 1e10:
                 msg = (f'diverged: no damped step lowers the cost {ev.cost:.6g} at iteration {iteration}; '
                        'improve the initial guess (initial_guess.<name>) or check the sigmas')
-                return Solution(ev, False, msg, history)
+                return done(msg, False)
+        if stalled:  # converged at these weights
+            change = 0.0
+            if reweighting.active:
+                change = _reweight(reweighting, ev)
+                weights = reweighting.weights()
+                ev = with_weights(ev, weights)
+                damping, growth = 0.0, 2.0
+            if change < opts.weight_tolerance:
+                return done(f'converged: no step lowers the cost (iteration {iteration})')
+            continue
         old_cost, used_damping = ev.cost, damping
-        ev = evaluate(problem, candidate.values)
+        ev = evaluate(problem, candidate.values, weights=weights)
         sigma_steps = np.abs(step) / se
         worst = int(np.argmax(sigma_steps))
         report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], used_damping)
@@ -248,10 +302,26 @@ def solve(problem: Problem, values: ParameterValues,
         damping = 0.0 if damping < opts.initial_damping else damping
         growth = 2.0
         rel = (old_cost - ev.cost) / max(old_cost, 1e-300)
-        if report.max_step_sigma < opts.step_tolerance or rel < opts.cost_tolerance:
-            return Solution(ev, True, f'converged after {iteration} iterations', history)
-    return Solution(ev, False, f'not converged after {opts.max_iterations} iterations '
-                               '(solver.max_iterations); the last estimate is reported', history)
+        converged = report.max_step_sigma < opts.step_tolerance or rel < opts.cost_tolerance
+        if reweighting.active and (weights is not None or converged):
+            # Reweight after every step once the fit with the configured weights has converged.
+            report.weight_change = _reweight(reweighting, ev)
+            weights = reweighting.weights()
+            ev = with_weights(ev, weights)
+            damping, growth = 0.0, 2.0
+            converged = converged and report.weight_change < opts.weight_tolerance
+        if converged:
+            return done(f'converged after {iteration} iterations')
+    return done(f'not converged after {opts.max_iterations} iterations (solver.max_iterations); the last '
+                'estimate is reported', False)
+
+
+def _reweight(reweighting: Reweighting, ev: Evaluation) -> float:
+    """Update the weights from the residuals of ``ev``; returns the largest change (logged)."""
+    change = reweighting.update([term.r for term in ev.terms])
+    log.info('reweighted (%s%s): largest weight change %.3g', reweighting.function,
+             ', noise estimated' if reweighting.noise == 'estimated' else '', change)
+    return change
 
 
 @dataclass
@@ -259,23 +329,35 @@ class Uncertainty:
     """Parameter covariances over the free coordinates and the pieces for state covariances."""
 
     cramer_rao: np.ndarray  # M^-1
-    covariance: np.ndarray  # honest: M^-1 + M^-1 F^T S_w F M^-1 (equal to M^-1 for 'cramer_rao')
+    covariance: np.ndarray  # reported (solver.uncertainty): process_noise M^-1 + M^-1 F^T S_w F M^-1, ...
     noise_cross: np.ndarray | None  # (N, 9, n_free): Cov(state noise, F), for state covariances
     noise_states: np.ndarray | None  # (N, 9, 9): covariance of the integrated IMU noise
+    coloured: np.ndarray | None = None  # M^-1 [Q + sum a_i R(i-j) a_j^T] M^-1 (core.coloured)
+    coloured_lags: list = field(default_factory=list)  # (source, component, truncation lag)
 
 
 def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
-    """Error bars of the converged estimate (see the module docstring)."""
+    """Error bars of the converged estimate (see the module docstring).
+
+    solver.uncertainty: process_noise (M^-1 + IMU-noise sandwich), cramer_rao (M^-1), coloured
+    (Morelli-Klein: M^-1 corrected for the residual autocorrelation) or process_noise_coloured (the
+    sandwich with M^-1 so corrected). The coloured covariance is computed in every case.
+    """
     info = ev.J.T @ ev.J
     try:
         m_inv = np.linalg.inv(info)
     except np.linalg.LinAlgError as err:
         raise EstimationError(f'the information matrix is singular at the solution: {err}') from err
     m_inv = 0.5 * (m_inv + m_inv.T)
+    J_prior = ev.J[ev.J.shape[0] - ev.n_prior:]
+    lags: list = []
+    coloured = coloured_covariance(ev.terms, m_inv, J_prior.T @ J_prior, lags)
+    mode = problem.options.solver.uncertainty
+    white = coloured if mode in ('coloured', 'process_noise_coloured') else m_inv
     io = problem.options.imu
     gyro_psd, accel_psd = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
-    if problem.options.solver.uncertainty == 'cramer_rao' or (gyro_psd == 0 and accel_psd == 0):
-        return Uncertainty(m_inv, m_inv, None, None)
+    if mode in ('cramer_rao', 'coloured') or (gyro_psd == 0 and accel_psd == 0):
+        return Uncertainty(m_inv, white, None, None, coloured, lags)
     n, nf = problem.t.size, m_inv.shape[0]
     lam = np.zeros((n, 9, nf))
     for term in ev.terms:
@@ -287,11 +369,11 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
     dt = np.diff(problem.t)
     extra = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
              + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
-    cov = m_inv + m_inv @ extra @ m_inv
+    cov = white + m_inv @ extra @ m_inv
     cross = propagate_noise_inputs(ev.traj, gyro_psd * dt[:, None, None] * g_gyro,
                                    accel_psd * dt[:, None, None] * g_accel)
     states = noise_covariance(ev.traj, gyro_psd, accel_psd)
-    return Uncertainty(m_inv, 0.5 * (cov + cov.T), cross, states)
+    return Uncertainty(m_inv, 0.5 * (cov + cov.T), cross, states, coloured, lags)
 
 
 def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.ndarray:

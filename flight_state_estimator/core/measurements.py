@@ -65,7 +65,8 @@ class Measurement:
     weight (M, d) = 1/sigma^2 or 0; labels (d,): public component names; public_signs (d,): sign of the
     public (ROS) component against the internal one; sigma (d,): the configured noise per component
     (0 = not measured), in m, rad, m/s or Pa; blocks: the source's own parameter blocks, in the order
-    their coordinates are concatenated into ``theta``.
+    their coordinates are concatenated into ``theta``; robust: whether ``solver.robust`` may
+    down-weight its samples.
     """
 
     kind: ClassVar[str] = ''
@@ -78,6 +79,7 @@ class Measurement:
     blocks: tuple[ParameterBlock, ...] = ()
     public_signs: tuple[float, ...] = ()
     name: str = ''
+    robust: bool = True  # takes part in robust reweighting (solver.robust), core.weighting
 
     @property
     def block_keys(self) -> tuple[str, ...]:

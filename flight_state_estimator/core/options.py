@@ -56,6 +56,8 @@ class PoseOptions:
     attitude_model: str = 'euler'
     estimate_attitude_bias: Flags3 = (True, True, True)
     zero_weight_windows: Windows = ()
+    robust_position: bool = True  # take part in solver.robust weighting
+    robust_attitude: bool = True
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,7 @@ class AirDataOptions:
     sigma: Vec3 = (0.0, 0.0, 0.0)
     estimate_bias: Flags3 = (False, False, False)
     zero_weight_windows: Windows = ()
+    robust: bool = True  # take part in solver.robust weighting
 
 
 @dataclass(frozen=True)
@@ -79,7 +82,13 @@ class SolverOptions:
     step_tolerance: float = 1e-6  # ... and every step is below this many of its standard errors
     initial_damping: float = 1e-3  # Levenberg-Marquardt lambda, relative to diag of the information
     condition_limit: float = 1e12  # information matrix condition number above which we refuse
-    uncertainty: str = 'process_noise'  # 'process_noise' (honest, default) or 'cramer_rao' (paper)
+    uncertainty: str = 'process_noise'  # | cramer_rao | coloured | process_noise_coloured (core.estimator)
+    robust: str = 'none'  # 'none' | 'huber' | 'tukey': iteratively reweighted least squares (core.weighting)
+    robust_tuning: float = 0.0  # c in robust scales; 0 = 1.345 (huber) / 4.685 (tukey)
+    robust_window: float = 0.0  # s: also test the local mean residual over this window (0 = per sample)
+    robust_scale: str = 'mad'  # 'mad' (robust residual scale per component) or 'sigma' (the sigma in use)
+    noise: str = 'config'  # 'config' (the sigmas given) or 'estimated' (maximum-likelihood, from residuals)
+    weight_tolerance: float = 1e-3  # reweighting converged: no robust factor / noise variance moves more
 
 
 @dataclass(frozen=True)

@@ -115,9 +115,10 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                              f'{t_abs[-1] - t_rec0:.3f} s); check the window and the stamps')
         tp = pose.t[sel] - t_origin
         if wants_position:
-            measurements.append(position_measurement(tp, pose.position[sel], po.position_sigma,
-                                                     rel_windows(po.zero_weight_windows), 'pose',
-                                                     po.estimate_position_bias))
+            m = position_measurement(tp, pose.position[sel], po.position_sigma,
+                                     rel_windows(po.zero_weight_windows), 'pose', po.estimate_position_bias)
+            m.robust = po.robust_position
+            measurements.append(m)
         if wants_attitude:
             m = attitude_measurement(tp, pose.orientation[sel], po.attitude_sigma, po.attitude_model,
                                      rel_windows(po.zero_weight_windows), 'pose', po.estimate_attitude_bias)
@@ -126,6 +127,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                 if steep:
                     log.warning('pose: %d attitude samples beyond 85 deg pitch get no weight in the euler '
                                 'model; use pose.attitude_model: misalignment for such flights', steep)
+            m.robust = po.robust_attitude
             measurements.append(m)
     air = None
     if record.air_data is not None and record.air_data.t.size:
@@ -142,6 +144,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                              'remap the topic')
         if not air.weight.any():
             log.warning('air_data: every sample is inside a zero-weight window')
+        air.robust = ao.robust
         measurements.append(air)
     if not any(m.weight.any() for m in measurements):
         raise InputError('nothing is measured: every sigma is 0 (pose.position_sigma, pose.attitude_sigma, '

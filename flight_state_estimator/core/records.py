@@ -128,6 +128,7 @@ class ParameterRow:
     free: bool = True
     std_error_cramer_rao: float = 0.0  # the paper's [Q + sum A^T W A]^-1 bound
     true_value: float | None = None  # known only for simulated flights
+    std_error_coloured: float = 0.0  # the bound corrected for residual autocorrelation (Morelli & Klein)
 
 
 @dataclass

@@ -37,6 +37,8 @@ class Estimate:
         T = problem.layout.public_jacobian(self.values)[:, problem.layout.free]
         self.public_covariance = T @ unc.covariance @ T.T
         self.public_covariance_cramer_rao = T @ unc.cramer_rao @ T.T
+        coloured = unc.coloured if unc.coloured is not None else unc.cramer_rao
+        self.public_covariance_coloured = T @ coloured @ T.T
 
     @property
     def converged(self) -> bool:
@@ -55,9 +57,13 @@ class Estimate:
         """Public value of every parameter (ROS frames and units)."""
         return self.problem.layout.public_values(self.values)
 
-    def standard_errors(self, cramer_rao: bool = False) -> dict[str, float]:
-        """Public standard error of every parameter; 0 for fixed ones."""
-        cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance
+    def standard_errors(self, cramer_rao: bool = False, coloured: bool = False) -> dict[str, float]:
+        """Public standard error of every parameter; 0 for fixed ones. Default: the reported ones
+        (solver.uncertainty); cramer_rao: the paper's bound; coloured: that bound corrected for the
+        residual autocorrelation (``core.coloured``)."""
+        cov = self.public_covariance
+        if cramer_rao or coloured:
+            cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance_coloured
         free = set(self.problem.layout.free_names)
         return {s.name: (float(math.sqrt(max(cov[i, i], 0.0))) if s.name in free else 0.0)
                 for i, s in enumerate(self.problem.layout.specs)}
@@ -72,23 +78,45 @@ class Estimate:
 
     def parameter_rows(self, truth: dict[str, float] | None = None) -> list[ParameterRow]:
         values, se, se_cr = self.parameter_values(), self.standard_errors(), self.standard_errors(True)
+        se_col = self.standard_errors(coloured=True)
         free = set(self.problem.layout.free_names)
         return [ParameterRow(s.name, values[s.name], se[s.name], s.unit, s.name in free, se_cr[s.name],
-                             None if truth is None else truth.get(s.name))
+                             None if truth is None else truth.get(s.name), se_col[s.name])
                 for s in self.problem.layout.specs]
 
     def residual_statistics(self) -> dict[str, dict[str, float]]:
         """Per measured component: rms residual, its mean (sign of the ROS component: up, pitch, left,
-        ...), its sigma and the number of weighted samples."""
+        ...), its configured sigma and the number of weighted samples (configured weights); with
+        ``solver.noise: estimated`` also ``sigma_estimated``, with ``solver.robust`` also
+        ``down_weighted`` (robust factor below 0.5), ``rejected`` (factor 0) and ``robust_scale``
+        (the robust scale, in configured sigmas)."""
         out = {}
-        for m, term in zip(self.problem.measurements, self.solution.evaluation.terms):
+        rw = self.solution.reweighting
+        for k, (m, term) in enumerate(zip(self.problem.measurements, self.solution.evaluation.terms)):
             for j, label in enumerate(m.labels):
-                w = term.weight[:, j]
+                w = m.weight[:, j]
                 if not (w > 0).any():
                     continue
                 r = term.r[w > 0, j] * (m.public_signs[j] if m.public_signs else 1.0)
+                sigma = float(1.0 / np.sqrt(w[w > 0].max()))
                 out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
-                              'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
+                              'sigma': sigma, 'samples': int(r.size)}
+                if rw is not None:
+                    out[label].update(_reweighting_statistics(rw, k, j, sigma))
+        return out
+
+    def robust_weights(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per fitted component, with ``solver.robust``: ``t`` (absolute s) and ``factor`` (the final
+        robust factor in [0, 1] of each weighted sample; weight used = factor / sigma^2)."""
+        rw = self.solution.reweighting
+        if rw is None or rw.function == 'none':
+            return {}
+        out = {}
+        for m, src in zip(self.problem.measurements, rw.sources):
+            for j, label in enumerate(m.labels):
+                mask = src.mask[:, j]
+                if mask.any() and src.robust:
+                    out[label] = {'t': m.t[mask] + self.problem.t_origin, 'factor': src.factor[mask, j]}
         return out
 
     def measured_components(self) -> dict[str, dict]:
@@ -194,6 +222,9 @@ class Estimate:
             't_start': float(self.t[0]),
             't_end': float(self.t[-1]),
             'uncertainty': self.problem.options.solver.uncertainty,
+            'robust': self.problem.options.solver.robust,
+            'noise': self.problem.options.solver.noise,
+            'coloured_lags': self._coloured_lags(),
             'attitude_model': self.problem.options.pose.attitude_model,
             'measured': self.measured_components(),
             'priors': self.priors(),
@@ -201,6 +232,12 @@ class Estimate:
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
         }
+
+    def _coloured_lags(self) -> dict[str, int]:
+        """Per fitted component: the lag (samples) at which its residual autocorrelation was truncated
+        for the coloured standard errors (0 = white)."""
+        ms = self.problem.measurements
+        return {ms[k].labels[j]: int(lag) for k, j, lag in self.uncertainty.coloured_lags}
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:
         """Pairs of free parameters whose estimates correlate beyond ``limit`` (weakly separable)."""
@@ -215,6 +252,20 @@ class Estimate:
                             parameters=self.parameter_rows(truth), summary=self.summary())
 
 
+def _reweighting_statistics(rw, k: int, j: int, sigma: float) -> dict[str, float | int]:
+    """What the weights that followed the residuals did to component j of source k."""
+    src = rw.sources[k]
+    out: dict[str, float | int] = {}
+    if rw.noise == 'estimated':
+        out['sigma_estimated'] = float(sigma * np.sqrt(src.variance_scale[j]))
+    if rw.function != 'none' and src.robust:
+        out['down_weighted'] = int(src.down_weighted()[j])
+        out['rejected'] = int(src.rejected()[j])
+        scale = src.scale[j] if src.scale is not None else np.nan
+        out['robust_scale'] = float(scale) if np.isfinite(scale) else 0.0
+    return out
+
+
 def _runs(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
     """[first, last] times of each run of consecutive True samples in ``mask``."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
@@ -224,8 +275,9 @@ def _runs(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
 def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, float] | None = None) -> dict:
     """The result as plain JSON-able data: parameters (SI units, ROS frames) and the fit.
 
-    parameters: name, value, std_error, std_error_cramer_rao, unit, free, true_value (None unless known);
-    residuals: per fitted component rms, mean, sigma, samples; high_correlations: pairs beyond 0.95.
+    parameters: name, value, std_error, std_error_cramer_rao, std_error_coloured, unit, free, true_value
+    (None unless known); residuals: per fitted component rms, mean, sigma, samples (and sigma_estimated,
+    down_weighted, rejected, robust_scale where they apply); high_correlations: pairs beyond 0.95.
     """
     def true_value(row: ParameterRow) -> float | None:
         return row.true_value if row.true_value is not None else (truth or {}).get(row.name)
@@ -236,7 +288,8 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'iterations': summary.get('iterations'),
         'cost': summary.get('cost'),
         'parameters': [{'name': r.name, 'value': r.value, 'std_error': r.std_error,
-                        'std_error_cramer_rao': r.std_error_cramer_rao, 'unit': r.unit, 'free': r.free,
+                        'std_error_cramer_rao': r.std_error_cramer_rao,
+                        'std_error_coloured': r.std_error_coloured, 'unit': r.unit, 'free': r.free,
                         'true_value': true_value(r)} for r in rows],
         'residuals': dict(summary.get('residuals', {})),
         'high_correlations': [{'a': a, 'b': b, 'correlation': c}
