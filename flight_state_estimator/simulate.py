@@ -821,14 +821,14 @@ def _add_position_outliers(pose: PoseSeries, sensors: _Sensors, fraction: float,
     episodes of ``burst`` consecutive samples at random (non-overlapping) places, each episode one error
     of uniform magnitude in [smallest, largest] m in a uniformly random direction (measured axes only).
     Returns the indices of the pose samples made outliers."""
-    episodes = pose.t.size // burst
-    count = min(int(round(fraction * pose.t.size / burst)), episodes)
-    start = np.sort(rng.choice(episodes, size=count, replace=False)) * burst
+    total = int(round(fraction * pose.t.size))  # outlier samples; the last episode may be shorter
+    count = -(-total // burst)
+    start = np.sort(rng.choice(pose.t.size // burst, size=count, replace=False)) * burst
     direction = rng.standard_normal((count, 3)) * (np.asarray(sensors.position_sigma) > 0.0)
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     error = direction * rng.uniform(smallest, largest, (count, 1))
-    index = (start[:, None] + np.arange(burst)).ravel()
-    pose.position[index] += np.repeat(error, burst, axis=0)
+    index = (start[:, None] + np.arange(burst)).ravel()[:total]
+    pose.position[index] += np.repeat(error, burst, axis=0)[:total]
     return index
 
 

@@ -15,8 +15,9 @@ own sample sequence; cross-correlations between components and sources are negle
   (equal to the formula above when w is constant; robust weights keep outliers out of R_e);
 * R_e(k) = sum_i e_i e_{i+k} / #(pairs with both weights > 0) by FFT (gaps and zero-weight windows
   are skipped, not bridged with zeros);
-* truncated at the first lag where the autocorrelation coefficient falls inside the white-noise
-  band 2 / sqrt(n) (beyond it the estimate is noise, which would only add scatter);
+* truncated where the correlation has died out (``truncation_lag``: the mean coefficient over lags
+  L .. 2L inside its white-noise band), with a flat-top window (1 up to L, to 0 at 2L): beyond that the
+  estimate is noise, which would only add scatter;
 * the double sum as a convolution of each column of a with R_e (FFT), then one matrix product.
 """
 
@@ -46,14 +47,29 @@ def autocorrelation(e: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def truncation_lag(R: np.ndarray, n_valid: int) -> int:
-    """Largest lag kept: the one before the autocorrelation coefficient first falls below
-    ``WHITE_BAND / sqrt(n_valid)`` (0 = white), at most ``MAX_LAG_FRACTION`` of the samples."""
-    if n_valid < 2 or R[0] <= 0:
+    """Lag L where the correlation has died out: the first k >= 1 at which the mean autocorrelation
+    coefficient over lags k .. 2k falls inside the white-noise band of such a mean,
+    ``WHITE_BAND / sqrt(n_valid k)`` (0 = white), at most ``MAX_LAG_FRACTION`` of the samples.
+
+    A block mean, not single lags: a weak correlation over many lags (light turbulence under sensor
+    noise, 0.03 per lag over 50 lags) is below the band at every single lag, yet doubles the variance
+    of a constant fitted to it."""
+    if n_valid < 4 or R[0] <= 0:
         return 0
-    limit = min(int(MAX_LAG_FRACTION * n_valid), R.size - 1)
-    rho = R[1:limit + 1] / R[0]
-    below = np.flatnonzero(rho < WHITE_BAND / np.sqrt(n_valid))
-    return int(below[0]) if below.size else limit
+    limit = max(min(int(MAX_LAG_FRACTION * n_valid), (R.size - 1) // 2), 1)
+    rho = R / R[0]
+    csum = np.concatenate([[0.0], np.cumsum(rho)])
+    k = np.arange(1, limit + 1)
+    block = (csum[2 * k + 1] - csum[k]) / (k + 1)  # mean of rho[k .. 2k]
+    below = np.flatnonzero(block < WHITE_BAND / np.sqrt(n_valid * k))
+    return int(k[below[0]]) - 1 if below.size else limit
+
+
+def lag_window(lag: int) -> np.ndarray:
+    """(2 lag + 1,) flat-top lag window over -2L .. 2L: 1 up to L, then linear to 0 at 2L (keeps the
+    tail beyond L partly, tapers the noise; Politis & Romano's trapezoid)."""
+    k = np.abs(np.arange(-2 * lag, 2 * lag + 1))
+    return np.clip(2.0 - k / max(lag, 1), 0.0, 1.0)
 
 
 def _component_information(e: np.ndarray, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, int]:
@@ -62,7 +78,7 @@ def _component_information(e: np.ndarray, rows: np.ndarray, mask: np.ndarray) ->
     lag = truncation_lag(R, int(mask.sum()))
     if lag == 0:
         return R[0] * rows.T @ rows, 0
-    kernel = np.concatenate([R[lag:0:-1], R[:lag + 1]])
+    kernel = np.concatenate([R[2 * lag:0:-1], R[:2 * lag + 1]]) * lag_window(lag)
     smoothed = signal.fftconvolve(rows, kernel[:, None], mode='same', axes=0)
     info = rows.T @ smoothed
     return 0.5 * (info + info.T), lag

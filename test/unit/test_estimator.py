@@ -121,8 +121,8 @@ def test_fit_summary_is_plain_json_with_every_parameter(flight):
     data = json.loads(json.dumps(fit_summary(rows, est.summary(), flight.truth.parameters), allow_nan=False))
     assert [p['name'] for p in data['parameters']] == [r.name for r in rows]
     first = data['parameters'][0]
-    assert set(first) == {'name', 'value', 'std_error', 'std_error_cramer_rao', 'std_error_coloured', 'unit', 'free',
-                          'true_value'}
+    assert set(first) == {'name', 'value', 'std_error', 'std_error_cramer_rao', 'std_error_coloured', 'unit',
+                          'free', 'true_value'}
     assert first['true_value'] == flight.truth.parameters[first['name']]
     assert data['converged'] is True and data['iterations'] == len(est.solution.history)
     assert set(data['residuals']) == {'pose.x', 'pose.y', 'pose.z', 'pose.roll', 'pose.pitch'}
