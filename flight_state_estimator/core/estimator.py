@@ -234,6 +234,14 @@ def reweighting_for(problem: Problem) -> Reweighting:
                                     [m.t for m in ms])
 
 
+def reweight(reweighting: Reweighting, residuals: list[np.ndarray]) -> float:
+    """Update the weights from the residuals (M, d) per source; returns the largest change (logged)."""
+    change = reweighting.update(residuals)
+    log.info('reweighted (robust %s, noise %s): largest weight change %.3g', reweighting.function,
+             reweighting.noise, change)
+    return change
+
+
 def solve(problem: Problem, values: ParameterValues,
           progress: Callable[[IterationReport], None] | None = None) -> Solution:
     """Iterate Eq. 17 (with damping when needed) from ``values`` to convergence.
@@ -317,11 +325,7 @@ def solve(problem: Problem, values: ParameterValues,
 
 
 def _reweight(reweighting: Reweighting, ev: Evaluation) -> float:
-    """Update the weights from the residuals of ``ev``; returns the largest change (logged)."""
-    change = reweighting.update([term.r for term in ev.terms])
-    log.info('reweighted (%s%s): largest weight change %.3g', reweighting.function,
-             ', noise estimated' if reweighting.noise == 'estimated' else '', change)
-    return change
+    return reweight(reweighting, [term.r for term in ev.terms])
 
 
 @dataclass
@@ -452,6 +456,10 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     if plan.count > 1:
         log.info('multiple shooting: %d segments (%d linked), biases %s', plan.count, sum(plan.linked),
                  options.segments.bias_model)
+        if options.solver.uncertainty in ('coloured', 'process_noise_coloured'):
+            log.warning('solver.uncertainty %s: coloured standard errors are not computed for multiple '
+                        'shooting yet; the process-noise ones are reported (one segment: segments.length '
+                        'longer than the record)', options.solver.uncertainty)
         solution, unc = solve_segmented(problem, plan, progress)
         log.info(solution.message)
     else:

@@ -37,7 +37,8 @@ class Estimate:
         T = problem.layout.public_jacobian(self.values)[:, problem.layout.free]
         self.public_covariance = T @ unc.covariance @ T.T
         self.public_covariance_cramer_rao = T @ unc.cramer_rao @ T.T
-        coloured = unc.coloured if unc.coloured is not None else unc.cramer_rao
+        # Not computed by the multiple-shooting solver (core.segments): standard errors 0 there.
+        coloured = unc.coloured if unc.coloured is not None else np.zeros_like(unc.cramer_rao)
         self.public_covariance_coloured = T @ coloured @ T.T
 
     @property
@@ -60,7 +61,7 @@ class Estimate:
     def standard_errors(self, cramer_rao: bool = False, coloured: bool = False) -> dict[str, float]:
         """Public standard error of every parameter; 0 for fixed ones. Default: the reported ones
         (solver.uncertainty); cramer_rao: the paper's bound; coloured: that bound corrected for the
-        residual autocorrelation (``core.coloured``)."""
+        residual autocorrelation (``core.coloured``; 0 where not computed: multiple shooting)."""
         cov = self.public_covariance
         if cramer_rao or coloured:
             cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance_coloured
@@ -112,11 +113,12 @@ class Estimate:
         if rw is None or rw.function == 'none':
             return {}
         out = {}
-        for m, src in zip(self.problem.measurements, rw.sources):
+        times = rw.times or [m.t for m in self.problem.measurements]
+        for m, src, t in zip(self.problem.measurements, rw.sources, times):
             for j, label in enumerate(m.labels):
                 mask = src.mask[:, j]
                 if mask.any() and src.robust:
-                    out[label] = {'t': m.t[mask] + self.problem.t_origin, 'factor': src.factor[mask, j]}
+                    out[label] = {'t': t[mask] + self.problem.t_origin, 'factor': src.factor[mask, j]}
         return out
 
     def measured_components(self) -> dict[str, dict]:
@@ -318,19 +320,24 @@ def truth_error(row: ParameterRow, true_value: float) -> float:
 
 
 def format_parameter_table(rows: list[ParameterRow], truth: dict[str, float] | None = None) -> str:
-    """A plain-text table: name, value, standard error (and Cramer-Rao bound), unit, truth if known.
+    """A plain-text table: name, value, standard error (and Cramer-Rao bound, coloured-residual bound
+    where computed), unit, truth if known.
 
     Angles are shown in degrees; the stored values stay in SI units.
     """
     show_truth = truth is not None or any(r.true_value is not None for r in rows)
-    head = ['parameter', 'value', 'std error', 'cramer-rao', 'unit']
+    show_coloured = any(r.std_error_coloured > 0 for r in rows)
+    head = ['parameter', 'value', 'std error', 'cramer-rao', *(['coloured'] if show_coloured else []), 'unit']
     head += ['true', 'error/se'] if show_truth else []
     lines = [head]
     for r in rows:
         val, unit = display_value(r.value, r.unit)
         se = display_value(r.std_error, r.unit)[0] if r.free else 'fixed'
         cr = display_value(r.std_error_cramer_rao, r.unit)[0] if r.free else ''
-        row = [r.name, val, se, cr, unit]
+        row = [r.name, val, se, cr]
+        if show_coloured:
+            row.append(display_value(r.std_error_coloured, r.unit)[0] if r.free else '')
+        row.append(unit)
         if show_truth:
             tv = r.true_value if r.true_value is not None else (truth or {}).get(r.name)
             if tv is None:

@@ -46,6 +46,7 @@ from .estimator import (
     clip_psd,
     evaluate,
     noise_gram,
+    reweight,
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
@@ -53,6 +54,7 @@ from .measurements import Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, initial_values
+from .weighting import Reweighting, split_sources
 
 __all__ = ['SegmentPlan', 'plan_segments', 'solve_segmented']
 
@@ -307,12 +309,14 @@ def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: Parame
     return r, J.reshape(k, 2 * k), cols
 
 
-def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool) -> _Stacked:
+def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool,
+              weights: list[list[np.ndarray]] | None = None) -> _Stacked:
+    """weights: [segment][measurement] (M, d) replacing the configured ones (``core.weighting``)."""
     evaluations, extra, defects = [], [], {}
     asm = _Assembler(n) if jacobian else None
     asm_defects = _Assembler(n) if jacobian else None
     for s, seg in enumerate(segs):
-        ev = evaluate(seg.problem, values[s], jacobian=jacobian)
+        ev = evaluate(seg.problem, values[s], jacobian, None if weights is None else weights[s])
         evaluations.append(ev)
         if jacobian:
             asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
@@ -386,6 +390,25 @@ def _initial(segs: list[_Segment]) -> list[ParameterValues]:
     return values
 
 
+def _reweighting(problem: Problem, segs: list[_Segment]) -> tuple[Reweighting, list[list[int]]]:
+    """The weights that follow the residuals over every segment's samples of each measurement, and
+    how many of them each segment holds ([measurement][segment])."""
+    parts = [[seg.problem.measurements[j] for seg in segs] for j in range(len(problem.measurements))]
+    t_lo = [seg.problem.t_origin - problem.t_origin for seg in segs]
+    bases = [np.concatenate([m.weight for m in ms]) for ms in parts]
+    times = [np.concatenate([m.t + t for m, t in zip(ms, t_lo)]) for ms in parts]
+    robust = [m.robust for m in problem.measurements]
+    rw = Reweighting.from_options(bases, problem.options.solver, robust, times)
+    return rw, [[m.t.size for m in ms] for ms in parts]
+
+
+def _reweighted(rw: Reweighting, counts, st: _Stacked) -> tuple[float, list[list[np.ndarray]]]:
+    """Update the weights from the residuals of every segment; returns (largest change, weights)."""
+    residuals = [np.concatenate([ev.terms[j].r for ev in st.evaluations]) for j in range(len(counts))]
+    change = reweight(rw, residuals)
+    return change, split_sources(rw.weights(), counts)
+
+
 def solve_segmented(problem: Problem, plan: SegmentPlan,
                     progress: Callable[[IterationReport], None] | None = None):
     """Multiple-shooting estimate: returns (Solution over the whole record, Uncertainty)."""
@@ -400,6 +423,8 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
                               'imu.gyro_bias_random_walk (> 0)')
     segs, n = _segments(problem, plan, shared)
     opts = problem.options.solver
+    rw, counts = _reweighting(problem, segs)
+    weights = None  # the configured weights until the fit with them converges (estimator.solve)
     values = _initial(segs)
     st = _evaluate(segs, n, values, True)
     damping, growth = 0.0, 2.0
@@ -410,7 +435,7 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         N, g = st.normal, st.gradient
         while True:
             step = _solve_normal(N, g, damping)
-            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False)
+            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False, weights)
             predicted = -(g @ step) - 0.5 * step @ (N @ step)
             actual = st.cost - cand.cost if np.isfinite(cand.cost) else -np.inf
             if actual >= 0.0 and predicted > 0.0:
@@ -423,10 +448,17 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
             if damping > 1e10:
                 message = f'diverged: no damped step lowers the cost {st.cost:.6g} at iteration {iteration}'
                 break
+        if converged and rw.active:
+            change, weights = _reweighted(rw, counts, st)
+            st, damping, growth = _evaluate(segs, n, st.values, True, weights), 0.0, 2.0
+            converged = change < opts.weight_tolerance
+            if not converged:
+                message = f'not converged after {opts.max_iterations} iterations (solver.max_iterations)'
+                continue
         if converged or message.startswith('diverged'):
             break
         old = st.cost
-        st = _evaluate(segs, n, cand.values, True)
+        st = _evaluate(segs, n, cand.values, True, weights)
         se = np.sqrt(np.maximum(1.0 / np.maximum(N.diagonal(), 1e-300), 1e-300))
         sigma_steps = np.abs(step) / se
         report = IterationReport(iteration, st.cost, float(sigma_steps.max()), _coord_name(segs, n,
@@ -440,10 +472,15 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
         damping = 0.0 if damping < opts.initial_damping else damping
         growth = 2.0
-        if (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance:
+        step_converged = (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance
+        if rw.active and (weights is not None or step_converged):
+            report.weight_change, weights = _reweighted(rw, counts, st)
+            st, damping, growth = _evaluate(segs, n, st.values, True, weights), 0.0, 2.0
+            step_converged = step_converged and report.weight_change < opts.weight_tolerance
+        if step_converged:
             converged, message = True, f'converged after {iteration} iterations'
             break
-    return _finish(problem, segs, n, st, converged, message, history)
+    return _finish(problem, segs, n, st, converged, message, history, rw if rw.active else None)
 
 
 def _coord_name(segs: list[_Segment], n: int, c: int) -> str:
@@ -483,7 +520,7 @@ class SegmentedUncertainty(Uncertainty):
 
 
 def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, converged: bool, message: str,
-            history: list[IterationReport]):
+            history: list[IterationReport], reweighting: Reweighting | None = None):
     traj, keep = _concatenate(segs, st.evaluations, problem)
     terms = []
     for j in range(len(problem.measurements)):
@@ -494,7 +531,7 @@ def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, conver
                                       np.concatenate([p.alpha for p in parts])))
     r = np.concatenate([ev.r for ev in st.evaluations] + [st.r_extra])
     whole = Evaluation(st.values[0], traj, r, None, terms, sum(ev.n_prior for ev in st.evaluations))
-    solution = Solution(whole, converged, message, history)
+    solution = Solution(whole, converged, message, history, reweighting)
     solution.segment_values = st.values
     unc = _uncertainty(problem, segs, st, keep, traj.t.size)
     return solution, unc
@@ -638,7 +675,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
     cr = _sym(n_inv[np.ix_(g, g)])
-    return SegmentedUncertainty(cr, cov_g, None, None, clip_psd(states), rows)
+    return SegmentedUncertainty(cr, cov_g, None, None, states=clip_psd(states), segment_rows=rows)
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
@@ -676,4 +713,4 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
         states[pos:pos + k.size] = SF @ np.swapaxes(SF, 1, 2)
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
-    return SegmentedUncertainty(cov_g, cov_g, None, None, states, rows)
+    return SegmentedUncertainty(cov_g, cov_g, None, None, states=states, segment_rows=rows)

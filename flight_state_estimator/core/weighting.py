@@ -46,6 +46,7 @@ __all__ = [
     'mad_scale',
     'noise_variance_scale',
     'robust_factor',
+    'split_sources',
 ]
 
 MAD_TO_SIGMA = 1.4826022185056018  # 1 / Phi^-1(3/4): MAD of N(0, 1) -> 1
@@ -172,6 +173,7 @@ class Reweighting:
         flags = [True] * len(bases) if robust is None else list(robust)
         self.sources = [SourceWeights.start(np.asarray(b, dtype=float), f) for b, f in zip(bases, flags)]
         self.halves = [0] * len(bases) if halves is None else list(halves)
+        self.times: list[np.ndarray] | None = None  # (M,) s from the estimated window's start, per source
         self.updates = 0
 
     @classmethod
@@ -183,8 +185,10 @@ class Reweighting:
         if times is not None and solver.robust_window > 0:
             halves = [int(round(0.5 * solver.robust_window * (t.size - 1) / max(t[-1] - t[0], 1e-9)))
                       if t.size > 1 else 0 for t in times]
-        return cls(bases, solver.robust, solver.robust_tuning, solver.robust_scale, solver.noise, robust,
-                   halves)
+        out = cls(bases, solver.robust, solver.robust_tuning, solver.robust_scale, solver.noise, robust,
+                  halves)
+        out.times = None if times is None else [np.asarray(t, dtype=float) for t in times]
+        return out
 
     @property
     def active(self) -> bool:
@@ -224,3 +228,10 @@ class Reweighting:
                          float(np.max(np.abs(src.variance_scale / old_scale - 1.0), initial=0.0)))
         self.updates += 1
         return change
+
+
+def split_sources(arrays: Sequence[np.ndarray], counts: Sequence[Sequence[int]]) -> list[list[np.ndarray]]:
+    """Per-source arrays (M_j, ...) over several parts (segments) back into parts: ``counts[j][s]`` rows
+    of source j belong to part s; returns [part][source]."""
+    per_source = [np.split(a, np.cumsum(c)[:-1]) for a, c in zip(arrays, counts)]
+    return [list(part) for part in zip(*per_source)] if per_source else []

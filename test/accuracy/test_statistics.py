@@ -98,7 +98,7 @@ def test_gnss_outliers_leave_the_robust_estimate_where_the_clean_one_is():
     d_robust = normalised_differences(robust, clean)
     d_plain = normalised_differences(plain, clean)
     assert max(abs(x) for x in d_robust.values()) < 1.0, d_robust  # within the reported standard errors
-    # Without robust weighting the outliers pull it much further (largest 1.24 se against 0.13 se).
+    # Without robust weighting the outliers pull it much further (8.5 se against 0.32 se on seed 0).
     assert max(abs(x) for x in d_plain.values()) > 4.0 * max(abs(x) for x in d_robust.values())
 
 
@@ -152,8 +152,11 @@ def test_coloured_standard_errors_are_reported_beside_the_others():
     # the residual rms / sigma (0.95 - 0.99 on this flight).
     assert set(xv5.summary()['coloured_lags'].values()) == {0}
     assert all(r.std_error_coloured == pytest.approx(r.std_error_cramer_rao, rel=0.07) for r in rows)
-    _, gnss = cached_run('gnss_ahrs')
+    _, gnss = cached_run('gnss_ahrs', overrides=(('segments.length', 200.0),))  # one trajectory
     lags = gnss.summary()['coloured_lags']
     assert lags['pose.x'] > 20 and lags['pose.y'] > 20  # 120 s of MEMS drift in the GNSS residuals
     se_cr, se_col = gnss.standard_errors(cramer_rao=True), gnss.standard_errors(coloured=True)
     assert se_col['x0'] > 5.0 * se_cr['x0']
+    _, segmented = cached_run('gnss_ahrs')  # multiple shooting: not computed there (yet)
+    assert segmented.summary()['coloured_lags'] == {}
+    assert all(r.std_error_coloured == 0.0 for r in segmented.parameter_rows())
