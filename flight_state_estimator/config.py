@@ -33,11 +33,14 @@ from typing import Any
 from .core.options import (
     PARAMETER_NAMES,
     PARAMETER_UNITS,
+    SOURCE_KINDS,
+    STANDARD_PRESSURE,
     AirDataOptions,
     EstimatorOptions,
     ImuOptions,
     PoseOptions,
     SolverOptions,
+    SourceOptions,
 )
 from .errors import ConfigError
 
@@ -48,7 +51,9 @@ __all__ = [
     'DynamicEntry',
     'Entry',
     'LiveSettings',
+    'SOURCE_FIELDS',
     'Settings',
+    'SourceField',
     'build_settings',
     'check_runnable',
     'entry_by_key',
@@ -209,6 +214,11 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
           'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
           minimum=0.0),
+    Entry('sources.names', 'source_names', [], '', 'Additional measurement sources (radars, GNSS, '
+          'altimeters, trackers, AHRS), each configured under sources.<name>.* (keys below); [] = none.'),
+    Entry('sources.map_origin', 'geodetic', [], 'deg, deg, m', 'WGS-84 point of the map frame origin '
+          '[latitude, longitude, ellipsoidal height] for navsatfix sources and geodetic radar sites; '
+          '[] = the first fix of the first navsatfix source.'),
     Entry('parameters.fixed', 'names', [], '', 'Parameters held at their initial guess instead of '
           'estimated, e.g. [x0, y0, z0] when no position is measured.'),
     Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
@@ -239,13 +249,106 @@ _BY_KEY: dict[str, Entry] = {e.key: e for e in SCHEMA}
 _DYNAMIC_BY_PREFIX: dict[str, DynamicEntry] = {d.prefix: d for d in DYNAMIC}
 
 
+@dataclass(frozen=True)
+class SourceField(DynamicEntry):
+    """A key ``sources.<name>.<field>`` of one additional measurement source.
+
+    field: the last key part; types: the source types it applies to; default: its value when not given
+    ('' for topic = ``/<name>``, None = required or unset); kind as ``Entry.kind`` plus 'vecd' / 'flagsd'
+    (one number / boolean per measured component of the type) and 'site' (3 numbers or []).
+    """
+
+    field: str = ''
+    types: tuple[str, ...] = ()
+    default: Any = None
+
+    def rule(self) -> str:
+        return _SOURCE_RULES[self.kind]
+
+
+_ALL_TYPES = tuple(SOURCE_KINDS)
+_GEOMETRIC = tuple(k for k, spec in SOURCE_KINDS.items() if spec.lever_arm)
+_COVARIANCE_TYPES = ('pose_covariance', 'navsatfix')
+_SOURCE_RULES = {
+    'type': 'one of ' + ', '.join(_ALL_TYPES),
+    'topic': 'a ROS topic name',
+    'vecd': 'one number >= 0 per component of the type',
+    'flagsd': 'one boolean per component of the type',
+    'bool': 'true or false',
+    'windows': 'a flat list of start, end pairs in s (0 <= start < end)',
+    'vec3': '3 numbers',
+    'site': '3 numbers, or [] when site_geodetic is given',
+    'geodetic': '[latitude deg in -90..90, longitude deg in -180..180, height m], or []',
+    'pressure': 'a number > 0',
+    'float': 'a number',
+}
+
+
+def _source_field(field: str, kind: str, default: Any, unit: str, types: tuple[str, ...],
+                  description: str) -> SourceField:
+    return SourceField(prefix='sources', kind=kind, unit=unit, description=description, field=field,
+                       types=types, default=default)
+
+
+#: The keys of one source, ``sources.<name>.<field>``.
+SOURCE_FIELDS: tuple[SourceField, ...] = (
+    _source_field('type', 'type', None, '', _ALL_TYPES, 'Required. What the source is: pose '
+                  '(PoseStamped), pose_covariance (PoseWithCovarianceStamped), point (PointStamped), '
+                  'navsatfix (GNSS NavSatFix), radar (tracking radar: range, azimuth, elevation), baro '
+                  '(FluidPressure), altitude (Range: radio altimeter), imu_orientation (the IMU\'s own '
+                  'orientation: AHRS).'),
+    _source_field('topic', 'topic', '', '', _ALL_TYPES, "Its topic; default /<name> (imu_orientation: "
+                  'topics.imu).'),
+    _source_field('sigma', 'vecd', None, 'per component', _ALL_TYPES, 'Required. Noise per component: '
+                  'position types x, y, z m ENU; radar range m, azimuth rad, elevation rad; baro altitude m; '
+                  'altitude height m; imu_orientation rad about body x, y, z. 0 = component not measured.'),
+    _source_field('estimate_bias', 'flagsd', None, '', _ALL_TYPES, 'Estimate a constant bias per component '
+                  '(measured components only); default all false.'),
+    _source_field('zero_weight_windows', 'windows', [], 's', _ALL_TYPES, 'Time windows where the source is '
+                  'ignored: flat start, end pairs from the first IMU sample.'),
+    _source_field('lever_arm', 'vec3', [0.0, 0.0, 0.0], 'm', _GEOMETRIC, 'Offset of the antenna / '
+                  'reflector / sensor from the IMU, body FLU; the source measures p + R lever_arm.'),
+    _source_field('sigma_from_covariance', 'bool', False, '', _COVARIANCE_TYPES, 'Take each sample\'s '
+                  'sigma from the message covariance diagonal where it gives one (NavSatFix: covariance '
+                  'type known), else sigma; components with sigma 0 stay unmeasured.'),
+    _source_field('site', 'site', [], 'm', ('radar',), 'Radar antenna position, map ENU; give this or '
+                  'site_geodetic.'),
+    _source_field('site_geodetic', 'geodetic', [], 'deg, deg, m', ('radar',), 'Radar antenna position, '
+                  'WGS-84 [latitude, longitude, ellipsoidal height]; converted about sources.map_origin.'),
+    _source_field('reference_pressure', 'pressure', STANDARD_PRESSURE, 'Pa', ('baro',), 'Pressure at zero '
+                  'altitude of the standard atmosphere: QNH for altitude above mean sea level; 101325 = '
+                  'pressure altitude.'),
+    _source_field('origin_altitude', 'float', 0.0, 'm', ('baro',), 'Altitude of the map origin in the '
+                  'same reference (above mean sea level with QNH): altitude = ENU z + origin_altitude.'),
+    _source_field('ground_height', 'float', 0.0, 'm', ('altitude',), 'ENU z of the ground plane (runway) '
+                  'the radio altimeter measures its height above.'),
+)
+_SOURCE_FIELD_BY_NAME: dict[str, SourceField] = {f.field: f for f in SOURCE_FIELDS}
+_RESERVED_SOURCE_NAMES = ('names', 'map_origin', 'pose', 'air_data', 'imu', 'accel', 'gyro')
+_SOURCE_NAME_RE = re.compile(r'^[a-z][a-z0-9_]*$')
+_SOURCE_BIAS_SUFFIXES = sorted({b for spec in SOURCE_KINDS.values() for b in spec.biases})
+_SOURCE_PARAMETER_RE = re.compile(r'^([a-z][a-z0-9_]*)_(' + '|'.join(_SOURCE_BIAS_SUFFIXES) + r')$')
+
+
+def _is_source_parameter(name: str) -> bool:
+    """A name of the form of a source bias (``radar_a_range_bias``), whether that source exists or not."""
+    match = _SOURCE_PARAMETER_RE.match(name)
+    return bool(match) and name not in PARAMETER_UNITS and match.group(1) not in _RESERVED_SOURCE_NAMES
+
+
 def entry_by_key(key: str) -> Entry | DynamicEntry | None:
-    """The schema entry of a dotted key (a ``DynamicEntry`` for ``prior.yaw0``), or None if unknown."""
+    """The schema entry of a dotted key (a ``DynamicEntry`` for ``prior.yaw0``, a ``SourceField`` for
+    ``sources.gnss.sigma``), or None if unknown. Source keys and source parameter names are known by
+    their form here; ``validate`` checks them against ``sources.names``."""
     if key in _BY_KEY:
         return _BY_KEY[key]
     prefix, _, name = key.partition('.')
-    if prefix in _DYNAMIC_BY_PREFIX and name in PARAMETER_UNITS:
+    if prefix in _DYNAMIC_BY_PREFIX and (name in PARAMETER_UNITS or _is_source_parameter(name)):
         return _DYNAMIC_BY_PREFIX[prefix]
+    if prefix == 'sources':
+        source, _, field_name = name.partition('.')
+        if source and field_name in _SOURCE_FIELD_BY_NAME:
+            return _SOURCE_FIELD_BY_NAME[field_name]
     return None
 
 
@@ -349,6 +452,27 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
         prior={k.split('.', 1)[1]: tuple(x) for k, x in v.items() if k.startswith('prior.')},
         window=window,
         gravity=v['gravity'],
+        sources=tuple(_source_options(v, name) for name in v.get('sources.names', [])),
+        map_origin=tuple(v['sources.map_origin']) if v.get('sources.map_origin') else None,
+    )
+
+
+def _source_options(values: Mapping[str, Any], name: str) -> SourceOptions:
+    """One ``SourceOptions`` from validated flat values (topic '' = topics.imu for imu_orientation)."""
+    def get(field_name: str, default: Any = None) -> Any:
+        return values.get(f'sources.{name}.{field_name}', default)
+
+    kind = get('type')
+    site, site_geodetic = get('site', []), get('site_geodetic', [])
+    return SourceOptions(
+        name=name, kind=kind, topic=get('topic') or values['topics.imu'],
+        sigma=tuple(get('sigma')), estimate_bias=tuple(get('estimate_bias')),
+        sigma_from_covariance=get('sigma_from_covariance', False),
+        zero_weight_windows=_pairs(get('zero_weight_windows', [])),
+        lever_arm=tuple(get('lever_arm', [0.0, 0.0, 0.0])),
+        site=tuple(site) if site else None, site_geodetic=tuple(site_geodetic) if site_geodetic else None,
+        reference_pressure=get('reference_pressure', STANDARD_PRESSURE),
+        origin_altitude=get('origin_altitude', 0.0), ground_height=get('ground_height', 0.0),
     )
 
 
@@ -362,9 +486,11 @@ def check_runnable(settings: Settings, *, need_input_bag: bool = True) -> None:
     if need_input_bag and not settings.input_bag:
         problems.append("'input_bag' is required (the recorded bag to estimate from)")
     pose, air = settings.estimator.pose, settings.estimator.air_data
-    if not any(pose.position_sigma) and not any(pose.attitude_sigma) and not any(air.sigma):
+    if (not any(pose.position_sigma) and not any(pose.attitude_sigma) and not any(air.sigma)
+            and not settings.estimator.sources):
         problems.append('nothing to fit: pose.position_sigma, pose.attitude_sigma and air_data.sigma are '
-                        'all 0 (give the noise of what was measured, e.g. -c xv5_transition)')
+                        'all 0 and sources.names is empty (give the noise of what was measured, e.g. -c '
+                        'xv5_transition)')
     if problems:
         raise ConfigError('; '.join(problems))
 
@@ -387,12 +513,21 @@ def validate(layers: Iterable[tuple[str, Mapping[str, Any]]]) -> dict[str, Any]:
         for key, value in flat.items():
             merged[key], origin[key] = value, source
     values: dict[str, Any] = {}
+    source_keys: dict[str, Any] = {}
     for key, value in merged.items():
+        if key.startswith('sources.') and key not in _BY_KEY:
+            source_keys[key] = value  # checked below, against sources.names and each source's type
+            continue
         message, typed = _check_key(key, value)
         if message:
             problems.setdefault(origin.get(key, 'defaults'), []).append(message)
         else:
             values[key] = typed
+    if 'sources.names' in values:
+        typed_sources, source_problems = _check_sources(values['sources.names'], source_keys)
+        values.update(typed_sources)
+        for key, message in source_problems:
+            problems.setdefault(origin.get(key, 'defaults'), []).append(message)
     if not problems:
         for keys, message in _cross_checks(values):
             problems.setdefault(_last_origin(keys, origin), []).append(message)
@@ -485,6 +620,8 @@ def _rule(entry: Entry) -> str:
         'flags3': '3 booleans (true/false)',
         'windows': 'a flat list of start, end pairs in s (0 <= start < end)',
         'names': 'a list of parameter names',
+        'source_names': 'a list of source names (lower-case identifiers)',
+        'geodetic': '[latitude deg, longitude deg, ellipsoidal height m], or [] (first fix)',
     }[entry.kind]
 
 
@@ -566,7 +703,7 @@ def _check_windows(entry: Entry, value: Any) -> tuple[str | None, Any]:
 def _check_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
     if not (isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value)):
         return _fail(entry, value)
-    unknown = [x for x in value if x not in PARAMETER_UNITS]
+    unknown = [x for x in value if x not in PARAMETER_UNITS and not _is_source_parameter(x)]
     if unknown:
         hints = ', '.join(f"'{x}'{_did_you_mean(x, PARAMETER_NAMES)}" for x in unknown)
         names = ', '.join(PARAMETER_NAMES)
@@ -574,11 +711,38 @@ def _check_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
     return None, list(dict.fromkeys(value))
 
 
+def _check_source_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if not (isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value)):
+        return f"'{entry.key}' must be a list of source names, e.g. [radar_a, gnss], got {to_text(value)}", None
+    bad = [x for x in value if not _SOURCE_NAME_RE.match(x) or x in _RESERVED_SOURCE_NAMES]
+    if bad:
+        return (f"'{entry.key}': source names must be lower-case identifiers (a-z, 0-9, _; starting with a "
+                f"letter) other than {', '.join(_RESERVED_SOURCE_NAMES)}, got {to_text(bad)}"), None
+    twice = sorted({x for x in value if list(value).count(x) > 1})
+    if twice:
+        return f"'{entry.key}' names a source twice: {to_text(twice)}", None
+    return None, list(value)
+
+
+def _check_geodetic(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    return _geodetic_problem(entry.key, value, entry.rule())
+
+
+def _geodetic_problem(key: str, value: Any, rule: str) -> tuple[str | None, Any]:
+    if isinstance(value, (list, tuple)) and len(value) == 0:
+        return None, []
+    if (isinstance(value, (list, tuple)) and len(value) == 3 and all(_is_number(x) for x in value)
+            and -90.0 <= value[0] <= 90.0 and -180.0 <= value[1] <= 180.0):
+        return None, [float(x) for x in value]
+    return f"'{key}' must be {rule}, got {to_text(value)}", None
+
+
 _CHECKS = {
     'str': _check_string, 'path': _check_string, 'report': _check_report, 'topic': _check_topic,
     'frame': _check_frame,
     'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
     'vec3': _check_vec3, 'flags3': _check_flags3, 'windows': _check_windows, 'names': _check_names,
+    'source_names': _check_source_names, 'geodetic': _check_geodetic,
 }
 
 
@@ -590,6 +754,146 @@ def _check_dynamic(key: str, entry: DynamicEntry, value: Any) -> tuple[str | Non
             and value[1] > 0):
         return None, [float(value[0]), float(value[1])]
     return f"'{key}' must be {entry.rule()}, got {to_text(value)}", None
+
+
+def _check_sources(names: Sequence[str], given: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+    """Validate the ``sources.<name>.<field>`` keys against ``sources.names`` and each source's type.
+
+    Returns (typed values of every source, defaults filled in; [(key, message)] problems).
+    """
+    problems: list[tuple[str, str]] = []
+    by_source: dict[str, dict[str, Any]] = {name: {} for name in names}
+    for key, value in given.items():
+        _, _, rest = key.partition('.')
+        source, _, field_name = rest.partition('.')
+        if source not in by_source:
+            hint = _did_you_mean(source, names)
+            listed = to_text(list(names)) if names else '[] (none)'
+            problems.append((key, f"'{key}': source '{source}' is not in sources.names {listed}{hint}; add "
+                             'it there or remove its keys'))
+            continue
+        if not field_name or '.' in field_name:
+            problems.append((key, f"'{key}' is not a source key: write sources.{source}.<field>, fields: "
+                             f"{', '.join(_SOURCE_FIELD_BY_NAME)}"))
+            continue
+        by_source[source][field_name] = value
+    typed: dict[str, Any] = {}
+    for name, fields in by_source.items():
+        out, found = _check_one_source(name, fields)
+        typed.update(out)
+        problems += found
+    return typed, problems
+
+
+def _check_one_source(name: str, fields: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+    def key(field_name: str) -> str:
+        return f'sources.{name}.{field_name}'
+
+    kind = fields.get('type')
+    if kind is None:
+        return {}, [(key('type'), f"'{key('type')}' is required: one of {', '.join(_ALL_TYPES)}")]
+    if kind not in SOURCE_KINDS:
+        hint = _did_you_mean(kind, _ALL_TYPES) if isinstance(kind, str) else ''
+        return {}, [(key('type'), f"'{key('type')}' must be one of {', '.join(_ALL_TYPES)}, got "
+                     f'{to_text(kind)}{hint}')]
+    spec = SOURCE_KINDS[kind]
+    problems: list[tuple[str, str]] = []
+    applicable = [f for f in SOURCE_FIELDS if kind in f.types]
+    for field_name in fields:
+        f = _SOURCE_FIELD_BY_NAME.get(field_name)
+        if f is None:
+            hint = _did_you_mean(field_name, [a.field for a in applicable], f'sources.{name}.')
+            problems.append((key(field_name), f"unknown key '{key(field_name)}'{hint} (fields of type "
+                             f"{kind}: {', '.join(a.field for a in applicable)})"))
+        elif kind not in f.types:
+            problems.append((key(field_name), f"'{key(field_name)}' does not apply to type {kind} (it "
+                             f"applies to {', '.join(f.types)})"))
+    out: dict[str, Any] = {key('type'): kind}
+    for f in applicable[1:]:
+        k = key(f.field)
+        if f.field not in fields:
+            default = _source_default(f, name, spec)
+            if default is None:
+                problems.append((k, f"'{k}' is required for type {kind}: {_dimension_rule(f, spec)}"))
+            else:
+                out[k] = default
+            continue
+        message, value = _check_source_value(k, f, spec, fields[f.field])
+        if message:
+            problems.append((k, message))
+        else:
+            out[k] = value
+    if problems:
+        return out, problems
+    if not any(out[key('sigma')]):
+        problems.append((key('sigma'), f"'{key('sigma')}' is all 0: the source would not be used; give the "
+                         f'noise of what it measures ({", ".join(spec.components)}) or remove {name} from '
+                         'sources.names'))
+    if kind == 'radar' and bool(out[key('site')]) == bool(out[key('site_geodetic')]):
+        problems.append((key('type'), f"type radar needs its antenna position: give '{key('site')}' (map ENU "
+                         f"m) or '{key('site_geodetic')}' (WGS-84), not both"))
+    return out, problems
+
+
+def _source_default(f: SourceField, name: str, spec: Any) -> Any:
+    if f.field == 'topic':
+        return '' if spec.name == 'imu_orientation' else f'/{name}'  # '' = topics.imu
+    if f.field == 'estimate_bias':
+        return [False] * spec.dimension
+    return None if f.default is None else (list(f.default) if isinstance(f.default, list) else f.default)
+
+
+def _dimension_rule(f: SourceField, spec: Any) -> str:
+    if f.kind == 'vecd':
+        return f'{spec.dimension} numbers >= 0 ({", ".join(f"{c} {u}" for c, u in zip(spec.components, spec.units))})'
+    if f.kind == 'flagsd':
+        return f'{spec.dimension} booleans ({", ".join(spec.components)})'
+    return f.rule()
+
+
+def _check_source_value(key: str, f: SourceField, spec: Any, value: Any) -> tuple[str | None, Any]:
+    def fail() -> tuple[str, None]:
+        return f"'{key}' must be {_dimension_rule(f, spec)}, got {to_text(value)}", None
+
+    n = spec.dimension
+    is_list = isinstance(value, (list, tuple))
+    if f.kind == 'topic':
+        if spec.name == 'imu_orientation' and value == '':
+            return None, ''
+        return (None, value) if isinstance(value, str) and _TOPIC_RE.match(value) else fail()
+    if f.kind == 'vecd':
+        ok = is_list and len(value) == n and all(_is_number(x) and x >= 0 for x in value)
+        return (None, [float(x) for x in value]) if ok else fail()
+    if f.kind == 'flagsd':
+        ok = is_list and len(value) == n and all(isinstance(x, bool) for x in value)
+        return (None, list(value)) if ok else fail()
+    if f.kind == 'bool':
+        return (None, value) if isinstance(value, bool) else fail()
+    if f.kind == 'windows':
+        entry = Entry(key, 'windows', [], 's', '')
+        return _check_windows(entry, value)
+    if f.kind in ('vec3', 'site'):
+        if f.kind == 'site' and is_list and len(value) == 0:
+            return None, []
+        ok = is_list and len(value) == 3 and all(_is_number(x) for x in value)
+        return (None, [float(x) for x in value]) if ok else fail()
+    if f.kind == 'geodetic':
+        return _geodetic_problem(key, value, f.rule())
+    if f.kind == 'pressure':
+        return (None, float(value)) if _is_number(value) and value > 0 else fail()
+    if f.kind == 'float':
+        return (None, float(value)) if _is_number(value) else fail()
+    raise AssertionError(f.kind)  # pragma: no cover - every kind is handled above
+
+
+def _source_parameter_names(values: Mapping[str, Any]) -> dict[str, str]:
+    """Public name -> unit of every bias of the configured sources."""
+    out: dict[str, str] = {}
+    for name in values.get('sources.names', []):
+        spec = SOURCE_KINDS.get(values.get(f'sources.{name}.type', ''))
+        if spec is not None:
+            out.update({f'{name}_{b}': u for b, u in zip(spec.biases, spec.bias_units, strict=True)})
+    return out
 
 
 def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]]:
@@ -605,12 +909,17 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
                     f"'live.min_window' ({min_window:g} s) must not exceed 'live.window' ({window:g} s)"))
     model = values['pose.attitude_model']
     wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
+    source_parameters = _source_parameter_names(values)
     for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:
         names = values[key] if key == 'parameters.fixed' else [key.split('.', 1)[1]]
         for name in names:
             if name in wrong:
                 out.append(((key, 'pose.attitude_model'), f"'{key}': parameter '{name}' does not exist "
                             f"with pose.attitude_model '{model}'"))
+            elif name not in PARAMETER_UNITS and name not in source_parameters:
+                known = ', '.join(source_parameters) or 'none: sources.names is empty'
+                out.append(((key, 'sources.names'), f"'{key}': parameter '{name}' is no bias of a configured "
+                            f'source{_did_you_mean(name, source_parameters)} (source parameters: {known})'))
     return out
 
 
@@ -836,4 +1145,10 @@ def schema_markdown() -> str:
         rows.append(f'| `{e.key}` | {e.rule()} | `{default}` | {e.unit or "-"} | {e.description} |')
     for d in DYNAMIC:
         rows.append(f'| `{d.prefix}.<name>` | {d.rule()} | none | of the parameter | {d.description} |')
+    for f in SOURCE_FIELDS:
+        default = 'required' if f.default is None else f'`{to_text(f.default)}`'
+        default = {'topic': '`/<name>`', 'estimate_bias': 'all `false`'}.get(f.field, default)
+        types = 'every type' if f.types == _ALL_TYPES else ', '.join(f.types)
+        rows.append(f'| `sources.<name>.{f.field}` | {f.rule()} | {default} | {f.unit or "-"} | '
+                    f'({types}) {f.description} |')
     return '\n'.join(rows)

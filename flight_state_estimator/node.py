@@ -137,7 +137,7 @@ def _descriptor(entry: config.Entry) -> ParameterDescriptor:
 
 
 def _dynamic_descriptor(name: str, entry: config.DynamicEntry) -> ParameterDescriptor:
-    unit = config.PARAMETER_UNITS.get(name.split('.', 1)[1], '')
+    unit = entry.unit if entry.unit != 'parameter' else config.PARAMETER_UNITS.get(name.split('.', 1)[1], '')
     return ParameterDescriptor(name=name, description=f'{entry.description} [{unit}]',
                                additional_constraints=entry.rule(), read_only=True, dynamic_typing=True)
 

@@ -14,10 +14,14 @@ __all__ = [
     'EstimatorOptions',
     'ImuOptions',
     'PoseOptions',
+    'SOURCE_KINDS',
+    'SourceKind',
+    'SourceOptions',
     'SolverOptions',
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
     'parameter_names_help',
+    'source_parameter_units',
 ]
 
 Vec3 = tuple[float, float, float]
@@ -71,6 +75,106 @@ class AirDataOptions:
 
 
 @dataclass(frozen=True)
+class SourceKind:
+    """What one type of additional measurement source measures (config ``sources.<name>.type``).
+
+    msgtypes: the ROS message types it is read from (names only: the core imports no ROS).
+    components: the measured components in config order (``sigma`` and ``estimate_bias`` follow it);
+    units: theirs; biases: public parameter suffixes, ``<source name>_<suffix>`` (bias = measured -
+    true); bias_units: theirs. lever_arm: the body-frame antenna / reflector offset applies.
+    """
+
+    name: str
+    msgtypes: tuple[str, ...]
+    components: tuple[str, ...]
+    units: tuple[str, ...]
+    biases: tuple[str, ...]
+    bias_units: tuple[str, ...]
+    lever_arm: bool = True
+    description: str = ''
+
+    @property
+    def dimension(self) -> int:
+        return len(self.components)
+
+
+_POSITION = dict(components=('x', 'y', 'z'), units=('m', 'm', 'm'),
+                 biases=('position_bias_x', 'position_bias_y', 'position_bias_z'), bias_units=('m', 'm', 'm'))
+
+#: Every source type, by config name.
+SOURCE_KINDS: dict[str, SourceKind] = {k.name: k for k in (
+    SourceKind('pose', ('geometry_msgs/msg/PoseStamped',), **_POSITION,
+               description='tracked position, map ENU (orientation not used)'),
+    SourceKind('pose_covariance', ('geometry_msgs/msg/PoseWithCovarianceStamped',), **_POSITION,
+               description='tracked position with covariance, map ENU (orientation not used)'),
+    SourceKind('point', ('geometry_msgs/msg/PointStamped',), **_POSITION,
+               description='tracked position, map ENU (optical tracker, total station)'),
+    SourceKind('navsatfix', ('sensor_msgs/msg/NavSatFix',), **_POSITION,
+               description='GNSS fix, WGS-84, converted to map ENU about sources.map_origin'),
+    SourceKind('radar', ('geometry_msgs/msg/Vector3Stamped', 'geometry_msgs/msg/PointStamped'),
+               ('range', 'azimuth', 'elevation'), ('m', 'rad', 'rad'),
+               ('range_bias', 'azimuth_bias', 'elevation_bias'), ('m', 'rad', 'rad'),
+               description='tracking radar: x = slant range m, y = azimuth rad clockwise from north, '
+                           'z = elevation rad, about its site'),
+    SourceKind('baro', ('sensor_msgs/msg/FluidPressure',), ('altitude',), ('m',), ('altitude_bias',), ('m',),
+               description='barometric altimeter: static pressure Pa -> ISA pressure altitude'),
+    SourceKind('altitude', ('sensor_msgs/msg/Range',), ('height',), ('m',), ('height_bias',), ('m',),
+               description='radio / radar altimeter: height above the ground plane'),
+    SourceKind('imu_orientation', ('sensor_msgs/msg/Imu',), ('roll', 'pitch', 'yaw'), ('rad', 'rad', 'rad'),
+               ('misalignment_x', 'misalignment_y', 'misalignment_z'), ('rad', 'rad', 'rad'), lever_arm=False,
+               description="the IMU's own orientation (AHRS), misalignment model"),
+)}
+
+STANDARD_PRESSURE = 101325.0  # Pa, ISA sea-level pressure
+
+
+@dataclass(frozen=True)
+class SourceOptions:
+    """One additional measurement source (``sources.<name>.*``), ROS frames and SI units.
+
+    kind: a ``SOURCE_KINDS`` name. sigma: noise per component (``SourceKind.components``; 0 = not
+    measured); sigma_from_covariance: per-sample sigma from the message's covariance where it gives
+    one (pose_covariance, navsatfix; ``sigma`` elsewhere). estimate_bias: per component.
+    zero_weight_windows: (start, end) s from the first IMU sample. lever_arm: m body FLU, IMU to the
+    antenna / reflector. site: radar site m ENU (map), or site_geodetic (lat deg, lon deg, ellipsoidal
+    height m) until ``geodesy.localize`` converts it. reference_pressure: Pa, the baro's zero-altitude
+    pressure (QNH; standard 101325 = pressure altitude); origin_altitude: m, the map origin's altitude in
+    that reference. ground_height: m, ENU z of the ground plane a radio altimeter measures from.
+    """
+
+    name: str
+    kind: str
+    topic: str
+    sigma: tuple[float, ...]
+    estimate_bias: tuple[bool, ...]
+    sigma_from_covariance: bool = False
+    zero_weight_windows: Windows = ()
+    lever_arm: Vec3 = (0.0, 0.0, 0.0)
+    site: Vec3 | None = None
+    site_geodetic: Vec3 | None = None
+    reference_pressure: float = STANDARD_PRESSURE
+    origin_altitude: float = 0.0
+    ground_height: float = 0.0
+
+    @property
+    def spec(self) -> SourceKind:
+        return SOURCE_KINDS[self.kind]
+
+    def parameter_units(self) -> dict[str, str]:
+        """Public name -> unit of every bias this source could have (estimated or not)."""
+        k = self.spec
+        return {f'{self.name}_{b}': u for b, u in zip(k.biases, k.bias_units, strict=True)}
+
+
+def source_parameter_units(sources: tuple[SourceOptions, ...]) -> dict[str, str]:
+    """Public name -> unit of every source bias of these sources."""
+    out: dict[str, str] = {}
+    for s in sources:
+        out.update(s.parameter_units())
+    return out
+
+
+@dataclass(frozen=True)
 class SolverOptions:
     """Gauss-Newton / quasi-linearization control (paper Eq. 17 with Levenberg-Marquardt damping)."""
 
@@ -89,6 +193,9 @@ class EstimatorOptions:
     fixed: public parameter names held at their initial guess. initial_guess: public name -> value,
     overriding the guess derived from the data. prior: public name -> (value, sigma) (paper's Q, gamma_0).
     window: (start, end) s from the first IMU sample, or None for the whole record.
+    sources: the additional measurement sources, in config order. map_origin: (lat deg, lon deg,
+    ellipsoidal height m) of the map frame for geodetic sources, or None = the first GNSS fix (used by
+    ``geodesy.localize`` before the core sees the record).
     """
 
     imu: ImuOptions = field(default_factory=ImuOptions)
@@ -100,6 +207,8 @@ class EstimatorOptions:
     prior: dict[str, tuple[float, float]] = field(default_factory=dict)
     window: tuple[float, float] | None = None
     gravity: float = 9.80665  # m/s^2
+    sources: tuple[SourceOptions, ...] = ()
+    map_origin: tuple[float, float, float] | None = None
 
 
 #: Every public parameter name with its unit. Initial conditions are at the first IMU sample of the

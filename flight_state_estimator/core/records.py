@@ -21,6 +21,7 @@ __all__ = [
     'OutputSeries',
     'ParameterRow',
     'PoseSeries',
+    'SourceSeries',
     'WindSeries',
 ]
 
@@ -63,13 +64,51 @@ class AirDataSeries:
 
 
 @dataclass
+class SourceSeries:
+    """One additional measurement source (config ``sources.<name>``) as recorded, ROS conventions.
+
+    name: the source name; kind: its type (``options.SOURCE_KINDS``); topic; t (M,) s header stamps;
+    frame_id: the header frame of its first message. ``data`` holds (M, ...) float arrays per kind:
+
+    * pose, pose_covariance, point: ``position`` (M, 3) m ENU (map); pose kinds also ``orientation``
+      (M, 4) xyzw; pose_covariance also ``position_covariance`` (M, 3, 3) m^2 ENU.
+    * navsatfix: ``latitude``, ``longitude`` (M,) deg and ``altitude`` (M,) m above the WGS-84
+      ellipsoid; ``position_covariance`` (M, 3, 3) m^2 ENU and ``covariance_known`` (M,) 1.0 / 0.0;
+      after ``geodesy.localize`` also ``position`` (M, 3) m ENU about the map origin.
+    * radar: ``range`` (M,) m slant range; ``azimuth`` (M,) rad clockwise from north; ``elevation``
+      (M,) rad above the site's horizontal plane.
+    * baro: ``fluid_pressure`` (M,) Pa (static pressure).
+    * altitude: ``range`` (M,) m height above the ground plane (sensor_msgs/Range).
+    * imu_orientation: ``orientation`` (M, 4) xyzw, body FLU -> ENU (the Imu message's own).
+    """
+
+    name: str
+    kind: str
+    topic: str
+    t: np.ndarray
+    data: dict[str, np.ndarray]
+    frame_id: str = ''
+
+
+@dataclass
 class FlightRecord:
-    """One recorded flight as read from a bag or topics; any source but the IMU may be missing."""
+    """One recorded flight as read from a bag or topics; any source but the IMU may be missing.
+
+    sources: the additional measurement sources (``sources.*`` config), in config order.
+    map_origin: (latitude deg, longitude deg, ellipsoidal height m) of the map frame's origin when
+    geodetic sources were converted (``geodesy.localize``), else None.
+    """
 
     imu: ImuSeries
     pose: PoseSeries | None = None
     air_data: AirDataSeries | None = None
     source: str = ''  # where it came from, for messages (bag path or 'live')
+    sources: tuple[SourceSeries, ...] = ()
+    map_origin: tuple[float, float, float] | None = None
+
+    def source_named(self, name: str) -> SourceSeries | None:
+        """The additional source of that name, or None."""
+        return next((s for s in self.sources if s.name == name), None)
 
 
 @dataclass

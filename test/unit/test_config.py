@@ -43,7 +43,7 @@ def test_schema_covers_every_estimator_option():
         for f in dataclasses.fields(cls):
             assert f'{prefix}.{f.name}' in covered, f'{cls.__name__}.{f.name} has no config key'
     top = {f.name for f in dataclasses.fields(EstimatorOptions)} - {'imu', 'pose', 'air_data', 'solver'}
-    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
+    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity', 'sources', 'map_origin'}  # by hand
 
 
 def test_defaults_give_the_core_defaults():
