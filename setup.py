@@ -31,6 +31,7 @@ setup(
         'scipy>=1.13,<2',
         'pyyaml>=6.0,<7',
         'matplotlib>=3.8,<4',  # the flight-test report (fse report); imported only when one is written
+        'pymap3d>=3.1,<4',  # WGS-84 -> local ENU for GNSS (NavSatFix) sources; pure Python, no dependencies
     ],
     zip_safe=True,
     maintainer='flight_state_estimator maintainers',

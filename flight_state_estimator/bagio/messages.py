@@ -27,13 +27,19 @@ from flight_state_estimator.core.records import (
     OdometrySeries,
     ParameterRow,
     PoseSeries,
+    SourceSeries,
 )
 from flight_state_estimator.errors import InputError
 
 __all__ = [
     'DIAGNOSTIC_ARRAY',
+    'FLUID_PRESSURE',
     'IMU',
+    'NAV_SAT_FIX',
     'ODOMETRY',
+    'POINT_STAMPED',
+    'POSE_WITH_COVARIANCE_STAMPED',
+    'RANGE',
     'POSE_STAMPED',
     'TF_MESSAGE',
     'TYPESTORE',
@@ -58,6 +64,11 @@ TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 IMU = 'sensor_msgs/msg/Imu'
 POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 VECTOR3_STAMPED = 'geometry_msgs/msg/Vector3Stamped'
+POSE_WITH_COVARIANCE_STAMPED = 'geometry_msgs/msg/PoseWithCovarianceStamped'
+POINT_STAMPED = 'geometry_msgs/msg/PointStamped'
+NAV_SAT_FIX = 'sensor_msgs/msg/NavSatFix'
+FLUID_PRESSURE = 'sensor_msgs/msg/FluidPressure'
+RANGE = 'sensor_msgs/msg/Range'
 ODOMETRY = 'nav_msgs/msg/Odometry'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
@@ -246,10 +257,12 @@ def _component_name(shape: tuple[int, ...], index: np.ndarray) -> str:
 
 
 class Decoded(NamedTuple):
-    """One topic as arrays: (N,) int64 header stamps and message field path -> (N, k) float64."""
+    """One topic as arrays: (N,) int64 header stamps and message field path -> (N, k) float64;
+    frame_id: the header frame of the first message ('' for none)."""
 
     stamps_ns: np.ndarray
     fields: dict[str, np.ndarray]
+    frame_id: str = ''
 
 
 def header_stamp_ns(header: Any) -> int:
@@ -305,6 +318,73 @@ def decode_vector3(msgs: Iterable[Any]) -> Decoded:
     return Decoded(t, {'vector': v})
 
 
+def _first_frame(msgs: list[Any]) -> str:
+    return str(msgs[0].header.frame_id) if msgs else ''
+
+
+def decode_pose_with_covariance(msgs: Iterable[Any]) -> Decoded:
+    """PoseWithCovarianceStamped -> pose.position, pose.orientation, position_covariance (N, 3, 3) m^2."""
+    msgs = list(msgs)
+    stamps, rows, cov = [], [], []
+    for m in msgs:
+        p, o = m.pose.pose.position, m.pose.pose.orientation
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+        cov.append(np.asarray(m.pose.covariance, dtype=np.float64).reshape(6, 6)[:3, :3])
+    t, v = _arrays(stamps, rows, 7)
+    covariance = np.asarray(cov, dtype=np.float64).reshape(len(t), 3, 3)
+    return Decoded(t, {'pose.position': v[:, 0:3], 'pose.orientation': v[:, 3:7],
+                       'pose.covariance': covariance}, _first_frame(msgs))
+
+
+def decode_point(msgs: Iterable[Any]) -> Decoded:
+    """PointStamped -> field point (N, 3)."""
+    msgs = list(msgs)
+    stamps = [header_stamp_ns(m.header) for m in msgs]
+    t, v = _arrays(stamps, [(m.point.x, m.point.y, m.point.z) for m in msgs], 3)
+    return Decoded(t, {'point': v}, _first_frame(msgs))
+
+
+def decode_triple(msgs: Iterable[Any]) -> Decoded:
+    """Vector3Stamped or PointStamped -> field vector (N, 3) (a radar's range, azimuth, elevation)."""
+    msgs = list(msgs)
+    stamps = [header_stamp_ns(m.header) for m in msgs]
+    xyz = [(m.vector if hasattr(m, 'vector') else m.point) for m in msgs]
+    t, v = _arrays(stamps, [(a.x, a.y, a.z) for a in xyz], 3)
+    return Decoded(t, {'vector': v}, _first_frame(msgs))
+
+
+def decode_navsatfix(msgs: Iterable[Any]) -> Decoded:
+    """NavSatFix -> latitude, longitude (deg), altitude (m), status.status, position_covariance (N, 3, 3)
+    m^2 ENU, position_covariance_type."""
+    msgs = list(msgs)
+    stamps, rows, cov = [], [], []
+    for m in msgs:
+        stamps.append(header_stamp_ns(m.header))
+        rows.append((m.latitude, m.longitude, m.altitude, m.status.status, m.position_covariance_type))
+        cov.append(np.asarray(m.position_covariance, dtype=np.float64).reshape(3, 3))
+    t, v = _arrays(stamps, rows, 5)
+    return Decoded(t, {'latitude': v[:, 0], 'longitude': v[:, 1], 'altitude': v[:, 2], 'status.status': v[:, 3],
+                       'position_covariance': np.asarray(cov, dtype=np.float64).reshape(len(t), 3, 3),
+                       'position_covariance_type': v[:, 4]}, _first_frame(msgs))
+
+
+def decode_fluid_pressure(msgs: Iterable[Any]) -> Decoded:
+    """FluidPressure -> fluid_pressure (Pa), variance (Pa^2; 0 = unknown)."""
+    msgs = list(msgs)
+    stamps = [header_stamp_ns(m.header) for m in msgs]
+    t, v = _arrays(stamps, [(m.fluid_pressure, m.variance) for m in msgs], 2)
+    return Decoded(t, {'fluid_pressure': v[:, 0], 'variance': v[:, 1]}, _first_frame(msgs))
+
+
+def decode_range(msgs: Iterable[Any]) -> Decoded:
+    """Range -> range, min_range, max_range (m)."""
+    msgs = list(msgs)
+    stamps = [header_stamp_ns(m.header) for m in msgs]
+    t, v = _arrays(stamps, [(m.range, m.min_range, m.max_range) for m in msgs], 3)
+    return Decoded(t, {'range': v[:, 0], 'min_range': v[:, 1], 'max_range': v[:, 2]}, _first_frame(msgs))
+
+
 def decode_odometry(msgs: Iterable[Any]) -> Decoded:
     """nav_msgs/Odometry -> fields pose.pose.position/orientation, twist.twist.linear/angular, covariances."""
     stamps: list[int] = []
@@ -358,6 +438,75 @@ def air_data_series(decoded: Decoded) -> AirDataSeries:
     return AirDataSeries(
         t=ns_to_seconds(decoded.stamps_ns), velocity=np.ascontiguousarray(decoded.fields['vector'])
     )
+
+
+def _select_rows(decoded: Decoded, keep: np.ndarray) -> Decoded:
+    return Decoded(decoded.stamps_ns[keep], {k: v[keep] for k, v in decoded.fields.items()}, decoded.frame_id)
+
+
+def usable_samples(kind: str, decoded: Decoded) -> tuple[Decoded, int, str]:
+    """Drop the samples a source's message marks as invalid: (kept, how many dropped, why).
+
+    NavSatFix with status < 0 (STATUS_NO_FIX); Range outside [min_range, max_range] or non-finite
+    (REP-117: -Inf / +Inf for too close / too far). Everything else is kept (and checked later).
+    """
+    f = decoded.fields
+    if kind == 'navsatfix':
+        keep, why = f['status.status'] >= 0, 'without a fix (status < 0)'
+    elif kind == 'altitude':
+        r = f['range']
+        with np.errstate(invalid='ignore'):
+            keep = np.isfinite(r) & (r >= f['min_range']) & (r <= f['max_range'])
+        why = 'out of range (outside [min_range, max_range] or not finite)'
+    else:
+        return decoded, 0, ''
+    dropped = int(np.count_nonzero(~keep))
+    return (_select_rows(decoded, keep) if dropped else decoded), dropped, why
+
+
+def source_fields(kind: str, decoded: Decoded) -> dict[str, np.ndarray]:
+    """The fields of a source kind that must be finite (``check_series``), by message field path."""
+    f = decoded.fields
+    return {
+        'pose': {'pose.position': f.get('pose.position')},
+        'pose_covariance': {'pose.pose.position': f.get('pose.position'), 'pose.covariance': f.get('pose.covariance')},
+        'point': {'point': f.get('point')},
+        'navsatfix': {'latitude': f.get('latitude'), 'longitude': f.get('longitude'),
+                      'altitude': f.get('altitude')},
+        'radar': {'vector': f.get('vector')},
+        'baro': {'fluid_pressure': f.get('fluid_pressure')},
+        'altitude': {'range': f.get('range')},
+        'imu_orientation': {'orientation': f.get('orientation')},
+    }[kind]
+
+
+def source_series(name: str, kind: str, topic: str, decoded: Decoded) -> SourceSeries:
+    """Decoded messages of one additional source -> SourceSeries (``core.records``; ROS frames)."""
+    f = decoded.fields
+    if kind in ('pose', 'pose_covariance'):
+        data = {'position': f['pose.position'], 'orientation': f['pose.orientation']}
+        if kind == 'pose_covariance':
+            data['position_covariance'] = f['pose.covariance']
+    elif kind == 'point':
+        data = {'position': f['point']}
+    elif kind == 'navsatfix':
+        data = {'latitude': f['latitude'], 'longitude': f['longitude'], 'altitude': f['altitude'],
+                'position_covariance': f['position_covariance'],
+                'covariance_known': (f['position_covariance_type'] > 0).astype(np.float64)}
+    elif kind == 'radar':
+        v = f['vector']
+        data = {'range': v[:, 0], 'azimuth': v[:, 1], 'elevation': v[:, 2]}
+    elif kind == 'baro':
+        data = {'fluid_pressure': f['fluid_pressure']}
+    elif kind == 'altitude':
+        data = {'range': f['range']}
+    elif kind == 'imu_orientation':
+        data = {'orientation': f['orientation']}
+    else:  # pragma: no cover - kinds come from the validated config
+        raise ValueError(kind)
+    return SourceSeries(name=name, kind=kind, topic=topic, t=ns_to_seconds(decoded.stamps_ns),
+                        data={k: np.ascontiguousarray(v, dtype=np.float64) for k, v in data.items()},
+                        frame_id=decoded.frame_id)
 
 
 def odometry_series(decoded: Decoded) -> OdometrySeries:
@@ -608,3 +757,71 @@ def encode_parameters(
     )
     msg = _T[DIAGNOSTIC_ARRAY](header=_header(ns, ''), status=[parameters, summary_status])
     yield ns, _serialize(msg, DIAGNOSTIC_ARRAY)
+
+
+#: The message type each additional source type is written as (radar: Vector3Stamped, see README).
+SOURCE_WRITE_TYPES = {
+    'pose': POSE_STAMPED, 'pose_covariance': POSE_WITH_COVARIANCE_STAMPED, 'point': POINT_STAMPED,
+    'navsatfix': NAV_SAT_FIX, 'radar': VECTOR3_STAMPED, 'baro': FLUID_PRESSURE, 'altitude': RANGE,
+}
+
+
+def encode_source(series: SourceSeries, frame_id: str) -> Iterator[tuple[int, memoryview]]:
+    """SourceSeries -> its message type (``SOURCE_WRITE_TYPES``), header frame ``frame_id``.
+
+    Optional data: navsatfix ``status`` (default 0, STATUS_FIX); altitude ``min_range``, ``max_range``
+    (default 0 and 10 km); pose kinds ``orientation`` (default identity).
+    """
+    kind, d = series.kind, series.data
+    msgtype = SOURCE_WRITE_TYPES[kind]
+    stamps = seconds_to_ns(series.t, name=f'sources.{series.name}.t').tolist()
+    n = len(stamps)
+    cls = _T[msgtype]
+
+    def column(name: str, default: float) -> list:
+        return np.broadcast_to(np.asarray(d.get(name, default), dtype=np.float64), (n,)).tolist()
+
+    if kind in ('pose', 'pose_covariance', 'point'):
+        positions = d['position'].tolist()
+        quats = d.get('orientation', np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))).tolist()
+        covs = d.get('position_covariance', np.zeros((n, 3, 3)))
+        for ns, p, q, c in zip(stamps, positions, quats, covs, strict=True):
+            header = _header(ns, frame_id)
+            point = _Point(x=p[0], y=p[1], z=p[2])
+            if kind == 'point':
+                msg = cls(header=header, point=point)
+            else:
+                pose = _Pose(position=point, orientation=_Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+                if kind == 'pose':
+                    msg = cls(header=header, pose=pose)
+                else:
+                    full = np.zeros((6, 6))
+                    full[:3, :3] = c
+                    msg = cls(header=header, pose=_T['geometry_msgs/msg/PoseWithCovariance'](
+                        pose=pose, covariance=full.reshape(36)))
+            yield ns, _serialize(msg, msgtype)
+    elif kind == 'navsatfix':
+        Status = _T['sensor_msgs/msg/NavSatStatus']
+        covs = d.get('position_covariance', np.zeros((n, 3, 3))).reshape(n, 9)
+        known = column('covariance_known', 0.0)
+        rows = zip(stamps, d['latitude'].tolist(), d['longitude'].tolist(), d['altitude'].tolist(),
+                   column('status', 0.0), covs, known, strict=True)
+        for ns, lat, lon, alt, status, cov, k in rows:
+            msg = cls(header=_header(ns, frame_id), status=Status(status=int(status), service=1),
+                      latitude=lat, longitude=lon, altitude=alt, position_covariance=np.asarray(cov),
+                      position_covariance_type=2 if k else 0)
+            yield ns, _serialize(msg, msgtype)
+    elif kind == 'radar':
+        triples = np.column_stack([d['range'], d['azimuth'], d['elevation']])
+        yield from encode_vector3(series.t, triples, frame_id, name=f'sources.{series.name}.t')
+    elif kind == 'baro':
+        for ns, p in zip(stamps, d['fluid_pressure'].tolist(), strict=True):
+            yield ns, _serialize(cls(header=_header(ns, frame_id), fluid_pressure=p, variance=0.0), msgtype)
+    elif kind == 'altitude':
+        rows = zip(stamps, d['range'].tolist(), column('min_range', 0.0), column('max_range', 1e4), strict=True)
+        for ns, r, lo, hi in rows:
+            msg = cls(header=_header(ns, frame_id), radiation_type=0, field_of_view=0.5, min_range=lo,
+                      max_range=hi, range=r, variance=0.0)
+            yield ns, _serialize(msg, msgtype)
+    else:
+        raise ValueError(f'source {series.name}: type {kind} is not written as a topic of its own')

@@ -27,10 +27,12 @@ from rosbags.rosbag2 import ReaderError as Reader2Error
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
+from flight_state_estimator.core.options import SOURCE_KINDS, SourceOptions
 from flight_state_estimator.core.records import (
     BiasEstimate,
     FlightRecord,
     OutputSeries,
+    SourceSeries,
     WindSeries,
 )
 from flight_state_estimator.errors import BagError, InputError
@@ -178,13 +180,19 @@ class _Counter:
 
 def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
                  progress: ProgressHook | None = None) -> dict[str, m.Decoded]:
-    """Read the raw payloads of every selected topic in one pass, then decode each topic."""
+    """Read the raw payloads of every selected topic in one pass, then decode each topic.
+
+    Several keys may select the same topic (two sources on one topic): each gets the payloads."""
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
-    key_of = {c.id: key for key, (_, _, conns) in selected.items() for c in conns}  # one bag: ids unique
-    all_connections = [c for _, _, conns in selected.values() for c in conns]
+    keys_of: dict[int, list[str]] = {}  # one bag: connection ids are unique
+    for key, (_, _, conns) in selected.items():
+        for c in conns:
+            keys_of.setdefault(c.id, []).append(key)
+    all_connections = list({c.id: c for _, _, conns in selected.values() for c in conns}.values())
     counter = _Counter(sum(c.msgcount for c in all_connections), progress)
     for connection, _, raw in reader.messages(connections=all_connections):
-        raws[key_of[connection.id]].append(raw)
+        for key in keys_of[connection.id]:
+            raws[key].append(raw)
         counter.tick()
     counter.finish()
     decoded: dict[str, m.Decoded] = {}
@@ -198,12 +206,66 @@ def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, li
     return decoded
 
 
+#: Decoder per additional source type (``core.options.SOURCE_KINDS``; imu_orientation reads an Imu).
+_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], m.Decoded]] = {
+    'pose': m.decode_pose,
+    'pose_covariance': m.decode_pose_with_covariance,
+    'point': m.decode_point,
+    'navsatfix': m.decode_navsatfix,
+    'radar': m.decode_triple,
+    'baro': m.decode_fluid_pressure,
+    'altitude': m.decode_range,
+    'imu_orientation': m.decode_imu,
+}
+
+
+def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list:
+    """The connections of a configured source's topic, after the presence and type checks."""
+    spec = SOURCE_KINDS[source.kind]
+    key = f'sources.{source.name}'
+    connections = [c for c in reader.connections if c.topic == source.topic]
+    if not connections:
+        raise InputError(
+            f'{path}: topic {source.topic} of source {source.name} ({" or ".join(spec.msgtypes)}) not in the '
+            f'bag; topics present: {_topics_present(reader)}; set {key}.topic or remove {source.name} from '
+            'sources.names'
+        )
+    wrong = sorted({c.msgtype for c in connections if c.msgtype not in spec.msgtypes})
+    if wrong:
+        raise InputError(
+            f'{path}: topic {source.topic} of source {source.name} has type {", ".join(wrong)}, but '
+            f'{key}.type {source.kind} reads {" or ".join(spec.msgtypes)}; fix {key}.type or {key}.topic'
+        )
+    return connections
+
+
+def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int) -> SourceSeries:
+    """Apply the source's validity rules (dropped samples are counted) and the input rules."""
+    if source.kind == 'imu_orientation' and 'orientation' not in decoded.fields and len(decoded.stamps_ns):
+        raise InputError(
+            f'{path}: source {source.name}: the Imu messages on {source.topic} carry no orientation '
+            '(orientation_covariance[0] = -1, or zero quaternions); remove the source or record the AHRS '
+            'orientation in the Imu messages'
+        )
+    decoded, dropped, why = m.usable_samples(source.kind, decoded)
+    if dropped:
+        _log.warning('%s: source %s (%s): %d of %d samples %s dropped', path, source.name, source.topic,
+                     dropped, dropped + len(decoded.stamps_ns), why)
+    if len(decoded.stamps_ns) == 0:
+        if dropped:
+            raise InputError(f'{path}: source {source.name} ({source.topic}): every sample is {why}')
+        raise InputError(_empty_text(path, source.topic, listed))
+    m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded), source=str(path))
+    return m.source_series(source.name, source.kind, source.topic, decoded)
+
+
 def read_flight(
     path: str | Path,
     topics: TopicNames = DEFAULT_TOPICS,
     *,
     need_pose: bool,
     need_air_data: bool,
+    sources: Sequence[SourceOptions] = (),
     progress: ProgressHook | None = None,
 ) -> FlightRecord:
     """Read the input topics of a recorded flight into a FlightRecord (float seconds of header stamps).
@@ -212,6 +274,8 @@ def read_flight(
     is still read when present; if it is unusable (wrong type, empty, failing the checks) it is left
     None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
     type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
+    ``sources``: the additional measurement sources (config ``sources.*``), each required, read into
+    ``FlightRecord.sources`` (samples their message marks invalid are dropped and counted in a warning).
     ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
     """
     path = Path(path)
@@ -226,8 +290,14 @@ def read_flight(
             connections = _select(reader, path, topic, kind, required=required)
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
+        for source in sources:
+            connections = _select_source(reader, path, source)
+            kind = TopicKind(f'sources.{source.name}', connections[0].msgtype, _SOURCE_DECODERS[source.kind])
+            selected[kind.key] = (source.topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
         decoded = _read_topics(reader, selected, progress)
+    extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'])
+                  for s in sources)
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -249,6 +319,7 @@ def read_flight(
         pose=m.pose_series(series['pose']) if 'pose' in series else None,
         air_data=m.air_data_series(series['air_data']) if 'air_data' in series else None,
         source=str(path),
+        sources=extra,
     )
 
 

@@ -183,6 +183,15 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
                 )
         if validate:
             m.check_series(topic, m.seconds_to_ns(t, name=f'record.{key}.t'), fields, source='record')
+    for series in record.sources:
+        t = _times(f'record.sources.{series.name}.t', series.t, finite=validate)
+        for name, values in series.data.items():
+            if np.shape(values)[:1] != (len(t),):
+                raise InputError(f'record.sources.{series.name}.data[{name!r}] has shape {np.shape(values)}, '
+                                 f'expected ({len(t)}, ...)')
+        if validate:
+            m.check_series(series.topic, m.seconds_to_ns(t, name=f'record.sources.{series.name}.t'),
+                           series.data, source='record')
 
 
 # ---------------------------------------------------------------------------------------------- API
@@ -251,7 +260,9 @@ def write_input_bag(
     """Write a FlightRecord as an input bag: Imu (base_link), PoseStamped (map), Vector3Stamped (base_link).
 
     Imu.orientation comes from record.imu.orientation, or is absent per REP-145 (zero quaternion,
-    orientation_covariance[0] = -1). Missing pose / air data are simply not written. With validate
+    orientation_covariance[0] = -1). Missing pose / air data are simply not written. Each additional
+    source (record.sources) goes on its topic as ``messages.SOURCE_WRITE_TYPES`` (frame: its frame_id,
+    else map for positions, else the source name). With validate
     (default) the record must pass the reader's input rules; validate=False writes it as given (NaN,
     repeated stamps; unordered stamps end up sorted, as record time = stamp), to make faulty bags for
     tests. Atomic like write_output.
@@ -271,4 +282,9 @@ def write_input_bag(
                 ),
             )
         )
+    for series in record.sources:
+        if series.kind == 'imu_orientation':
+            continue  # the Imu messages carry it (record.imu.orientation)
+        frame = series.frame_id or (frames.map if series.kind in ('pose', 'pose_covariance', 'point') else series.name)
+        streams.append(_Stream(series.topic, m.SOURCE_WRITE_TYPES[series.kind], m.encode_source(series, frame)))
     _write_bag(path, streams, storage=storage, overwrite=overwrite)
