@@ -81,9 +81,10 @@ estimator:
       zero_weight_windows: [9.0, 21.0]     # s, [start, end, ...] where air data are not fitted (within or
                                          # near the wake); default []
 
-    sources:               # additional measurement sources (radars, GNSS, altimeters; see config/multi_source.yaml)
+    sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
       names: []            # source names, each configured under sources.<name>.*; default [] (none)
       map_origin: []       # WGS-84 [lat deg, lon deg, height m] of the map origin; [] = first GNSS fix; default []
+
     parameters:
       fixed: [x0, y0, z0]  # parameter names held at their initial guess (positions: not observable); default []
     # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)

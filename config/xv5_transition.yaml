@@ -74,9 +74,10 @@ estimator:
       estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
       zero_weight_windows: []              # s, [start, end, ...] where air data are not fitted; default []
 
-    sources:               # additional measurement sources (radars, GNSS, altimeters; see config/multi_source.yaml)
+    sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
       names: []            # source names, each configured under sources.<name>.*; default [] (none)
       map_origin: []       # WGS-84 [lat deg, lon deg, height m] of the map origin; [] = first GNSS fix; default []
+
     parameters:
       fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []
     # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)

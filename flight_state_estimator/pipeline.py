@@ -54,8 +54,11 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
     pose, air = settings.estimator.pose, settings.estimator.air_data
     record = read_record(settings.input_bag, settings.topics, progress,
                          need_pose=any(pose.position_sigma) or any(pose.attitude_sigma),
-                         need_air_data=any(air.sigma))
-    est = _estimate(record, settings, progress)
+                         need_air_data=any(air.sigma), sources=settings.estimator.sources)
+    from .geodesy import localize
+
+    record, options = localize(record, settings.estimator)  # GNSS fixes and geodetic sites into map ENU
+    est = _estimate(record, settings, progress, options)
     outputs = est.outputs()
     if settings.output_bag:
         bagio.write_output(
@@ -73,19 +76,22 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
     return RunResult(outputs, bool(est.converged), str(est.message), settings.output_bag, written)
 
 
-def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool) -> Any:
+def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool,
+                sources: Any = ()) -> Any:
     """``bagio.read_flight`` with its progress shown as the task 'reading <path>' (messages)."""
     from . import bagio
 
     task = progress.task(f'reading {path}', 'messages')
     record = bagio.read_flight(path, topics, need_pose=need_pose, need_air_data=need_air_data,
-                               progress=task.update)
+                               sources=sources, progress=task.update)
     task.close()
     return record
 
 
-def _estimate(record: Any, settings: Settings, progress: Progress) -> Any:
-    """The estimate, its iterations shown as a task (silent as plain lines: the core logs each)."""
+def _estimate(record: Any, settings: Settings, progress: Progress, options: Any = None) -> Any:
+    """The estimate, its iterations shown as a task (silent as plain lines: the core logs each).
+
+    options: the estimator options after ``geodesy.localize`` (default ``settings.estimator``)."""
     from .core import estimator
 
     task = progress.task('iterating', 'iterations', plain=False)
@@ -94,7 +100,7 @@ def _estimate(record: Any, settings: Settings, progress: Progress) -> Any:
     def on_iteration(report: Any) -> None:
         task.update(report.iteration, most, f'cost {report.cost:.6g}, step {report.max_step_sigma:.3g} sigma')
 
-    est = estimator.estimate(record, settings.estimator, progress=on_iteration)
+    est = estimator.estimate(record, options or settings.estimator, progress=on_iteration)
     task.close()
     return est
 

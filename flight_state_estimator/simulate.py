@@ -32,6 +32,13 @@ check of the estimator. Scenarios (``_SENSORS`` holds every sensor number; sigma
   MEMS IMU 200 Hz; /pose 10 Hz: GNSS (1.5 m horizontal, 2.5 m vertical) + AHRS misaligned by the body
   rotation vector ~(0.5, -0.8, 1.5) deg (noise 0.3, 0.3, 1.0 deg about body x, y, z); air data 20 Hz.
 
+* ``multi_source``: the drone's figure-of-eight for 90 s, with no /pose but every source of
+  ``config/multi_source.yaml`` (``_MULTI_SOURCES``): two tracking radars at different sites with their own
+  range, azimuth and elevation biases, a barometric altimeter (FluidPressure, QNH 1018 hPa, an altitude
+  bias), a radio altimeter (Range, a small bias, lever arm), GNSS as NavSatFix about the WGS-84 map
+  origin (``MULTI_SOURCE_ORIGIN``) with an antenna lever arm, and the IMU's own orientation (AHRS,
+  misaligned). Instrumentation-grade IMU at 100 Hz.
+
 ``simulate`` returns what the sensors recorded (``core.records.FlightRecord``, ROS frames) with the
 truth beside it; ``write_simulation`` writes the bag and ``<bag>.truth.npz``; ``load_truth`` reads it.
 """
@@ -53,7 +60,9 @@ from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 from scipy.special import jv
 
-from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
+from flight_state_estimator.core.atmosphere import pressure_at
+from flight_state_estimator.core.options import SOURCE_KINDS
+from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries, SourceSeries
 from flight_state_estimator.errors import BagError, ConfigError
 
 __all__ = [
@@ -67,7 +76,7 @@ __all__ = [
     'write_simulation',
 ]
 
-SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source')
 
 GRAVITY = 9.80665  # m/s^2, g_n = (0, 0, -GRAVITY) in ENU
 EPOCH = 1_700_000_004.0  # s, header stamp of the first IMU sample
@@ -657,12 +666,56 @@ _SENSORS: dict[str, _Sensors] = {
         air_rate=20.0, air_sigma=(0.3, 0.3, 0.3)),
 }
 
+_SENSORS['multi_source'] = _Sensors(
+    imu_rate=100.0, accel_bias=(0.06, -0.09, 0.08), gyro_bias=_deg3(0.12, -0.18, 0.15),
+    accel_noise_density=0.002, gyro_noise_density=0.0001,
+    pose_rate=10.0, position_sigma=(0.0, 0.0, 0.0), attitude_model='misalignment',  # the AHRS (Imu orientation)
+    attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
+    air_rate=20.0, air_sigma=(0.3, 0.3, 0.3))
+
 _WORLDS: dict[str, Callable[[float, np.random.Generator], _World]] = {
     'xv5_transition': _xv5_world, 'wake_vortex': _wake_world, 'gnss_ahrs': _gnss_world,
+    'multi_source': _gnss_world,
 }
 _DURATIONS: dict[str, tuple[float, float]] = {  # (nominal, minimum) s
     'xv5_transition': (40.0, 20.0), 'wake_vortex': (30.0, 20.0), 'gnss_ahrs': (120.0, 20.0),
+    'multi_source': (90.0, 30.0),
 }
+
+#: WGS-84 (lat deg, lon deg, ellipsoidal height m) of the map origin of ``multi_source``; the airfield is
+#: at 400 m above mean sea level there, QNH 1018 hPa.
+MULTI_SOURCE_ORIGIN = (47.2, 8.5, 450.0)
+MULTI_SOURCE_QNH = 101800.0  # Pa
+MULTI_SOURCE_ORIGIN_ALTITUDE = 400.0  # m above mean sea level
+
+
+@dataclass(frozen=True)
+class _SourceSensor:
+    """One additional source of ``multi_source`` (as configured in config/multi_source.yaml).
+
+    sigma and nominal bias per component (``core.options.SOURCE_KINDS``); biases are drawn around the
+    nominal values (zero stays zero); lever_arm m body FLU; site m map ENU (radar).
+    """
+
+    name: str
+    kind: str
+    rate: float
+    offset: float
+    sigma: tuple[float, ...]
+    bias: tuple[float, ...]
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    site: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+_MULTI_SOURCES = (
+    _SourceSensor('radar_a', 'radar', 20.0, 0.004, (3.0, 0.5e-3, 0.5e-3), (8.0, 2.0e-3, -1.5e-3),
+                  site=(-1200.0, -900.0, 15.0)),
+    _SourceSensor('radar_b', 'radar', 10.0, 0.006, (2.0, 0.8e-3, 0.8e-3), (-6.0, -3.0e-3, 1.0e-3),
+                  site=(1500.0, 600.0, 40.0)),
+    _SourceSensor('baro', 'baro', 25.0, 0.002, (0.5,), (12.0,)),
+    _SourceSensor('radalt', 'altitude', 20.0, 0.008, (0.3,), (0.4,), lever_arm=(0.2, 0.0, -0.4)),
+    _SourceSensor('gnss', 'navsatfix', 5.0, 0.009, (1.5, 1.5, 2.5), (0.0, 0.0, 0.0), lever_arm=(0.3, 0.0, 0.25)),
+)
 
 
 @dataclass
@@ -805,8 +858,8 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> 
     bad seed or duration.
     """
     duration_s = _check_arguments(scenario, seed, duration)
-    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(5)
-    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams)
+    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(6)  # [5]: sources
+    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams[:5])
     sensors = _SENSORS[scenario]
     world = _WORLDS[scenario](duration_s, rng_wind)
     biases = _draw_biases(sensors, rng_bias)
@@ -821,7 +874,69 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> 
         source=f'simulated {scenario} seed {seed}',
     )
     truth = _truth(imu, air, world, sensors, biases, air_wind)
+    if scenario == 'multi_source':
+        _add_sources(record, truth, world, imu, sensors, biases, duration_s, np.random.default_rng(streams[5]))
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
+
+
+def _add_sources(record: FlightRecord, truth: Truth, world: _World, imu: _State, sensors: _Sensors,
+                 biases: _Biases, duration: float, rng: np.random.Generator) -> None:
+    """multi_source: no /pose; the AHRS in the Imu messages and the ``_MULTI_SOURCES`` streams."""
+    record.pose = None
+    record.imu.orientation = _measured_orientation(imu, sensors, biases, rng)
+    params = {k: v for k, v in truth.parameters.items() if not k.startswith('pose_')}
+    params.update({f'ahrs_misalignment_{a}': float(b) for a, b in zip('xyz', biases.attitude, strict=True)})
+    noise = {k: v for k, v in truth.noise.items() if not k.startswith('pose_')}
+    noise.update({f'ahrs_sigma_{a}': float(s) for a, s in zip('xyz', sensors.attitude_sigma, strict=True)})
+    sources = []
+    for sensor in _MULTI_SOURCES:
+        state = _evaluate(world.motion, _stream_times(sensor.rate, sensor.offset, duration))
+        bias = np.asarray(sensor.bias) * (1.0 + _BIAS_SPREAD * rng.standard_normal(len(sensor.bias)))
+        clean = _source_truth(sensor, state)
+        measured = clean + bias + np.asarray(sensor.sigma) * rng.standard_normal(clean.shape)
+        sources.append(_source_record(sensor, EPOCH + state.tau, measured))
+        for suffix, value in zip(SOURCE_KINDS[sensor.kind].biases, bias, strict=True):
+            params[f'{sensor.name}_{suffix}'] = float(value)
+        for component, sigma in zip(SOURCE_KINDS[sensor.kind].components, sensor.sigma, strict=True):
+            noise[f'{sensor.name}_sigma_{component}'] = float(sigma)
+    record.sources = tuple(sources)
+    truth.parameters, truth.noise = params, noise
+
+
+def _source_truth(sensor: _SourceSensor, state: _State) -> np.ndarray:
+    """(M, d) what a perfect sensor of this kind reads (radar azimuth unwrapped; altitudes in m)."""
+    antenna = state.position + state.rotation.apply(np.asarray(sensor.lever_arm))  # ENU
+    if sensor.kind == 'radar':
+        d = antenna - np.asarray(sensor.site)
+        horizontal = np.hypot(d[:, 0], d[:, 1])
+        return np.column_stack([np.linalg.norm(d, axis=1), np.arctan2(d[:, 0], d[:, 1]),
+                                np.arctan2(d[:, 2], horizontal)])
+    if sensor.kind == 'baro':
+        return (antenna[:, 2] + MULTI_SOURCE_ORIGIN_ALTITUDE)[:, None]
+    if sensor.kind == 'altitude':
+        return antenna[:, 2:3]  # above the runway plane at ENU z = 0
+    return antenna
+
+
+def _source_record(sensor: _SourceSensor, t: np.ndarray, measured: np.ndarray) -> SourceSeries:
+    """The recorded stream: radar azimuth in [0, 2 pi), baro as static pressure, GNSS as WGS-84."""
+    topic = f'/{sensor.name}'
+    if sensor.kind == 'radar':
+        data = {'range': measured[:, 0], 'azimuth': np.mod(measured[:, 1], 2.0 * math.pi),
+                'elevation': measured[:, 2]}
+    elif sensor.kind == 'baro':
+        data = {'fluid_pressure': pressure_at(measured[:, 0], MULTI_SOURCE_QNH)}
+    elif sensor.kind == 'altitude':
+        data = {'range': measured[:, 0], 'min_range': np.zeros(t.size), 'max_range': np.full(t.size, 1500.0)}
+    else:
+        import pymap3d
+
+        lat, lon, h = pymap3d.enu2geodetic(measured[:, 0], measured[:, 1], measured[:, 2], *MULTI_SOURCE_ORIGIN)
+        covariance = np.tile(np.diag(np.square(sensor.sigma)), (t.size, 1, 1))
+        data = {'latitude': np.asarray(lat), 'longitude': np.asarray(lon), 'altitude': np.asarray(h),
+                'position_covariance': covariance, 'covariance_known': np.ones(t.size)}
+    return SourceSeries(sensor.name, sensor.kind, topic, t, {k: np.asarray(v, float) for k, v in data.items()},
+                        frame_id=sensor.name if sensor.kind != 'navsatfix' else 'gnss_antenna')
 
 
 # ----------------------------------------------------------------------------------------------

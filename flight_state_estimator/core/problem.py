@@ -24,6 +24,7 @@ from .measurements import (
 from .options import EstimatorOptions
 from .parameters import ParameterLayout, ParameterValues
 from .records import FlightRecord
+from .sources import ImuOrientationMeasurement, source_measurement
 
 __all__ = ['Problem', 'build_problem', 'initial_values']
 
@@ -46,6 +47,7 @@ class Problem:
     air_data: Measurement | None
     layout: ParameterLayout
     options: EstimatorOptions
+    map_origin: tuple[float, float, float] | None = None  # WGS-84 of the map frame, when geodetic sources
 
     @property
     def imu_rate(self) -> float:
@@ -143,12 +145,36 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         if not air.weight.any():
             log.warning('air_data: every sample is inside a zero-weight window')
         measurements.append(air)
+    measurements += _source_measurements(record, options, t_origin, t[-1], t_rec0, rel_windows)
     if not any(m.weight.any() for m in measurements):
         raise InputError('nothing is measured: every sigma is 0 (pose.position_sigma, pose.attitude_sigma, '
-                         'air_data.sigma); give at least one measured component')
+                         'air_data.sigma) and no source has weight; give at least one measured component')
     layout = _layout(options, measurements)
     return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
-                   air_data=air, layout=layout, options=options)
+                   air_data=air, layout=layout, options=options, map_origin=record.map_origin)
+
+
+def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_origin: float, t_end: float,
+                         t_rec0: float, rel_windows) -> list[Measurement]:
+    """One Measurement per configured additional source (``options.sources``), in config order."""
+    out = []
+    for so in options.sources:
+        series = record.source_named(so.name)
+        if series is None or series.t.size == 0:
+            raise InputError(f'source {so.name}: no samples in the record (topic {so.topic}); check '
+                             f'sources.{so.name}.topic or remove {so.name} from sources.names')
+        _check_series(f'source {so.name}', series.t, series.data, t_rec0)
+        rel = series.t - t_origin
+        sel = (rel >= 0.0) & (rel <= t_end)
+        if not sel.any():
+            raise InputError(f'source {so.name}: no samples inside the estimated window ({t_origin - t_rec0:.3f} '
+                             f'to {t_origin + t_end - t_rec0:.3f} s from the first IMU sample); check the window '
+                             'and the stamps')
+        m = source_measurement(series, so, rel[sel], sel, rel_windows(so.zero_weight_windows))
+        if not m.weight.any():
+            log.warning('source %s: every sample is inside a zero-weight window', so.name)
+        out.append(m)
+    return out
 
 
 def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:
@@ -178,6 +204,20 @@ def _line_fit(t: np.ndarray, y: np.ndarray, span: float) -> tuple[np.ndarray, np
     return coef[0], coef[1]
 
 
+def _first_position_track(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(t, positions NED (M, 3), which axes are measured) of /pose, else of the first position or radar
+    source (GNSS, tracker, radar fixes converted to positions), else None."""
+    pose = next((m for m in problem.measurements if m.kind == 'position'), None)
+    if pose is not None:
+        return pose.t, pose.value, pose.weight[0] > 0
+    for m in problem.measurements:
+        if hasattr(m, 'approximate_positions') and m.weight.any():
+            used = m.weight.any(axis=1)
+            measured = np.ones(3, dtype=bool) if m.kind == 'radar' else m.weight[used][0] > 0
+            return m.t[used], m.approximate_positions()[used], measured
+    return None
+
+
 def initial_values(problem: Problem) -> ParameterValues:
     """First guess from the data: first pose, attitude from the measurement or from levelled
     accelerometers, heading from the measurement or the ground track, velocity from the position
@@ -189,19 +229,24 @@ def initial_values(problem: Problem) -> ParameterValues:
     phi = np.arctan2(-f0[1], -f0[2])
     psi = 0.0
     att = by_kind.get('euler') or by_kind.get('misalignment')
+    attitude_sigma = po.attitude_sigma
+    if att is None:  # the IMU's own orientation (AHRS source), if any
+        att = next((m for m in problem.measurements if isinstance(m, ImuOrientationMeasurement)), None)
+        attitude_sigma = tuple(att.sigma) if att is not None else attitude_sigma
     if att is not None:
-        e = euler_from_R(att.value[0]) if att.kind == 'misalignment' else att.value[0]
-        sr, sp, sy = po.attitude_sigma
+        e = euler_from_R(att.value[0]) if att.kind != 'euler' else att.value[0]
+        sr, sp, sy = attitude_sigma
         theta = e[0] if sp > 0 else theta
         phi = e[1] if sr > 0 else phi
         psi = e[2] if sy > 0 else psi
     p0, u0 = np.zeros(3), np.zeros(3)
-    pos = by_kind.get('position')
+    track = _first_position_track(problem)
     v_n = None
-    if pos is not None:
-        p0, v_n = _line_fit(pos.t, pos.value, 1.0)
-        p0 = np.where(pos.weight[0] > 0, p0, 0.0)
-        if (att is None or po.attitude_sigma[2] == 0) and np.hypot(v_n[0], v_n[1]) > 1.0:
+    if track is not None:
+        t_pos, positions, measured = track
+        p0, v_n = _line_fit(t_pos, positions, 1.0)
+        p0 = np.where(measured, p0, 0.0)
+        if (att is None or attitude_sigma[2] == 0) and np.hypot(v_n[0], v_n[1]) > 1.0:
             psi = np.arctan2(v_n[1], v_n[0])  # ground track: small sideslip assumed
     R0 = R_from_euler(theta, phi, wrap_angle(psi))
     if v_n is not None:

@@ -200,6 +200,7 @@ class Estimate:
             'residuals': self.residual_statistics(),
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
+            **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
         }
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:

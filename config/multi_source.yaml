@@ -1,0 +1,155 @@
+# flight_state_estimator: every measurement source a flight-test engineer records, in one fit.
+# A drone flying figure-of-eights (fse simulate --scenario multi_source), tracked by two radars at
+# different sites (range, azimuth, elevation, each radar with its own biases), a barometric altimeter
+# (static pressure through the standard atmosphere, with an altitude bias), a radio altimeter (height
+# above the runway), GNSS (NavSatFix, antenna lever arm) and the IMU's own AHRS orientation. No /pose.
+# The paper's "Use of Additional Measurement Sources": every source its own weights and biases.
+#
+# One file for both front ends:
+#   ros2 run flight_state_estimator estimator --ros-args --params-file config/multi_source.yaml \
+#       -p input_bag:=IN -p output_bag:=OUT
+#   fse estimate IN -o OUT -c multi_source
+# Units: m, s, rad, Pa; body base_link FLU, world map ENU; angles rad; bias = measured - true.
+# Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
+# With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
+estimator: a modern drone with GNSS and an AHRS.
+# GNSS positions (sigma ~1.5 m horizontal, 2.5 m vertical) and AHRS attitude on /pose; air data give
+# the wind output (not fitted: in a steady wind they are not the inertial velocity).
+# The AHRS is modelled as a constant small misalignment between sensor and body (valid at any pitch).
+#
+# One file for both front ends:
+#   ros2 run flight_state_estimator estimator --ros-args --params-file config/gnss_ahrs.yaml \
+#       -p input_bag:=IN -p output_bag:=OUT
+#   fse estimate IN -o OUT -c gnss_ahrs
+# Units: m, s, rad, m/s; body base_link FLU, world map ENU; attitude = ROS roll, pitch, yaw.
+# Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
+# With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
+estimator:
+  ros__parameters:
+    input_bag: ''          # recorded bag to estimate from (rosbag2 folder, .mcap, .db3, ROS 1 .bag); default ''
+    output_bag: ''         # output bag, '' = none; default ''
+    output_storage: mcap   # output storage: mcap | sqlite3; default mcap
+    overwrite: false       # replace an existing output bag or report; default false
+    report: ''             # flight-test report after the estimate: .html (+ PNGs in NAME_files/) or .pdf,
+                           # '' = none; default ''
+    keep_alive: false      # node only: keep spinning after publishing the results; default false
+    linger: 1.0            # node only: s to keep serving the results before exiting; default 1.0
+    # use_sim_time: false  # standard ROS parameter, declared by rclpy: true = time from /clock; default false
+    live:                  # live mode (no input_bag): subscribe, buffer a window, estimate, publish
+      window: 30.0         # s, the latest IMU stamps estimated each time; default 30.0
+      period: 5.0          # s on the node clock (/clock with use_sim_time); 0 = on request only; default 5.0
+      min_window: 5.0      # s of data before the periodic estimates start; default 5.0
+      max_rate: 2000.0     # Hz: each topic's ring buffer holds window x max_rate samples; default 2000.0
+      queue_depth: 10000   # messages, history depth of each input subscription; default 10000
+      jump_threshold: 1.0  # s: a stamp jump this large restarts the buffers; default 1.0
+      qos:                 # input subscriptions: sensor_data (best effort) | reliable
+        imu: sensor_data   # default sensor_data
+        pose: reliable     # default reliable
+        air_data: reliable # default reliable
+
+    topics:                # topic names (defaults shown)
+      imu: /imu                        # in: sensor_msgs/Imu, body FLU rates rad/s, specific force m/s^2
+      pose: /pose                      # in: geometry_msgs/PoseStamped, frame map (ENU)
+      air_data: /air_data              # in: geometry_msgs/Vector3Stamped, air-relative velocity m/s, FLU
+      odometry: /fse/odometry          # out: nav_msgs/Odometry, smoothed states at IMU times
+      wind: /fse/wind                  # out: Vector3Stamped, wind m/s ENU at air-data times
+      bias_accel: /fse/bias/accel      # out: Vector3Stamped, accelerometer bias m/s^2 FLU
+      bias_gyro: /fse/bias/gyro        # out: Vector3Stamped, rate-gyro bias rad/s FLU
+      bias_attitude: /fse/bias/attitude  # out: Vector3Stamped, attitude bias rad (roll, pitch, yaw)
+      parameters: /fse/parameters      # out: diagnostic_msgs/DiagnosticArray, every parameter + std error
+      tf: /tf                          # out (bag): tf2_msgs/TFMessage map -> base_link
+    frames:
+      map: map             # world frame id (local ENU); default map
+      base_link: base_link # body frame id (FLU); default base_link
+
+    window:
+      start: 0.0           # s from the first IMU sample; default 0.0
+      end: 0.0             # s from the first IMU sample, 0 = to the end of the record; default 0.0
+
+    imu:
+      estimate_accel_bias: [true, true, true]  # estimate accelerometer bias x, y, z (FLU); default all true
+      estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
+      accel_noise_density: 0.002   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
+      gyro_noise_density: 0.0001   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+
+    pose:                  # no /pose in this flight: every source is under sources below
+      position_sigma: [0.0, 0.0, 0.0]      # m, ENU x, y, z; 0 = not measured; default [0, 0, 0]
+      estimate_position_bias: [false, false, false]  # constant position bias ENU x, y, z; default all false
+      attitude_sigma: [0.0, 0.0, 0.0]      # rad, roll, pitch, yaw; 0 = not measured; default [0, 0, 0]
+      attitude_model: euler                # euler (vertical gyro offsets) | misalignment (AHRS); default euler
+      estimate_attitude_bias: [true, true, true]   # roll, pitch, yaw bias (measured ones); default all true
+      zero_weight_windows: []              # s from first IMU sample: [start, end, ...] where /pose is
+                                           # ignored; [] = none; default []
+
+    air_data:
+      sigma: [0.0, 0.0, 0.0]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
+                                           # (not fitted here: the core has no wind parameters, and fitting
+                                           # air data as inertial velocity in a 5 m/s wind biases positions)
+      estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
+      zero_weight_windows: []              # s, [start, end, ...] where air data are not fitted; default []
+
+    sources:               # additional measurement sources, each a sub-map sources.<name>
+      names: [radar_a, radar_b, baro, radalt, gnss, ahrs]  # the sources used; default [] (none)
+      map_origin: [47.2, 8.5, 450.0]   # WGS-84 [lat deg, lon deg, ellipsoidal height m] of the map frame origin
+                                       # (GNSS fixes and geodetic radar sites convert about it); [] = the first
+                                       # GNSS fix; default []
+      radar_a:                         # tracking radar A (Vector3Stamped: x range m, y azimuth rad clockwise
+        type: radar                    # from north, z elevation rad); type: pose | pose_covariance | point |
+                                       # navsatfix | radar | baro | altitude | imu_orientation (required)
+        topic: /radar_a                # default /<name>
+        sigma: [3.0, 0.0005, 0.0005]   # range m, azimuth rad, elevation rad; 0 = not measured (required)
+        estimate_bias: [true, true, true]  # range, azimuth, elevation bias; default all false
+        site: [-1200.0, -900.0, 15.0]  # m map ENU of the antenna (or site_geodetic: [lat, lon, height])
+        lever_arm: [0.0, 0.0, 0.0]     # m body FLU, IMU to the tracked reflector; default [0, 0, 0]
+        zero_weight_windows: []        # s, [start, end, ...] where this source is ignored; default []
+      radar_b:                         # tracking radar B, another site, its own biases
+        type: radar                    # required
+        topic: /radar_b                # default /<name>
+        sigma: [2.0, 0.0008, 0.0008]   # range m, azimuth rad, elevation rad (required)
+        estimate_bias: [true, true, true]  # range, azimuth, elevation bias; default all false
+        site: [1500.0, 600.0, 40.0]    # m map ENU of the antenna
+      baro:                            # barometric altimeter (FluidPressure, Pa) through the ISA troposphere
+        type: baro                     # required
+        topic: /baro                   # default /<name>
+        sigma: [0.5]                   # m of pressure altitude (required)
+        estimate_bias: [true]          # altitude bias m (QNH error, static-port error); default [false]
+        reference_pressure: 101800.0   # Pa, QNH (101325 = standard: pressure altitude); default 101325.0
+        origin_altitude: 400.0         # m above mean sea level of the map origin: altitude = ENU z + this;
+                                       # default 0.0
+      radalt:                          # radio altimeter (Range, m): height above the runway plane
+        type: altitude                 # required
+        topic: /radalt                 # default /<name>
+        sigma: [0.3]                   # m (required)
+        estimate_bias: [true]          # height bias m; default [false]
+        ground_height: 0.0             # m, ENU z of the runway / ground plane; default 0.0
+        lever_arm: [0.2, 0.0, -0.4]    # m body FLU, IMU to the antenna; default [0, 0, 0]
+      gnss:                            # GNSS receiver (NavSatFix, WGS-84): the unbiased reference here
+        type: navsatfix                # required
+        topic: /gnss                   # default /<name>
+        sigma: [1.5, 1.5, 2.5]         # m ENU x, y, z (required)
+        sigma_from_covariance: false   # true = per fix from position_covariance (when known); default false
+        estimate_bias: [false, false, false]  # ENU position bias; default all false
+        lever_arm: [0.3, 0.0, 0.25]    # m body FLU, IMU to the antenna; default [0, 0, 0]
+      ahrs:                            # the IMU's own orientation (Imu.orientation), a misaligned AHRS
+        type: imu_orientation          # required
+        topic: ''                      # '' = topics.imu; default ''
+        sigma: [0.005, 0.005, 0.017]   # rad about body x, y, z (0.3, 0.3, 1 deg) (required)
+        estimate_bias: [true, true, true]  # misalignment x, y, z (body FLU rotation vector); default all false
+
+    parameters:
+      fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []
+    # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)
+    #   yaw0: 0.5          #   e.g. rad; names: fse config --keys, README "Parameters"
+    # prior:               # <name>: [value, sigma], prior information (paper's gamma_0, Q = 1/sigma^2)
+    #   gyro_bias_z: [0.0, 0.01]   # rad/s
+    # (leave these commented out when empty: ROS cannot parse an empty map 'prior: {}')
+
+    solver:
+      max_iterations: 30         # most Gauss-Newton iterations; default 30
+      cost_tolerance: 1.0e-9     # converged when the relative cost decrease is below this; default 1e-9
+      step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
+      initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
+      condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
+      uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+
+    gravity: 9.80665       # m/s^2; default 9.80665
