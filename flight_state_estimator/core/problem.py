@@ -23,7 +23,7 @@ from .measurements import (
 )
 from .options import EstimatorOptions
 from .parameters import ParameterLayout, ParameterValues
-from .records import FlightRecord
+from .records import FlightRecord, SourceSeries
 from .sources import ImuOrientationMeasurement, source_measurement
 
 __all__ = ['Problem', 'build_problem', 'initial_values']
@@ -160,6 +160,8 @@ def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_orig
     out = []
     for so in options.sources:
         series = record.source_named(so.name)
+        if series is None and so.kind == 'imu_orientation' and record.imu.orientation is not None:
+            series = SourceSeries(so.name, so.kind, so.topic, record.imu.t, {'orientation': record.imu.orientation})
         if series is None or series.t.size == 0:
             raise InputError(f'source {so.name}: no samples in the record (topic {so.topic}); check '
                              f'sources.{so.name}.topic or remove {so.name} from sources.names')
