@@ -98,9 +98,10 @@ def report(scenario: str, runs: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=20)
-    parser.add_argument('--scenario', choices=SCENARIOS, action='append')
+    paper = [s for s in SCENARIOS if s != 'multi_source']  # that one: benchmarks/multi_source.py
+    parser.add_argument('--scenario', choices=paper, action='append')
     args = parser.parse_args()
-    for scenario in args.scenario or SCENARIOS:
+    for scenario in args.scenario or paper:
         report(scenario, [one_run(scenario, seed) for seed in range(args.seeds)])
 
 

@@ -12,18 +12,6 @@
 # Units: m, s, rad, Pa; body base_link FLU, world map ENU; angles rad; bias = measured - true.
 # Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
 # With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
-estimator: a modern drone with GNSS and an AHRS.
-# GNSS positions (sigma ~1.5 m horizontal, 2.5 m vertical) and AHRS attitude on /pose; air data give
-# the wind output (not fitted: in a steady wind they are not the inertial velocity).
-# The AHRS is modelled as a constant small misalignment between sensor and body (valid at any pitch).
-#
-# One file for both front ends:
-#   ros2 run flight_state_estimator estimator --ros-args --params-file config/gnss_ahrs.yaml \
-#       -p input_bag:=IN -p output_bag:=OUT
-#   fse estimate IN -o OUT -c gnss_ahrs
-# Units: m, s, rad, m/s; body base_link FLU, world map ENU; attitude = ROS roll, pitch, yaw.
-# Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
-# With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
 estimator:
   ros__parameters:
     input_bag: ''          # recorded bag to estimate from (rosbag2 folder, .mcap, .db3, ROS 1 .bag); default ''

@@ -130,6 +130,8 @@ def _add_info(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) 
     p = sub.add_parser('info', parents=[common], help='describe a bag and suggest a shipped config',
                        description='Topics, types, rates, durations, gaps, and the shipped config that fits.')
     p.add_argument('input', metavar='IN', help='bag to describe')
+    p.add_argument('--config-skeleton', action='store_true',
+                   help='print only a parameters file (topics and sources.*) that fits the bag')
     p.set_defaults(func=cmd_info)
 
 
@@ -294,13 +296,21 @@ def cmd_info(args: argparse.Namespace) -> int:
     from . import bagio
 
     info = bagio.describe_bag(args.input)
+    if args.config_skeleton:
+        print(bagio.config_skeleton(info), end='')
+        return 0
     print(bagio.format_bag_info(info))
+    if info.sources:
+        print(bagio.format_sources(info))
     name, reason = bagio.suggest_config(info)
     if name:
         print(f'suggested config: {name} ({reason})')
         print(f'  fse estimate {args.input} -o OUT -c {name}')
     else:
         print(f'suggested config: none of the shipped configs fits: {reason}')
+    if info.sources:
+        print('config skeleton for these sources (fse info IN --config-skeleton > my.yaml, then edit):')
+        print(bagio.config_skeleton(info), end='')
     return 0
 
 

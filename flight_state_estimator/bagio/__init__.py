@@ -7,7 +7,17 @@ on the topics, frames and types of the interface contract (DESIGN.md). Errors ar
 
 from __future__ import annotations
 
-from .info import BagInfo, PoseSummary, TopicSummary, describe_bag, format_bag_info, suggest_config
+from .info import (
+    BagInfo,
+    PoseSummary,
+    SourceCandidate,
+    TopicSummary,
+    config_skeleton,
+    describe_bag,
+    format_bag_info,
+    format_sources,
+    suggest_config,
+)
 from .messages import FrameNames, TopicNames, check_series
 from .reader import BagTopics, RawMessage, bag_topics, raw_messages, read_flight, read_output
 from .writer import output_streams, write_input_bag, write_output
@@ -18,12 +28,15 @@ __all__ = [
     'FrameNames',
     'PoseSummary',
     'RawMessage',
+    'SourceCandidate',
     'TopicNames',
     'TopicSummary',
     'bag_topics',
     'check_series',
+    'config_skeleton',
     'describe_bag',
     'format_bag_info',
+    'format_sources',
     'output_streams',
     'raw_messages',
     'read_flight',

@@ -9,11 +9,17 @@ decoded too, for ``suggest_config``:
   and air data exist (the paper's Learjet wake-vortex probe: theta, phi, psi + air-data u, v, w);
 - ``xv5_transition``: positions vary and the pose yaw is constant (a vertical gyro gives no yaw, so
   recorders write yaw 0: the paper's XV-5 case with radar x, y, h + theta, phi);
-- ``gnss_ahrs``: positions vary and yaw varies (GNSS + AHRS).
+- ``gnss_ahrs``: positions vary and yaw varies (GNSS + AHRS);
+- ``multi_source``: no pose, but radars, altimeters and GNSS on that config's topics.
+
+Every topic that fits a source type of ``sources.<name>.type`` is listed as a ``SourceCandidate``
+(by message type; a Vector3Stamped outside ``base_link`` as a radar, an Imu with an orientation as
+an AHRS), and ``config_skeleton`` writes the parameters file that reads them.
 """
 
 from __future__ import annotations
 
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +30,8 @@ from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 from .reader import open_bag
 
-__all__ = ['BagInfo', 'PoseSummary', 'TopicSummary', 'describe_bag', 'format_bag_info', 'suggest_config']
+__all__ = ['BagInfo', 'PoseSummary', 'SourceCandidate', 'TopicSummary', 'config_skeleton', 'describe_bag',
+           'format_bag_info', 'format_sources', 'suggest_config']
 
 GAP_FACTOR = 5.0  # an interval longer than this many median intervals is a gap
 POSITION_CONSTANT = 1e-3  # m: peak-to-peak below this = position not measured (all zero or placeholder)
@@ -72,6 +79,24 @@ class PoseSummary:
 
 
 @dataclass(frozen=True)
+class SourceCandidate:
+    """A topic that fits one of the source types of config ``sources.<name>.type``.
+
+    name: a suggested source name; kind: the source type; frame_id of its first message; note: what to
+    check (e.g. the radar encoding, or that an Imu gives its own orientation).
+    """
+
+    topic: str
+    msgtype: str
+    kind: str
+    name: str
+    count: int
+    mean_rate: float
+    frame_id: str
+    note: str = ''
+
+
+@dataclass(frozen=True)
 class BagInfo:
     """A bag at a glance: storage ('mcap', 'sqlite3' or 'ros1'), time span in s, every topic."""
 
@@ -84,6 +109,7 @@ class BagInfo:
     pose: PoseSummary | None
     air_data_count: int
     topic_names: TopicNames = field(default_factory=TopicNames)
+    sources: tuple[SourceCandidate, ...] = ()
 
     @property
     def duration(self) -> float:
@@ -174,8 +200,10 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> BagIn
             mode[c.id] = ('cdr' if reader.is2 else 'deserialize') if has_header else 'record'
             sources[c.topic].add('record' if mode[c.id] == 'record' else 'header')
         pose_msgs = []
+        first: dict[str, tuple[str, bytes]] = {}  # topic -> (type, first payload), for the source scan
         little, big = struct.Struct('<iI'), struct.Struct('>iI')
         for c, record_ns, raw in reader.messages():
+            first.setdefault(c.topic, (c.msgtype, raw))
             how = mode[c.id]
             is_pose = c.topic == topics.pose and c.msgtype == m.POSE_STAMPED
             if is_pose or how == 'deserialize':
@@ -191,6 +219,8 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> BagIn
                 ns = record_ns
             stamps[c.topic].append(ns)
         type_of = {name: info.msgtype or 'mixed types' for name, info in reader.topics.items()}
+        looks = {topic: _first_look(reader, msgtype, raw) for topic, (msgtype, raw) in first.items()
+                  if msgtype in _SOURCE_TYPES or msgtype in (m.IMU, m.VECTOR3_STAMPED)}
 
     summaries = tuple(
         _topic_summary(
@@ -214,13 +244,137 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS) -> BagIn
         pose=_pose_summary(m.decode_pose(pose_msgs)) if pose_msgs else None,
         air_data_count=air.count if air else 0,
         topic_names=topics,
+        sources=_source_candidates(summaries, looks, topics),
     )
+
+
+#: Message type -> the source type it is read as (Vector3Stamped and Imu are decided per topic).
+_SOURCE_TYPES = {
+    m.POSE_STAMPED: 'pose', m.POSE_WITH_COVARIANCE_STAMPED: 'pose_covariance', m.POINT_STAMPED: 'point',
+    m.NAV_SAT_FIX: 'navsatfix', m.FLUID_PRESSURE: 'baro', m.RANGE: 'altitude',
+}
+
+
+def _first_look(reader: object, msgtype: str, raw: bytes) -> tuple[str, bool]:
+    """(header frame_id, Imu gives an orientation) of a topic's first message."""
+    msg = reader.deserialize(raw, msgtype)  # type: ignore[attr-defined]
+    has_orientation = msgtype == m.IMU and float(msg.orientation_covariance[0]) != -1.0 and any(
+        (msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w))
+    return str(msg.header.frame_id), bool(has_orientation)
+
+
+def _source_name(topic: str, kind: str, taken: set[str]) -> str:
+    base = 'ahrs' if kind == 'imu_orientation' else re.sub(r'[^a-z0-9_]+', '_', topic.lower()).strip('_')
+    base = base if base and base[0].isalpha() and base not in _RESERVED else f'{kind}_{base}'.strip('_')
+    name, i = base, 2
+    while name in taken:
+        name, i = f'{base}_{i}', i + 1
+    taken.add(name)
+    return name
+
+
+_RESERVED = ('names', 'map_origin', 'pose', 'air_data', 'imu', 'accel', 'gyro')
+
+
+def _source_candidates(summaries: tuple[TopicSummary, ...], firsts: dict[str, tuple[str, bool]],
+                       topics: TopicNames) -> tuple[SourceCandidate, ...]:
+    """Every topic that fits a source type, besides the contract's /pose and /air_data."""
+    out, taken = [], set()
+    for t in summaries:
+        frame, has_orientation = firsts.get(t.name, ('', False))
+        note = ''
+        if t.msgtype in _SOURCE_TYPES and t.name != topics.pose:
+            kind = _SOURCE_TYPES[t.msgtype]
+            if kind == 'point':
+                note = 'or type radar, if it carries x = range m, y = azimuth rad, z = elevation rad'
+        elif t.msgtype == m.VECTOR3_STAMPED and t.name != topics.air_data and frame not in ('base_link', ''):
+            kind, note = 'radar', 'a Vector3Stamped not in base_link: read as radar range, azimuth, elevation'
+        elif t.msgtype == m.IMU and has_orientation:
+            kind, note = 'imu_orientation', 'the Imu messages carry an orientation (AHRS)'
+        else:
+            continue
+        out.append(SourceCandidate(t.name, t.msgtype, kind, _source_name(t.name, kind, taken), t.count,
+                                   t.mean_rate, frame, note))
+    return tuple(out)
+
+
+#: Placeholder noise per source type for the skeleton (typical sensors; edit to your datasheet).
+_SKELETON_SIGMA = {
+    'pose': '[1.0, 1.0, 1.0]  # m ENU x, y, z', 'pose_covariance': '[1.0, 1.0, 1.0]  # m ENU x, y, z',
+    'point': '[1.0, 1.0, 1.0]  # m ENU x, y, z', 'navsatfix': '[1.5, 1.5, 2.5]  # m ENU x, y, z',
+    'radar': '[3.0, 0.0005, 0.0005]  # range m, azimuth rad, elevation rad', 'baro': '[0.5]  # m of altitude',
+    'altitude': '[0.3]  # m of height', 'imu_orientation': '[0.005, 0.005, 0.017]  # rad about body x, y, z',
+}
+
+
+def config_skeleton(info: BagInfo) -> str:
+    """A parameters file with the topics and a ``sources.*`` block for every source candidate of the bag.
+
+    Valid as it stands (``fse config -c`` accepts it); the values marked EDIT are placeholders: the
+    sensor noise, radar sites and altimeter references of your installation.
+    """
+    names = info.topic_names
+    imu = [t.name for t in info.topics if t.msgtype == m.IMU]
+    pose = info.topic(names.pose)
+    air = info.topic(names.air_data)
+    lines = ['# flight_state_estimator config skeleton for ' + info.path,
+             '# (fse info --config-skeleton); check every value marked EDIT.',
+             'estimator:', '  ros__parameters:', '    topics:',
+             f'      imu: {imu[0] if imu else names.imu}' + ('' if imu else '  # EDIT: no Imu topic found')]
+    if pose is not None and pose.msgtype == m.POSE_STAMPED:
+        lines += [f'      pose: {pose.name}', '    pose:',
+                  '      position_sigma: [1.0, 1.0, 1.0]  # EDIT: m ENU x, y, z; 0 = not measured',
+                  '      attitude_sigma: [0.0, 0.0, 0.0]  # EDIT: rad roll, pitch, yaw; 0 = not measured']
+    if air is not None and air.msgtype == m.VECTOR3_STAMPED:
+        lines += [f'      air_data: {air.name}']
+    if not info.sources:
+        return '\n'.join(lines + ['    # no additional sources found (sources.names stays [])']) + '\n'
+    lines += ['    sources:', f"      names: [{', '.join(c.name for c in info.sources)}]"]
+    if any(c.kind == 'navsatfix' for c in info.sources):
+        lines += ['      map_origin: []  # EDIT: [lat deg, lon deg, height m] of the map frame; [] = first fix']
+    for c in info.sources:
+        lines += [f'      {c.name}:  # {c.msgtype}, {c.count} messages, {c.mean_rate:.1f} Hz'
+                  + (f'; {c.note}' if c.note else ''),
+                  f'        type: {c.kind}',
+                  f"        topic: {c.topic if c.kind != 'imu_orientation' else repr('')}"
+                  + ('  # the IMU topic' if c.kind == 'imu_orientation' else ''),
+                  f'        sigma: {_SKELETON_SIGMA[c.kind]}  EDIT']
+        if c.kind == 'radar':
+            lines += ['        site: [0.0, 0.0, 0.0]  # EDIT: m map ENU of the antenna (or site_geodetic)',
+                      '        estimate_bias: [true, true, true]  # range, azimuth, elevation']
+        elif c.kind == 'baro':
+            lines += ['        reference_pressure: 101325.0  # EDIT: Pa, QNH (101325 = pressure altitude)',
+                      '        origin_altitude: 0.0  # EDIT: m, altitude of the map origin in that reference',
+                      '        estimate_bias: [true]']
+        elif c.kind == 'altitude':
+            lines += ['        ground_height: 0.0  # EDIT: m, ENU z of the ground plane']
+        elif c.kind == 'imu_orientation':
+            lines += ['        estimate_bias: [true, true, true]  # misalignment x, y, z']
+        if c.kind in ('navsatfix', 'pose_covariance'):
+            lines += ['        sigma_from_covariance: false  # true = per sample from the message covariance']
+        if c.kind not in ('imu_orientation',):
+            lines += ['        lever_arm: [0.0, 0.0, 0.0]  # EDIT: m body FLU, IMU to the antenna / reflector']
+    return '\n'.join(lines) + '\n'
+
+
+def format_sources(info: BagInfo) -> str:
+    """The source candidates as lines for ``fse info`` ('' when there are none)."""
+    if not info.sources:
+        return ''
+    rows = [f'  {c.topic}: {c.kind} ({c.msgtype}, {c.count} messages, {c.mean_rate:.2f} Hz'
+            + (f', frame {c.frame_id}' if c.frame_id else '') + ')' + (f': {c.note}' if c.note else '')
+            for c in info.sources]
+    return 'measurement sources (config sources.*):\n' + '\n'.join(rows)
 
 
 def suggest_config(path_or_info: str | Path | BagInfo) -> tuple[str | None, str]:
     """(shipped config name or None, one-line reason) for a bag or its BagInfo (rules: module docstring)."""
     info = path_or_info if isinstance(path_or_info, BagInfo) else describe_bag(path_or_info)
     names, pose = info.topic_names, info.pose
+    multi = {'/radar_a': 'radar', '/radar_b': 'radar', '/baro': 'baro', '/radalt': 'altitude', '/gnss': 'navsatfix'}
+    if pose is None and multi.items() <= {(c.topic, c.kind) for c in info.sources}:
+        return 'multi_source', ('no /pose; radars, altimeters and GNSS on the topics of the shipped '
+                                'multi_source config')
     if pose is None:
         return None, (
             f'no {m.POSE_STAMPED} messages on {names.pose}: every shipped config takes the attitude '

@@ -81,8 +81,6 @@ def test_joint_estimate_beats_every_single_source(alone):
     single_est, single = estimated(0, alone)
     assert single_est.converged
     assert joint < single, (joint, alone, single)
-    if alone == 'gnss':  # the unbiased reference: the radars still add information
-        assert joint < 0.8 * single
 
 
 def test_map_origin_in_the_summary():

@@ -328,11 +328,13 @@ def test_shipped_configs_match_the_scenarios():
     assert gnss.air_data.sigma == (0.0, 0.0, 0.0)  # wind output only: fitting needs wind parameters
 
 
-@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
+@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source'])
 def test_shipped_configs_set_and_comment_every_key(name):
     path = ROOT / 'config' / f'{name}.yaml'
     keys = set(config.read_params_file(path))
-    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))}
+    schema = {e.key for e in config.SCHEMA}
+    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))
+              and (k in schema or not k.startswith('sources.'))}  # sources.<name>.*: test_config_sources
     assert static == {e.key for e in config.SCHEMA if not e.ros_own}  # use_sim_time: rclpy's, commented
     assert '# use_sim_time: false' in path.read_text()
     for line in path.read_text().splitlines():

@@ -33,7 +33,10 @@ RATES = {  # scenario: (imu, pose, air data) Hz
 
 @pytest.fixture(scope='module')
 def flights() -> dict[str, sim.SimulatedFlight]:
-    return {name: sim.simulate(name, seed=0) for name in sim.SCENARIOS}
+    return {name: sim.simulate(name, seed=0) for name in PAPER_SCENARIOS}
+
+
+PAPER_SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # with /pose
 
 
 def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
@@ -60,7 +63,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+    assert sim.SCENARIOS == PAPER_SCENARIOS + ('multi_source',)  # multi_source: test_simulate_sources.py
 
 
 def test_unknown_scenario_names_the_choices() -> None:
@@ -167,7 +170,7 @@ def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
     return sol.y[:3].T, Rotation.from_quat(sol.y[6:].T)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
 def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     position, attitude = _integrate_imu(truth)
@@ -179,7 +182,7 @@ def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], s
     np.testing.assert_allclose(rotation.apply(truth.velocity), truth.velocity_enu, atol=1e-9)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
 def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     p = truth.parameters
@@ -192,7 +195,7 @@ def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFli
 
 # ---------------------------------------------------------------------------------------------- sensors
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
 def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
@@ -208,7 +211,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
         assert np.all(np.minimum(phase, 1.0 - phase) > 0.2)  # >= 1 ms off every IMU sample
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
 def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -278,7 +281,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
     assert np.sign(bias).tolist() == [1.0, -1.0, 1.0]
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
 def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
