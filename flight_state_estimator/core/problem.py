@@ -47,6 +47,7 @@ class Problem:
     air_data: Measurement | None
     layout: ParameterLayout
     options: EstimatorOptions
+    t_shift: float = 0.0  # s from the record's first IMU sample to this problem's first sample
     map_origin: tuple[float, float, float] | None = None  # WGS-84 of the map frame, when geodetic sources
 
     @property
@@ -151,7 +152,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                          'air_data.sigma) and no source has weight; give at least one measured component')
     layout = _layout(options, measurements)
     return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
-                   air_data=air, layout=layout, options=options, map_origin=record.map_origin)
+                   air_data=air, layout=layout, options=options, t_shift=shift, map_origin=record.map_origin)
 
 
 def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_origin: float, t_end: float,

@@ -21,7 +21,7 @@ The state Jacobians use the left attitude perturbation R -> Exp(dphi) R: d(R l) 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,9 +45,9 @@ MAX_AZIMUTH_ELEVATION = np.deg2rad(85.0)  # azimuth is singular straight above t
 _NED_ORDER = (1, 0, 2)  # internal (north, east, down) from ROS (east, north, up) components
 
 
-def _antenna(states, lever_arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _antenna(states, lever_arm: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """(p + R l (M, 3) NED, d(p + R l)/d(phi) = -[R l]x (M, 3, 3))."""
-    arm = states.R @ lever_arm
+    arm = states.R @ np.asarray(lever_arm, dtype=float)
     return states.p + arm, -skew(arm)
 
 
@@ -56,7 +56,7 @@ class LeverArmPositionMeasurement(Measurement):
     """p' = p + R l + b, NED (a tracked position of the antenna / reflector)."""
 
     kind = 'source_position'
-    lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body FRD, m
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
 
     def model(self, states, theta):
         m = self.t.size
@@ -77,13 +77,13 @@ class RadarMeasurement(Measurement):
     """(range, azimuth, elevation)' of p + R l about the site, each + its bias; azimuth wrapped."""
 
     kind = 'radar'
-    lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body FRD, m
-    site: np.ndarray = field(default_factory=lambda: np.zeros(3))  # NED, m
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
+    site: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m
 
     def model(self, states, theta):
         m = self.t.size
         p_a, dp_dphi = _antenna(states, self.lever_arm)
-        predicted, G = radar_coordinates(p_a - self.site)
+        predicted, G = radar_coordinates(p_a - np.asarray(self.site))
         r = self.value - predicted - theta
         r[:, 1] = wrap_angle(r[:, 1])
         H = np.zeros((m, 3, 9))
@@ -95,7 +95,7 @@ class RadarMeasurement(Measurement):
     def approximate_positions(self) -> np.ndarray:
         rng, az, el = self.value.T
         horizontal = rng * np.cos(el)
-        return self.site + np.column_stack([horizontal * np.cos(az), horizontal * np.sin(az), -rng * np.sin(el)])
+        return np.asarray(self.site) + np.column_stack([horizontal * np.cos(az), horizontal * np.sin(az), -rng * np.sin(el)])
 
 
 def radar_coordinates(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +123,7 @@ class HeightMeasurement(Measurement):
     (offset = -ground height). value (M, 1) m."""
 
     kind = 'height'
-    lever_arm: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body FRD, m
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
     offset: float = 0.0  # m
 
     def model(self, states, theta):
@@ -158,8 +158,8 @@ def _bias_block(opts: SourceOptions, key: str, mapping) -> ParameterBlock:
                           tuple(c for c, _ in mapping), tuple(s for _, s in mapping), exists)
 
 
-def _lever_arm(opts: SourceOptions) -> np.ndarray:
-    return FLU_FROM_FRD @ np.asarray(opts.lever_arm, dtype=float)  # FLU <-> FRD: the same sign flips
+def _lever_arm(opts: SourceOptions) -> tuple[float, float, float]:
+    return tuple(float(x) for x in FLU_FROM_FRD @ np.asarray(opts.lever_arm, dtype=float))  # FLU <-> FRD
 
 
 def _enu_to_ned(x: np.ndarray) -> np.ndarray:
@@ -219,7 +219,8 @@ def _radar(series, opts, t, sel, windows) -> Measurement:
     return RadarMeasurement(
         t, value, weight, _labels(opts, SOURCE_KINDS['radar'].components), opts.topic, np.asarray(opts.sigma),
         (_bias_block(opts, 'bias', identity),), (1.0, 1.0, 1.0), opts.name,
-        lever_arm=_lever_arm(opts), site=_enu_to_ned(opts.site if opts.site is not None else np.zeros(3)))
+        lever_arm=_lever_arm(opts),
+        site=tuple(float(x) for x in _enu_to_ned(opts.site if opts.site is not None else np.zeros(3))))
 
 
 def _height(series, opts, t, sel, windows) -> Measurement:
