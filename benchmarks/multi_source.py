@@ -5,7 +5,8 @@ Simulates ``multi_source`` for several seeds (two radars with their own biases, 
 altimeters, GNSS, the IMU's AHRS), estimates it with the shipped config and again with each position
 source alone (GNSS, radar A, radar B: with the IMU and the AHRS; a lone radar's biases held at 0, as
 they cannot be separated without a reference), and prints per run the position error rms against the
-truth and the largest source-bias error in reported standard errors. The README's figures:
+truth and the largest source-bias error in reported standard errors, then per source bias the spread
+of its error over the seeds against its reported standard error (1 = honest error bars). The README's figures:
 
     python benchmarks/multi_source.py --seeds 10
 """
@@ -51,14 +52,16 @@ def main() -> None:
     parser.add_argument('--seeds', type=int, default=5)
     args = parser.parse_args()
     options = load_settings('multi_source').estimator
-    rows = []
+    rows, zs = [], {}
     print('seed  joint m  ' + '  '.join(f'{n} alone m' for n in ALONE) + '  worst |bias error|/se  time s')
     for seed in range(args.seeds):
         flight = simulate('multi_source', seed)
         est, joint, elapsed = run(flight, options)
         values, se = est.parameter_values(), est.standard_errors()
-        z = max(abs(values[n] - flight.truth.parameters[n]) / se[n] for n in values
-                if n.startswith(SOURCE_BIASES) and se[n] > 0)
+        for n in values:
+            if n.startswith(SOURCE_BIASES) and se[n] > 0:
+                zs.setdefault(n, []).append((values[n] - flight.truth.parameters[n]) / se[n])
+        z = max(abs(v[-1]) for v in zs.values())
         singles = [run(flight, alone(options, n))[1] for n in ALONE]
         rows.append([joint, *singles, z])
         print(f'{seed:4d}  {joint:7.3f}  ' + '  '.join(f'{x:{len(n) + 8}.3f}' for x, n in zip(singles, ALONE))
@@ -67,6 +70,9 @@ def main() -> None:
     print('median  ' + '  '.join(f'{x:.3f}' for x in np.median(a[:, :4], axis=0))
           + f'   worst z {a[:, 4].max():.2f}; joint better than every single source in '
           f'{int(np.sum(np.all(a[:, :1] < a[:, 1:4], axis=1)))}/{len(a)} seeds')
+    print('spread / se (rms of error / reported se over the seeds) per source bias:')
+    for n, v in zs.items():
+        print(f'  {n:24s} {np.sqrt(np.mean(np.square(v))):.2f}')
 
 
 if __name__ == '__main__':

@@ -303,6 +303,12 @@ class LiveEstimator:
     """Runs the batch estimate on snapshots, warm-started from the previous converged one."""
 
     def __init__(self, options: EstimatorOptions) -> None:
+        if options.sources:  # live mode buffers the contract's three input topics only
+            names = ', '.join(s.name for s in options.sources)
+            logging.getLogger('flight_state_estimator').warning(
+                'live mode reads the IMU, pose and air data only: the additional sources (%s) are not '
+                'subscribed and are left out of the live estimates; estimate the recorded bag for them', names)
+            options = replace(options, sources=())
         self.options = options
         self.previous: LiveResult | None = None
 

@@ -319,3 +319,14 @@ def test_run_estimate_in_a_spawned_process_gives_the_messages_the_node_publishes
     assert (result.cost, result.converged, result.message) == (here.cost, here.converged, here.message)
     np.testing.assert_array_equal(result.outputs.odometry.position, here.outputs.odometry.position)
     assert any('correlate beyond 0.95' in template for template, _ in result.warnings)
+
+
+def test_live_estimates_leave_the_additional_sources_out(caplog):
+    from flight_state_estimator.core.options import EstimatorOptions, SourceOptions
+    from flight_state_estimator.live import LiveEstimator
+
+    radar = SourceOptions('radar_a', 'radar', '/radar_a', (1.0, 1e-3, 1e-3), (False,) * 3, site=(0.0, 0.0, 0.0))
+    with caplog.at_level('WARNING', logger='flight_state_estimator'):
+        estimator = LiveEstimator(EstimatorOptions(sources=(radar,)))
+    assert estimator.options.sources == ()
+    assert 'additional sources (radar_a) are not subscribed' in caplog.text
