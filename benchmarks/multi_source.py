@@ -42,7 +42,11 @@ def run(flight, options) -> tuple[object, float, float]:
 
 
 def alone(options, name: str):
-    kept = [dataclasses.replace(s, estimate_bias=(False,) * len(s.sigma)) for s in options.sources if s.name == name]
+    kept = [
+        dataclasses.replace(s, estimate_bias=(False,) * len(s.sigma))
+        for s in options.sources
+        if s.name == name
+    ]
     kept += [s for s in options.sources if s.kind == 'imu_orientation']
     return dataclasses.replace(options, sources=tuple(kept))
 
@@ -64,12 +68,18 @@ def main() -> None:
         z = max(abs(v[-1]) for v in zs.values())
         singles = [run(flight, alone(options, n))[1] for n in ALONE]
         rows.append([joint, *singles, z])
-        print(f'{seed:4d}  {joint:7.3f}  ' + '  '.join(f'{x:{len(n) + 8}.3f}' for x, n in zip(singles, ALONE))
-              + f'  {z:21.2f}  {elapsed:6.2f}')
+        print(
+            f'{seed:4d}  {joint:7.3f}  '
+            + '  '.join(f'{x:{len(n) + 8}.3f}' for x, n in zip(singles, ALONE))
+            + f'  {z:21.2f}  {elapsed:6.2f}'
+        )
     a = np.array(rows)
-    print('median  ' + '  '.join(f'{x:.3f}' for x in np.median(a[:, :4], axis=0))
-          + f'   worst z {a[:, 4].max():.2f}; joint better than every single source in '
-          f'{int(np.sum(np.all(a[:, :1] < a[:, 1:4], axis=1)))}/{len(a)} seeds')
+    print(
+        'median  '
+        + '  '.join(f'{x:.3f}' for x in np.median(a[:, :4], axis=0))
+        + f'   worst z {a[:, 4].max():.2f}; joint better than every single source in '
+        f'{int(np.sum(np.all(a[:, :1] < a[:, 1:4], axis=1)))}/{len(a)} seeds'
+    )
     print('spread / se (rms of error / reported se over the seeds) per source bias:')
     for n, v in zs.items():
         print(f'  {n:24s} {np.sqrt(np.mean(np.square(v))):.2f}')

@@ -738,7 +738,8 @@ def _check_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
 
 def _check_source_names(entry: Entry, value: Any) -> tuple[str | None, Any]:
     if not (isinstance(value, (list, tuple)) and all(isinstance(x, str) for x in value)):
-        return f"'{entry.key}' must be a list of source names, e.g. [radar_a, gnss], got {to_text(value)}", None
+        example = 'e.g. [radar_a, gnss]'
+        return f"'{entry.key}' must be a list of source names, {example}, got {to_text(value)}", None
     bad = [x for x in value if not _SOURCE_NAME_RE.match(x) or x in _RESERVED_SOURCE_NAMES]
     if bad:
         return (f"'{entry.key}': source names must be lower-case identifiers (a-z, 0-9, _; starting with a "
@@ -781,7 +782,8 @@ def _check_dynamic(key: str, entry: DynamicEntry, value: Any) -> tuple[str | Non
     return f"'{key}' must be {entry.rule()}, got {to_text(value)}", None
 
 
-def _check_sources(names: Sequence[str], given: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
+def _check_sources(names: Sequence[str],
+                   given: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, str]]]:
     """Validate the ``sources.<name>.<field>`` keys against ``sources.names`` and each source's type.
 
     Returns (typed values of every source, defaults filled in; [(key, message)] problems).
@@ -870,7 +872,8 @@ def _source_default(f: SourceField, name: str, spec: Any) -> Any:
 
 def _dimension_rule(f: SourceField, spec: Any) -> str:
     if f.kind == 'vecd':
-        return f'{spec.dimension} numbers >= 0 ({", ".join(f"{c} {u}" for c, u in zip(spec.components, spec.units))})'
+        parts = ', '.join(f'{c} {u}' for c, u in zip(spec.components, spec.units))
+        return f'{spec.dimension} numbers >= 0 ({parts})'
     if f.kind == 'flagsd':
         return f'{spec.dimension} booleans ({", ".join(spec.components)})'
     return f.rule()

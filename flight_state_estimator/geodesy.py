@@ -28,13 +28,18 @@ __all__ = ['enu_from_geodetic', 'localize', 'map_origin_of']
 log = logging.getLogger('flight_state_estimator')
 
 
-def enu_from_geodetic(latitude: np.ndarray, longitude: np.ndarray, height: np.ndarray,
-                      origin: tuple[float, float, float]) -> np.ndarray:
+def enu_from_geodetic(
+    latitude: np.ndarray, longitude: np.ndarray, height: np.ndarray, origin: tuple[float, float, float]
+) -> np.ndarray:
     """(M, 3) m ENU of WGS-84 points (deg, deg, m above the ellipsoid) about origin (lat, lon, h)."""
     import pymap3d  # here, not at import: only geodetic sources need it
 
-    e, n, u = pymap3d.geodetic2enu(np.asarray(latitude, dtype=float), np.asarray(longitude, dtype=float),
-                                   np.asarray(height, dtype=float), *origin)
+    e, n, u = pymap3d.geodetic2enu(
+        np.asarray(latitude, dtype=float),
+        np.asarray(longitude, dtype=float),
+        np.asarray(height, dtype=float),
+        *origin,
+    )
     return np.column_stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)]).astype(float)
 
 
@@ -63,19 +68,27 @@ def localize(record: FlightRecord, options: EstimatorOptions) -> tuple[FlightRec
     origin = map_origin_of(record, options)
     if origin is None:
         names = ', '.join(f'sources.{s.name}.site_geodetic' for s in geodetic_sites)
-        raise ConfigError(f'{names} needs the map origin: set sources.map_origin [lat, lon, height] or give '
-                          'the radar site in map ENU (sources.<name>.site)')
+        raise ConfigError(
+            f'{names} needs the map origin: set sources.map_origin [lat, lon, height] or give '
+            'the radar site in map ENU (sources.<name>.site)'
+        )
     if options.map_origin is None:
         log.info('map origin: the first GNSS fix, %.8f deg, %.8f deg, %.3f m (WGS-84)', *origin)
     sources = tuple(_localized(s, origin) if s.kind == 'navsatfix' else s for s in record.sources)
     site_options = tuple(
-        dataclasses.replace(s, site=tuple(enu_from_geodetic(*np.array(s.site_geodetic)[:, None], origin)[0]),
-                            site_geodetic=None)
-        if s.site_geodetic is not None else s
+        dataclasses.replace(
+            s,
+            site=tuple(enu_from_geodetic(*np.array(s.site_geodetic)[:, None], origin)[0]),
+            site_geodetic=None,
+        )
+        if s.site_geodetic is not None
+        else s
         for s in options.sources
     )
-    return (dataclasses.replace(record, sources=sources, map_origin=origin),
-            dataclasses.replace(options, sources=site_options))
+    return (
+        dataclasses.replace(record, sources=sources, map_origin=origin),
+        dataclasses.replace(options, sources=site_options),
+    )
 
 
 def _localized(series: SourceSeries, origin: tuple[float, float, float]) -> SourceSeries:

@@ -307,7 +307,8 @@ class LiveEstimator:
             names = ', '.join(s.name for s in options.sources)
             logging.getLogger('flight_state_estimator').warning(
                 'live mode reads the IMU, pose and air data only: the additional sources (%s) are not '
-                'subscribed and are left out of the live estimates; estimate the recorded bag for them', names)
+                'subscribed and are left out of the live estimates; estimate the recorded bag for them',
+                names)
             options = replace(options, sources=())
         self.options = options
         self.previous: LiveResult | None = None

@@ -62,7 +62,13 @@ from scipy.special import jv
 
 from flight_state_estimator.core.atmosphere import pressure_at
 from flight_state_estimator.core.options import SOURCE_KINDS
-from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries, SourceSeries
+from flight_state_estimator.core.records import (
+    AirDataSeries,
+    FlightRecord,
+    ImuSeries,
+    PoseSeries,
+    SourceSeries,
+)
 from flight_state_estimator.errors import BagError, ConfigError
 
 __all__ = [
@@ -669,7 +675,8 @@ _SENSORS: dict[str, _Sensors] = {
 _SENSORS['multi_source'] = _Sensors(
     imu_rate=100.0, accel_bias=(0.06, -0.09, 0.08), gyro_bias=_deg3(0.12, -0.18, 0.15),
     accel_noise_density=0.002, gyro_noise_density=0.0001,
-    pose_rate=10.0, position_sigma=(0.0, 0.0, 0.0), attitude_model='misalignment',  # the AHRS (Imu orientation)
+    # no /pose; the attitude_* numbers are the AHRS in the Imu messages
+    pose_rate=10.0, position_sigma=(0.0, 0.0, 0.0), attitude_model='misalignment',
     attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
     air_rate=20.0, air_sigma=(0.3, 0.3, 0.3))
 
@@ -714,7 +721,8 @@ _MULTI_SOURCES = (
                   site=(1500.0, 600.0, 40.0)),
     _SourceSensor('baro', 'baro', 25.0, 0.002, (0.5,), (12.0,)),
     _SourceSensor('radalt', 'altitude', 20.0, 0.008, (0.3,), (0.4,), lever_arm=(0.2, 0.0, -0.4)),
-    _SourceSensor('gnss', 'navsatfix', 5.0, 0.009, (1.5, 1.5, 2.5), (0.0, 0.0, 0.0), lever_arm=(0.3, 0.0, 0.25)),
+    _SourceSensor('gnss', 'navsatfix', 5.0, 0.009, (1.5, 1.5, 2.5), (0.0, 0.0, 0.0),
+                  lever_arm=(0.3, 0.0, 0.25)),
 )
 
 
@@ -875,7 +883,8 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> 
     )
     truth = _truth(imu, air, world, sensors, biases, air_wind)
     if scenario == 'multi_source':
-        _add_sources(record, truth, world, imu, sensors, biases, duration_s, np.random.default_rng(streams[5]))
+        rng_sources = np.random.default_rng(streams[5])
+        _add_sources(record, truth, world, imu, sensors, biases, duration_s, rng_sources)
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
 
 
@@ -931,11 +940,13 @@ def _source_record(sensor: _SourceSensor, t: np.ndarray, measured: np.ndarray) -
     else:
         import pymap3d
 
-        lat, lon, h = pymap3d.enu2geodetic(measured[:, 0], measured[:, 1], measured[:, 2], *MULTI_SOURCE_ORIGIN)
+        e, n, u = measured.T
+        lat, lon, h = pymap3d.enu2geodetic(e, n, u, *MULTI_SOURCE_ORIGIN)
         covariance = np.tile(np.diag(np.square(sensor.sigma)), (t.size, 1, 1))
         data = {'latitude': np.asarray(lat), 'longitude': np.asarray(lon), 'altitude': np.asarray(h),
                 'position_covariance': covariance, 'covariance_known': np.ones(t.size)}
-    return SourceSeries(sensor.name, sensor.kind, topic, t, {k: np.asarray(v, float) for k, v in data.items()},
+    arrays = {k: np.asarray(v, float) for k, v in data.items()}
+    return SourceSeries(sensor.name, sensor.kind, topic, t, arrays,
                         frame_id=sensor.name if sensor.kind != 'navsatfix' else 'gnss_antenna')
 
 

@@ -331,7 +331,7 @@ def config_skeleton(info: BagInfo) -> str:
         return '\n'.join(lines + ['    # no additional sources found (sources.names stays [])']) + '\n'
     lines += ['    sources:', f"      names: [{', '.join(c.name for c in info.sources)}]"]
     if any(c.kind == 'navsatfix' for c in info.sources):
-        lines += ['      map_origin: []  # EDIT: [lat deg, lon deg, height m] of the map frame; [] = first fix']
+        lines += ['      map_origin: []  # EDIT: [lat deg, lon deg, height m] of the map; [] = first fix']
     for c in info.sources:
         lines += [f'      {c.name}:  # {c.msgtype}, {c.count} messages, {c.mean_rate:.1f} Hz'
                   + (f'; {c.note}' if c.note else ''),
@@ -353,7 +353,7 @@ def config_skeleton(info: BagInfo) -> str:
         if c.kind in ('navsatfix', 'pose_covariance'):
             lines += ['        sigma_from_covariance: false  # true = per sample from the message covariance']
         if c.kind not in ('imu_orientation',):
-            lines += ['        lever_arm: [0.0, 0.0, 0.0]  # EDIT: m body FLU, IMU to the antenna / reflector']
+            lines += ['        lever_arm: [0.0, 0.0, 0.0]  # EDIT: m body FLU, IMU to the antenna']
     return '\n'.join(lines) + '\n'
 
 
@@ -371,7 +371,8 @@ def suggest_config(path_or_info: str | Path | BagInfo) -> tuple[str | None, str]
     """(shipped config name or None, one-line reason) for a bag or its BagInfo (rules: module docstring)."""
     info = path_or_info if isinstance(path_or_info, BagInfo) else describe_bag(path_or_info)
     names, pose = info.topic_names, info.pose
-    multi = {'/radar_a': 'radar', '/radar_b': 'radar', '/baro': 'baro', '/radalt': 'altitude', '/gnss': 'navsatfix'}
+    multi = {'/radar_a': 'radar', '/radar_b': 'radar', '/baro': 'baro', '/radalt': 'altitude',
+             '/gnss': 'navsatfix'}
     if pose is None and multi.items() <= {(c.topic, c.kind) for c in info.sources}:
         return 'multi_source', ('no /pose; radars, altimeters and GNSS on the topics of the shipped '
                                 'multi_source config')

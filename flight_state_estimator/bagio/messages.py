@@ -364,7 +364,8 @@ def decode_navsatfix(msgs: Iterable[Any]) -> Decoded:
         rows.append((m.latitude, m.longitude, m.altitude, m.status.status, m.position_covariance_type))
         cov.append(np.asarray(m.position_covariance, dtype=np.float64).reshape(3, 3))
     t, v = _arrays(stamps, rows, 5)
-    return Decoded(t, {'latitude': v[:, 0], 'longitude': v[:, 1], 'altitude': v[:, 2], 'status.status': v[:, 3],
+    return Decoded(t, {'latitude': v[:, 0], 'longitude': v[:, 1], 'altitude': v[:, 2],
+                       'status.status': v[:, 3],
                        'position_covariance': np.asarray(cov, dtype=np.float64).reshape(len(t), 3, 3),
                        'position_covariance_type': v[:, 4]}, _first_frame(msgs))
 
@@ -469,7 +470,8 @@ def source_fields(kind: str, decoded: Decoded) -> dict[str, np.ndarray]:
     f = decoded.fields
     return {
         'pose': {'pose.position': f.get('pose.position')},
-        'pose_covariance': {'pose.pose.position': f.get('pose.position'), 'pose.covariance': f.get('pose.covariance')},
+        'pose_covariance': {'pose.pose.position': f.get('pose.position'),
+                            'pose.covariance': f.get('pose.covariance')},
         'point': {'point': f.get('point')},
         'navsatfix': {'latitude': f.get('latitude'), 'longitude': f.get('longitude'),
                       'altitude': f.get('altitude')},
@@ -818,7 +820,8 @@ def encode_source(series: SourceSeries, frame_id: str) -> Iterator[tuple[int, me
         for ns, p in zip(stamps, d['fluid_pressure'].tolist(), strict=True):
             yield ns, _serialize(cls(header=_header(ns, frame_id), fluid_pressure=p, variance=0.0), msgtype)
     elif kind == 'altitude':
-        rows = zip(stamps, d['range'].tolist(), column('min_range', 0.0), column('max_range', 1e4), strict=True)
+        rows = zip(stamps, d['range'].tolist(), column('min_range', 0.0), column('max_range', 1e4),
+                   strict=True)
         for ns, r, lo, hi in rows:
             msg = cls(header=_header(ns, frame_id), radiation_type=0, field_of_view=0.5, min_range=lo,
                       max_range=hi, range=r, variance=0.0)

@@ -285,6 +285,8 @@ def write_input_bag(
     for series in record.sources:
         if series.kind == 'imu_orientation':
             continue  # the Imu messages carry it (record.imu.orientation)
-        frame = series.frame_id or (frames.map if series.kind in ('pose', 'pose_covariance', 'point') else series.name)
-        streams.append(_Stream(series.topic, m.SOURCE_WRITE_TYPES[series.kind], m.encode_source(series, frame)))
+        positions = series.kind in ('pose', 'pose_covariance', 'point')
+        frame = series.frame_id or (frames.map if positions else series.name)
+        msgtype = m.SOURCE_WRITE_TYPES[series.kind]
+        streams.append(_Stream(series.topic, msgtype, m.encode_source(series, frame)))
     _write_bag(path, streams, storage=storage, overwrite=overwrite)

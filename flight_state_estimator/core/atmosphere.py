@@ -27,12 +27,12 @@ TROPOPAUSE_PRESSURE = 22632.06  # Pa at 11 km with the standard reference
 
 
 def pressure_altitude(pressure: np.ndarray, reference_pressure: float = 101325.0) -> np.ndarray:
-    """Altitude (m) of static pressure ``pressure`` (Pa) in the ISA troposphere above ``reference_pressure``."""
+    """Altitude (m) of static pressure ``pressure`` (Pa), ISA troposphere, above ``reference_pressure``."""
     ratio = np.asarray(pressure, dtype=float) / reference_pressure
     return ISA_TEMPERATURE / ISA_LAPSE_RATE * (1.0 - ratio**ISA_EXPONENT)
 
 
 def pressure_at(altitude: np.ndarray, reference_pressure: float = 101325.0) -> np.ndarray:
-    """Static pressure (Pa) at ``altitude`` (m) in the ISA troposphere: the inverse of ``pressure_altitude``."""
+    """Static pressure (Pa) at ``altitude`` (m), ISA troposphere: the inverse of ``pressure_altitude``."""
     h = np.asarray(altitude, dtype=float)
     return reference_pressure * (1.0 - ISA_LAPSE_RATE * h / ISA_TEMPERATURE) ** (1.0 / ISA_EXPONENT)

@@ -162,7 +162,8 @@ def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_orig
     for so in options.sources:
         series = record.source_named(so.name)
         if series is None and so.kind == 'imu_orientation' and record.imu.orientation is not None:
-            series = SourceSeries(so.name, so.kind, so.topic, record.imu.t, {'orientation': record.imu.orientation})
+            series = SourceSeries(so.name, so.kind, so.topic, record.imu.t,
+                                  {'orientation': record.imu.orientation})
         if series is None or series.t.size == 0:
             raise InputError(f'source {so.name}: no samples in the record (topic {so.topic}); check '
                              f'sources.{so.name}.topic or remove {so.name} from sources.names')
@@ -170,9 +171,9 @@ def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_orig
         rel = series.t - t_origin
         sel = (rel >= 0.0) & (rel <= t_end)
         if not sel.any():
-            raise InputError(f'source {so.name}: no samples inside the estimated window ({t_origin - t_rec0:.3f} '
-                             f'to {t_origin + t_end - t_rec0:.3f} s from the first IMU sample); check the window '
-                             'and the stamps')
+            raise InputError(f'source {so.name}: no samples inside the estimated window '
+                             f'({t_origin - t_rec0:.3f} to {t_origin + t_end - t_rec0:.3f} s from the first '
+                             'IMU sample); check the window and the stamps')
         m = source_measurement(series, so, rel[sel], sel, rel_windows(so.zero_weight_windows))
         if not m.weight.any():
             log.warning('source %s: every sample is inside a zero-weight window', so.name)

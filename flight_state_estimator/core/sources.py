@@ -95,7 +95,9 @@ class RadarMeasurement(Measurement):
     def approximate_positions(self) -> np.ndarray:
         rng, az, el = self.value.T
         horizontal = rng * np.cos(el)
-        return np.asarray(self.site) + np.column_stack([horizontal * np.cos(az), horizontal * np.sin(az), -rng * np.sin(el)])
+        return np.asarray(self.site) + np.column_stack(
+            [horizontal * np.cos(az), horizontal * np.sin(az), -rng * np.sin(el)]
+        )
 
 
 def radar_coordinates(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -154,8 +156,14 @@ def _weights(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
 def _bias_block(opts: SourceOptions, key: str, mapping) -> ParameterBlock:
     spec = opts.spec
     exists = tuple(bool(s > 0 and e) for s, e in zip(opts.sigma, opts.estimate_bias, strict=True))
-    return ParameterBlock(f'{opts.name}.{key}', tuple(f'{opts.name}_{b}' for b in spec.biases), spec.bias_units,
-                          tuple(c for c, _ in mapping), tuple(s for _, s in mapping), exists)
+    return ParameterBlock(
+        f'{opts.name}.{key}',
+        tuple(f'{opts.name}_{b}' for b in spec.biases),
+        spec.bias_units,
+        tuple(c for c, _ in mapping),
+        tuple(s for _, s in mapping),
+        exists,
+    )
 
 
 def _lever_arm(opts: SourceOptions) -> tuple[float, float, float]:
@@ -180,12 +188,21 @@ def _position_sigma(series: SourceSeries, opts: SourceOptions, sel: np.ndarray) 
     return sigma
 
 
-def source_measurement(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
-                       windows) -> Measurement:
+def source_measurement(
+    series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray, windows
+) -> Measurement:
     """The Measurement of one source: its samples ``sel`` at times ``t`` (s from the window start);
     windows: zero-weight (start, end) s on the same clock."""
-    builders = {'pose': _position, 'pose_covariance': _position, 'point': _position, 'navsatfix': _position,
-                'radar': _radar, 'baro': _height, 'altitude': _height, 'imu_orientation': _imu_orientation}
+    builders = {
+        'pose': _position,
+        'pose_covariance': _position,
+        'point': _position,
+        'navsatfix': _position,
+        'radar': _radar,
+        'baro': _height,
+        'altitude': _height,
+        'imu_orientation': _imu_orientation,
+    }
     return builders[opts.kind](series, opts, t, sel, windows)
 
 
@@ -195,15 +212,25 @@ def _labels(opts: SourceOptions, components: tuple[str, ...]) -> tuple[str, ...]
 
 def _position(series, opts, t, sel, windows) -> Measurement:
     if 'position' not in series.data:
-        raise InputError(f'source {opts.name}: its fixes are not in the map frame yet; convert them first '
-                         '(flight_state_estimator.geodesy.localize)')
+        raise InputError(
+            f'source {opts.name}: its fixes are not in the map frame yet; convert them first '
+            '(flight_state_estimator.geodesy.localize)'
+        )
     sigma_enu = _position_sigma(series, opts, sel)
     value = _enu_to_ned(series.data['position'][sel])
     weight = _weights(t, sigma_enu[:, _NED_ORDER], windows)
     return LeverArmPositionMeasurement(
-        t, value, weight, _labels(opts, ('y', 'x', 'z')), opts.topic, np.asarray(opts.sigma)[list(_NED_ORDER)],
-        (_bias_block(opts, 'position_bias', NED_AS_ENU),), (1.0, 1.0, -1.0), opts.name,
-        lever_arm=_lever_arm(opts))
+        t,
+        value,
+        weight,
+        _labels(opts, ('y', 'x', 'z')),
+        opts.topic,
+        np.asarray(opts.sigma)[list(_NED_ORDER)],
+        (_bias_block(opts, 'position_bias', NED_AS_ENU),),
+        (1.0, 1.0, -1.0),
+        opts.name,
+        lever_arm=_lever_arm(opts),
+    )
 
 
 def _radar(series, opts, t, sel, windows) -> Measurement:
@@ -211,16 +238,26 @@ def _radar(series, opts, t, sel, windows) -> Measurement:
     value = np.column_stack([d['range'][sel], d['azimuth'][sel], d['elevation'][sel]])
     if (value[:, 0] <= 0).any():
         i = int(np.argmax(value[:, 0] <= 0))
-        raise InputError(f'source {opts.name} ({opts.topic}): range {value[i, 0]} m at t = {t[i]:.3f} s; a '
-                         'slant range must be > 0 (x = range m, y = azimuth rad, z = elevation rad)')
+        raise InputError(
+            f'source {opts.name} ({opts.topic}): range {value[i, 0]} m at t = {t[i]:.3f} s; a '
+            'slant range must be > 0 (x = range m, y = azimuth rad, z = elevation rad)'
+        )
     weight = _weights(t, np.asarray(opts.sigma), windows)
     weight[np.abs(value[:, 2]) > MAX_AZIMUTH_ELEVATION, 1] = 0.0
     identity = ((0, 1.0), (1, 1.0), (2, 1.0))
     return RadarMeasurement(
-        t, value, weight, _labels(opts, SOURCE_KINDS['radar'].components), opts.topic, np.asarray(opts.sigma),
-        (_bias_block(opts, 'bias', identity),), (1.0, 1.0, 1.0), opts.name,
+        t,
+        value,
+        weight,
+        _labels(opts, SOURCE_KINDS['radar'].components),
+        opts.topic,
+        np.asarray(opts.sigma),
+        (_bias_block(opts, 'bias', identity),),
+        (1.0, 1.0, 1.0),
+        opts.name,
         lever_arm=_lever_arm(opts),
-        site=tuple(float(x) for x in _enu_to_ned(opts.site if opts.site is not None else np.zeros(3))))
+        site=tuple(float(x) for x in _enu_to_ned(opts.site if opts.site is not None else np.zeros(3))),
+    )
 
 
 def _height(series, opts, t, sel, windows) -> Measurement:
@@ -228,9 +265,11 @@ def _height(series, opts, t, sel, windows) -> Measurement:
         pressure = series.data['fluid_pressure'][sel]
         if (pressure < TROPOPAUSE_PRESSURE).any() or (pressure <= 0).any():
             i = int(np.argmax((pressure < TROPOPAUSE_PRESSURE) | (pressure <= 0)))
-            raise InputError(f'source {opts.name} ({opts.topic}): static pressure {pressure[i]:g} Pa at t = '
-                             f'{t[i]:.3f} s is outside the ISA troposphere (above 11 km, or not > 0); is it '
-                             'in Pa?')
+            raise InputError(
+                f'source {opts.name} ({opts.topic}): static pressure {pressure[i]:g} Pa at t = '
+                f'{t[i]:.3f} s is outside the ISA troposphere (above 11 km, or not > 0); is it '
+                'in Pa?'
+            )
         value = pressure_altitude(pressure, opts.reference_pressure)
         offset = opts.origin_altitude
     else:
@@ -238,14 +277,31 @@ def _height(series, opts, t, sel, windows) -> Measurement:
         offset = -opts.ground_height
     component = opts.spec.components
     return HeightMeasurement(
-        t, value[:, None], _weights(t, np.asarray(opts.sigma), windows), _labels(opts, component), opts.topic,
-        np.asarray(opts.sigma), (_bias_block(opts, 'bias', ((0, 1.0),)),), (1.0,), opts.name,
-        lever_arm=_lever_arm(opts), offset=float(offset))
+        t,
+        value[:, None],
+        _weights(t, np.asarray(opts.sigma), windows),
+        _labels(opts, component),
+        opts.topic,
+        np.asarray(opts.sigma),
+        (_bias_block(opts, 'bias', ((0, 1.0),)),),
+        (1.0,),
+        opts.name,
+        lever_arm=_lever_arm(opts),
+        offset=float(offset),
+    )
 
 
 def _imu_orientation(series, opts, t, sel, windows) -> Measurement:
     R = R_nb_from_ros_quaternion(series.data['orientation'][sel])
     sigma = np.asarray(opts.sigma, dtype=float)  # about body x, y, z: FLU -> FRD flips signs only
     return ImuOrientationMeasurement(
-        t, R, _weights(t, sigma, windows), _labels(opts, ('rot_x', 'rot_y', 'rot_z')), opts.topic, sigma,
-        (_bias_block(opts, 'misalignment', FRD_AS_FLU),), (1.0, -1.0, -1.0), opts.name)
+        t,
+        R,
+        _weights(t, sigma, windows),
+        _labels(opts, ('rot_x', 'rot_y', 'rot_z')),
+        opts.topic,
+        sigma,
+        (_bias_block(opts, 'misalignment', FRD_AS_FLU),),
+        (1.0, -1.0, -1.0),
+        opts.name,
+    )

@@ -35,8 +35,11 @@ def estimated(seed: int = 0, alone: str | None = None):
     """(estimate, position error rms over the flight m) with every source, or one position source alone."""
     options = load_settings('multi_source').estimator
     if alone is not None:
-        kept = [dataclasses.replace(s, estimate_bias=(False,) * len(s.sigma)) for s in options.sources
-                if s.name == alone]
+        kept = [
+            dataclasses.replace(s, estimate_bias=(False,) * len(s.sigma))
+            for s in options.sources
+            if s.name == alone
+        ]
         kept += [s for s in options.sources if s.kind == 'imu_orientation']
         options = dataclasses.replace(options, sources=tuple(kept))
     record, options = localize(flight(seed).record, options)
@@ -69,8 +72,15 @@ def test_every_source_bias_within_three_standard_errors():
 def test_residuals_at_each_sources_noise_level():
     est, _ = estimated()
     stats = est.residual_statistics()
-    for label in ('radar_a.range', 'radar_a.azimuth', 'radar_b.elevation', 'baro.altitude', 'radalt.height',
-                  'gnss.x', 'gnss.z'):
+    for label in (
+        'radar_a.range',
+        'radar_a.azimuth',
+        'radar_b.elevation',
+        'baro.altitude',
+        'radalt.height',
+        'gnss.x',
+        'gnss.z',
+    ):
         s = stats[label]
         assert abs(s['rms'] / s['sigma'] - 1.0) < 0.1 + 4.0 / np.sqrt(2 * s['samples']), (label, s)
 

@@ -31,26 +31,57 @@ def sources() -> tuple[SourceSeries, ...]:
     ramp = np.linspace(0.0, 1.0, N)
     cov = np.tile(np.diag([4.0, 4.0, 9.0]), (N, 1, 1))
     return (
-        SourceSeries('trk', 'pose_covariance', '/tracker', t, {'position': np.column_stack([ramp, 2 * ramp, 3 + ramp]),
-                                                              'orientation': np.tile([0.0, 0.0, 0.0, 1.0], (N, 1)),
-                                                              'position_covariance': cov}),
+        SourceSeries(
+            'trk',
+            'pose_covariance',
+            '/tracker',
+            t,
+            {
+                'position': np.column_stack([ramp, 2 * ramp, 3 + ramp]),
+                'orientation': np.tile([0.0, 0.0, 0.0, 1.0], (N, 1)),
+                'position_covariance': cov,
+            },
+        ),
         SourceSeries('opt', 'point', '/optical', t, {'position': np.column_stack([ramp, -ramp, ramp])}),
-        SourceSeries('gnss', 'navsatfix', '/gnss/fix', t, {
-            'latitude': 47.0 + 1e-5 * ramp, 'longitude': 8.0 + 1e-5 * ramp, 'altitude': 400.0 + ramp,
-            'status': np.where(np.arange(N) < 3, -1.0, 0.0), 'position_covariance': cov,
-            'covariance_known': np.ones(N)}),
-        SourceSeries('radar', 'radar', '/radar', t, {'range': 1000.0 + ramp, 'azimuth': 0.5 + 0 * ramp,
-                                                   'elevation': 0.05 + 0 * ramp}, frame_id='radar_site'),
+        SourceSeries(
+            'gnss',
+            'navsatfix',
+            '/gnss/fix',
+            t,
+            {
+                'latitude': 47.0 + 1e-5 * ramp,
+                'longitude': 8.0 + 1e-5 * ramp,
+                'altitude': 400.0 + ramp,
+                'status': np.where(np.arange(N) < 3, -1.0, 0.0),
+                'position_covariance': cov,
+                'covariance_known': np.ones(N),
+            },
+        ),
+        SourceSeries(
+            'radar',
+            'radar',
+            '/radar',
+            t,
+            {'range': 1000.0 + ramp, 'azimuth': 0.5 + 0 * ramp, 'elevation': 0.05 + 0 * ramp},
+            frame_id='radar_site',
+        ),
         SourceSeries('baro', 'baro', '/baro', t, {'fluid_pressure': 95000.0 + ramp}),
-        SourceSeries('radalt', 'altitude', '/radalt', t, {'range': 30.0 + ramp,
-                                                        'max_range': np.where(np.arange(N) < 2, 10.0, 100.0)}),
+        SourceSeries(
+            'radalt',
+            'altitude',
+            '/radalt',
+            t,
+            {'range': 30.0 + ramp, 'max_range': np.where(np.arange(N) < 2, 10.0, 100.0)},
+        ),
     )
 
 
 def options_for(series: tuple[SourceSeries, ...]) -> list[SourceOptions]:
     dims = {'baro': 1, 'altitude': 1}
-    return [SourceOptions(s.name, s.kind, s.topic, (1.0,) * dims.get(s.kind, 3), (False,) * dims.get(s.kind, 3))
-            for s in series]
+    return [
+        SourceOptions(s.name, s.kind, s.topic, (1.0,) * dims.get(s.kind, 3), (False,) * dims.get(s.kind, 3))
+        for s in series
+    ]
 
 
 @pytest.fixture
@@ -63,8 +94,9 @@ def bag(tmp_path):
 def test_every_source_type_round_trips(bag, caplog):
     written = {s.name: s for s in sources()}
     with caplog.at_level(logging.WARNING):
-        record = bagio.read_flight(bag, need_pose=False, need_air_data=False,
-                                   sources=options_for(tuple(written.values())))
+        record = bagio.read_flight(
+            bag, need_pose=False, need_air_data=False, sources=options_for(tuple(written.values()))
+        )
     read = {s.name: s for s in record.sources}
     assert list(read) == list(written)
     for name in ('trk', 'opt', 'radar', 'baro'):
@@ -81,8 +113,12 @@ def test_every_source_type_round_trips(bag, caplog):
 
 
 def test_the_imu_orientation_is_a_source(bag):
-    record = bagio.read_flight(bag, need_pose=False, need_air_data=False,
-                               sources=[SourceOptions('ahrs', 'imu_orientation', '/imu', (1.0,) * 3, (False,) * 3)])
+    record = bagio.read_flight(
+        bag,
+        need_pose=False,
+        need_air_data=False,
+        sources=[SourceOptions('ahrs', 'imu_orientation', '/imu', (1.0,) * 3, (False,) * 3)],
+    )
     np.testing.assert_allclose(record.sources[0].data['orientation'], record.imu.orientation)
 
 
@@ -90,20 +126,38 @@ def test_an_imu_without_orientation_is_named(tmp_path):
     path = tmp_path / 'no_ahrs'
     bagio.write_input_bag(path, FlightRecord(imu=imu(orientation=False)))
     with pytest.raises(InputError, match='source ahrs: the Imu messages on /imu carry no orientation'):
-        bagio.read_flight(path, need_pose=False, need_air_data=False,
-                          sources=[SourceOptions('ahrs', 'imu_orientation', '/imu', (1.0,) * 3, (False,) * 3)])
+        bagio.read_flight(
+            path,
+            need_pose=False,
+            need_air_data=False,
+            sources=[SourceOptions('ahrs', 'imu_orientation', '/imu', (1.0,) * 3, (False,) * 3)],
+        )
 
 
 def test_missing_and_mistyped_source_topics_are_named(bag):
-    with pytest.raises(InputError, match=r'topic /radar_b of source rb \(geometry_msgs/msg/Vector3Stamped or '
-                                         r'geometry_msgs/msg/PointStamped\) not in the bag; topics present: .*set '
-                                         r'sources.rb.topic'):
-        bagio.read_flight(bag, need_pose=False, need_air_data=False,
-                          sources=[SourceOptions('rb', 'radar', '/radar_b', (1.0,) * 3, (False,) * 3)])
-    with pytest.raises(InputError, match=r'topic /baro of source b has type sensor_msgs/msg/FluidPressure, but '
-                                         r'sources.b.type navsatfix reads sensor_msgs/msg/NavSatFix'):
-        bagio.read_flight(bag, need_pose=False, need_air_data=False,
-                          sources=[SourceOptions('b', 'navsatfix', '/baro', (1.0,) * 3, (False,) * 3)])
+    with pytest.raises(
+        InputError,
+        match=r'topic /radar_b of source rb \(geometry_msgs/msg/Vector3Stamped or '
+        r'geometry_msgs/msg/PointStamped\) not in the bag; topics present: .*set '
+        r'sources.rb.topic',
+    ):
+        bagio.read_flight(
+            bag,
+            need_pose=False,
+            need_air_data=False,
+            sources=[SourceOptions('rb', 'radar', '/radar_b', (1.0,) * 3, (False,) * 3)],
+        )
+    with pytest.raises(
+        InputError,
+        match=r'topic /baro of source b has type sensor_msgs/msg/FluidPressure, but '
+        r'sources.b.type navsatfix reads sensor_msgs/msg/NavSatFix',
+    ):
+        bagio.read_flight(
+            bag,
+            need_pose=False,
+            need_air_data=False,
+            sources=[SourceOptions('b', 'navsatfix', '/baro', (1.0,) * 3, (False,) * 3)],
+        )
 
 
 def test_every_fix_without_a_fix_is_an_error(tmp_path):
@@ -128,8 +182,10 @@ def test_localize_about_a_stated_origin_and_the_first_fix():
     gnss = sources()[2]
     radar = SourceOptions('r', 'radar', '/r', (1.0,) * 3, (False,) * 3, site_geodetic=(47.0, 8.0, 400.0))
     record = FlightRecord(imu=imu(), sources=(gnss,))
-    options = EstimatorOptions(sources=(SourceOptions('gnss', 'navsatfix', '/gnss/fix', (1.0,) * 3, (False,) * 3),
-                                        radar), map_origin=(47.0, 8.0, 390.0))
+    options = EstimatorOptions(
+        sources=(SourceOptions('gnss', 'navsatfix', '/gnss/fix', (1.0,) * 3, (False,) * 3), radar),
+        map_origin=(47.0, 8.0, 390.0),
+    )
     local, opts = localize(record, options)
     position = local.sources[0].data['position']
     np.testing.assert_allclose(position[0], [0.0, 0.0, 10.0], atol=1e-6)  # 10 m above the stated origin
@@ -161,10 +217,13 @@ def test_info_lists_the_sources_and_its_skeleton_is_a_valid_config(multi_bag, ru
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     assert 'measurement sources (config sources.*):' in out
-    for line in ('/radar_a: radar (geometry_msgs/msg/Vector3Stamped, 800 messages, 20.00 Hz, frame radar_a)',
-                 '/gnss: navsatfix (sensor_msgs/msg/NavSatFix, 200 messages, 5.00 Hz',
-                 '/baro: baro (sensor_msgs/msg/FluidPressure', '/radalt: altitude (sensor_msgs/msg/Range',
-                 '/imu: imu_orientation (sensor_msgs/msg/Imu'):
+    for line in (
+        '/radar_a: radar (geometry_msgs/msg/Vector3Stamped, 800 messages, 20.00 Hz, frame radar_a)',
+        '/gnss: navsatfix (sensor_msgs/msg/NavSatFix, 200 messages, 5.00 Hz',
+        '/baro: baro (sensor_msgs/msg/FluidPressure',
+        '/radalt: altitude (sensor_msgs/msg/Range',
+        '/imu: imu_orientation (sensor_msgs/msg/Imu',
+    ):
         assert line in out, line
     assert 'suggested config: multi_source' in out and 'config skeleton for these sources' in out
     skeleton = run_fse(['info', multi_bag, '--config-skeleton'])
@@ -181,8 +240,13 @@ def test_estimate_reports_every_source_bias(multi_bag, run_fse, tmp_path):
     assert proc.returncode == 0, proc.stderr
     rows = {r.name: r for r in bagio.read_output(out).parameters}
     truth = sim.load_truth(multi_bag).parameters
-    for name, unit in (('radar_a_range_bias', 'm'), ('radar_b_azimuth_bias', 'rad'), ('baro_altitude_bias', 'm'),
-                       ('radalt_height_bias', 'm'), ('ahrs_misalignment_z', 'rad')):
+    for name, unit in (
+        ('radar_a_range_bias', 'm'),
+        ('radar_b_azimuth_bias', 'rad'),
+        ('baro_altitude_bias', 'm'),
+        ('radalt_height_bias', 'm'),
+        ('ahrs_misalignment_z', 'rad'),
+    ):
         row = rows[name]
         assert row.unit == unit and row.free and row.std_error > 0
         assert abs(row.value - truth[name]) < 4 * row.std_error, row

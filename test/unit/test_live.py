@@ -325,7 +325,8 @@ def test_live_estimates_leave_the_additional_sources_out(caplog):
     from flight_state_estimator.core.options import EstimatorOptions, SourceOptions
     from flight_state_estimator.live import LiveEstimator
 
-    radar = SourceOptions('radar_a', 'radar', '/radar_a', (1.0, 1e-3, 1e-3), (False,) * 3, site=(0.0, 0.0, 0.0))
+    radar = SourceOptions('radar_a', 'radar', '/radar_a', (1.0, 1e-3, 1e-3), (False,) * 3,
+                          site=(0.0, 0.0, 0.0))
     with caplog.at_level('WARNING', logger='flight_state_estimator'):
         estimator = LiveEstimator(EstimatorOptions(sources=(radar,)))
     assert estimator.options.sources == ()

@@ -46,10 +46,17 @@ def test_radar_is_range_azimuth_elevation_about_its_site(flight):
     for name, site in (('radar_a', (-1200.0, -900.0, 15.0)), ('radar_b', (1500.0, 600.0, 40.0))):
         s = flight.record.source_named(name)
         d = truth_at(truth, s.t) - np.array(site)
-        expected = {'range': np.linalg.norm(d, axis=1), 'azimuth': np.arctan2(d[:, 0], d[:, 1]),  # from north
-                    'elevation': np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1]))}
-        sigma = dict(zip(('range', 'azimuth', 'elevation'),
-                         (truth.noise[f'{name}_sigma_{c}'] for c in ('range', 'azimuth', 'elevation'))))
+        expected = {
+            'range': np.linalg.norm(d, axis=1),
+            'azimuth': np.arctan2(d[:, 0], d[:, 1]),  # from north
+            'elevation': np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1])),
+        }
+        sigma = dict(
+            zip(
+                ('range', 'azimuth', 'elevation'),
+                (truth.noise[f'{name}_sigma_{c}'] for c in ('range', 'azimuth', 'elevation')),
+            )
+        )
         assert ((s.data['azimuth'] >= 0) & (s.data['azimuth'] < 2 * np.pi)).all()
         for c in ('range', 'azimuth', 'elevation'):
             residual = s.data[c] - expected[c]
@@ -75,18 +82,22 @@ def test_radio_altimeter_is_the_antenna_height(flight):
 
 def test_gnss_is_the_antenna_in_wgs84_about_the_map_origin(flight):
     s, truth = flight.record.source_named('gnss'), flight.truth
-    e, n, u = pymap3d.geodetic2enu(s.data['latitude'], s.data['longitude'], s.data['altitude'],
-                                   *sim.MULTI_SOURCE_ORIGIN)
+    e, n, u = pymap3d.geodetic2enu(
+        s.data['latitude'], s.data['longitude'], s.data['altitude'], *sim.MULTI_SOURCE_ORIGIN
+    )
     residual = np.column_stack([e, n, u]) - truth_at(truth, s.t, (0.3, 0.0, 0.25))
     for i, axis in enumerate('xyz'):
         residual_check(residual[:, i], 0.0, truth.noise[f'gnss_sigma_{axis}'])
-    np.testing.assert_allclose(np.sqrt(np.diagonal(s.data['position_covariance'], axis1=1, axis2=2)[0]),
-                               [1.5, 1.5, 2.5])
+    np.testing.assert_allclose(
+        np.sqrt(np.diagonal(s.data['position_covariance'], axis1=1, axis2=2)[0]), [1.5, 1.5, 2.5]
+    )
 
 
 def test_ahrs_in_the_imu_messages_is_misaligned(flight):
     rec, truth = flight.record, flight.truth
-    residual = (Rotation.from_quat(truth.orientation).inv() * Rotation.from_quat(rec.imu.orientation)).as_rotvec()
+    residual = (
+        Rotation.from_quat(truth.orientation).inv() * Rotation.from_quat(rec.imu.orientation)
+    ).as_rotvec()
     bias = np.array([truth.parameters[f'ahrs_misalignment_{a}'] for a in 'xyz'])
     np.testing.assert_allclose(residual.mean(axis=0), bias, atol=4 * 0.02 / math.sqrt(len(residual)))
     assert not any(k.startswith('pose_') for k in truth.parameters)

@@ -20,8 +20,17 @@ RNG = np.random.default_rng(3)
 
 def states(R: np.ndarray, p: np.ndarray, v: np.ndarray | None = None) -> StatesAt:
     m = len(p)
-    return StatesAt(index=np.zeros(m, int), alpha=np.zeros(m), R=R, v=np.zeros((m, 3)) if v is None else v, p=p,
-                    omega=np.zeros((m, 3)), dphi=None, dv=None, dp=None)
+    return StatesAt(
+        index=np.zeros(m, int),
+        alpha=np.zeros(m),
+        R=R,
+        v=np.zeros((m, 3)) if v is None else v,
+        p=p,
+        omega=np.zeros((m, 3)),
+        dphi=None,
+        dv=None,
+        dp=None,
+    )
 
 
 def random_states() -> StatesAt:
@@ -50,12 +59,28 @@ def measurements() -> dict[str, object]:
     lever = (0.8, -0.3, 0.5)
     return {
         'point': build('point', {'position': pos_enu}, lever_arm=lever),
-        'navsatfix': build('navsatfix', {'position': pos_enu, 'latitude': np.zeros(M), 'longitude': np.zeros(M),
-                                         'altitude': np.zeros(M)}, lever_arm=lever),
-        'radar': build('radar', {'range': 900 + 50 * RNG.random(M), 'azimuth': RNG.uniform(0, 6, M),
-                                 'elevation': RNG.uniform(0.0, 0.4, M)}, lever_arm=lever, site=(10.0, -20.0, 3.0)),
-        'baro': build('baro', {'fluid_pressure': 95000 + 100 * RNG.random(M)}, lever_arm=lever,
-                      origin_altitude=400.0, reference_pressure=101800.0),
+        'navsatfix': build(
+            'navsatfix',
+            {'position': pos_enu, 'latitude': np.zeros(M), 'longitude': np.zeros(M), 'altitude': np.zeros(M)},
+            lever_arm=lever,
+        ),
+        'radar': build(
+            'radar',
+            {
+                'range': 900 + 50 * RNG.random(M),
+                'azimuth': RNG.uniform(0, 6, M),
+                'elevation': RNG.uniform(0.0, 0.4, M),
+            },
+            lever_arm=lever,
+            site=(10.0, -20.0, 3.0),
+        ),
+        'baro': build(
+            'baro',
+            {'fluid_pressure': 95000 + 100 * RNG.random(M)},
+            lever_arm=lever,
+            origin_altitude=400.0,
+            reference_pressure=101800.0,
+        ),
         'altitude': build('altitude', {'range': 50 + RNG.random(M)}, lever_arm=lever, ground_height=2.0),
         'imu_orientation': build('imu_orientation', {'orientation': quats}),
     }, truth
@@ -109,7 +134,9 @@ def test_position_with_lever_arm_both_ways():
     np.testing.assert_allclose(m.model(st, np.zeros(3))[0], 0.0, atol=1e-12)
     assert m.labels == ('src.y', 'src.x', 'src.z') and m.public_signs == (1.0, 1.0, -1.0)
     names = {b.key: b.names for b in m.blocks}
-    assert names == {'src.position_bias': ('src_position_bias_x', 'src_position_bias_y', 'src_position_bias_z')}
+    assert names == {
+        'src.position_bias': ('src_position_bias_x', 'src_position_bias_y', 'src_position_bias_z')
+    }
     # A bias east (public x) of +3 m is internal component 1 (east) with sign +1.
     block = m.blocks[0]
     assert block.components[0] == 1 and block.signs == (1.0, 1.0, -1.0)
@@ -127,8 +154,17 @@ def test_radar_geometry_both_ways():
     np.testing.assert_allclose(coords[:, 2], expected_el)
     t = np.arange(2.0)
     opts = SourceOptions('r', 'radar', '/r', (1.0, 1e-3, 1e-3), (True,) * 3, site=tuple(site_enu))
-    s = SourceSeries('r', 'radar', '/r', t, {'range': coords[:, 0] + 5.0, 'azimuth': np.array([2 * np.pi - 1e-3, np.pi / 2]),
-                                           'elevation': coords[:, 2]})
+    s = SourceSeries(
+        'r',
+        'radar',
+        '/r',
+        t,
+        {
+            'range': coords[:, 0] + 5.0,
+            'azimuth': np.array([2 * np.pi - 1e-3, np.pi / 2]),
+            'elevation': coords[:, 2],
+        },
+    )
     m = source_measurement(s, opts, t, np.ones(2, bool), ())
     ned = targets_enu[:, [1, 0, 2]] * [1.0, 1.0, -1.0]
     r = m.model(states(np.tile(np.eye(3), (2, 1, 1)), ned), np.array([5.0, 0.0, 0.0]))[0]
@@ -138,21 +174,28 @@ def test_radar_geometry_both_ways():
 
 
 def test_radar_azimuth_overhead_gets_no_weight():
-    m = build('radar', {'range': np.full(M, 100.0), 'azimuth': np.zeros(M), 'elevation': np.full(M, 1.5)},
-              site=(0.0, 0.0, 0.0))
+    m = build(
+        'radar',
+        {'range': np.full(M, 100.0), 'azimuth': np.zeros(M), 'elevation': np.full(M, 1.5)},
+        site=(0.0, 0.0, 0.0),
+    )
     assert (m.weight[:, 1] == 0).all() and (m.weight[:, [0, 2]] > 0).all()
 
 
 def test_radar_range_must_be_positive():
     with pytest.raises(InputError, match=r'source src \(/src\): range 0.0 m'):
-        build('radar', {'range': np.zeros(M), 'azimuth': np.zeros(M), 'elevation': np.zeros(M)}, site=(0, 0, 0))
+        build(
+            'radar', {'range': np.zeros(M), 'azimuth': np.zeros(M), 'elevation': np.zeros(M)}, site=(0, 0, 0)
+        )
 
 
 def test_baro_altitude_both_ways():
     # At 520 m above mean sea level with QNH 1018 hPa, over a map origin at 400 m: ENU z = 120 m.
     qnh = 101800.0
     pressure = atmosphere.pressure_at(np.full(M, 520.0), qnh)
-    m = build('baro', {'fluid_pressure': pressure}, sigma=(0.5,), reference_pressure=qnh, origin_altitude=400.0)
+    m = build(
+        'baro', {'fluid_pressure': pressure}, sigma=(0.5,), reference_pressure=qnh, origin_altitude=400.0
+    )
     st = states(np.tile(np.eye(3), (M, 1, 1)), np.tile([0.0, 0.0, -120.0], (M, 1)))
     np.testing.assert_allclose(m.model(st, np.zeros(1))[0], 0.0, atol=1e-9)
     np.testing.assert_allclose(m.model(st, np.array([2.0]))[0], -2.0, atol=1e-9)  # bias = measured - true
@@ -166,7 +209,9 @@ def test_baro_beyond_the_troposphere_is_refused():
 
 def test_radio_altitude_both_ways():
     # 30 m above a runway at ENU z = 2 m, antenna 1 m below the IMU (FLU z = -1), level.
-    m = build('altitude', {'range': np.full(M, 30.0)}, sigma=(0.3,), ground_height=2.0, lever_arm=(0.0, 0.0, -1.0))
+    m = build(
+        'altitude', {'range': np.full(M, 30.0)}, sigma=(0.3,), ground_height=2.0, lever_arm=(0.0, 0.0, -1.0)
+    )
     st = states(np.tile(np.eye(3), (M, 1, 1)), np.tile([0.0, 0.0, -33.0], (M, 1)))
     np.testing.assert_allclose(m.model(st, np.zeros(1))[0], 0.0, atol=1e-9)
 
@@ -184,8 +229,14 @@ def test_imu_orientation_is_a_misalignment_of_the_body():
 def test_sigma_from_covariance_per_sample():
     cov = np.tile(np.diag([4.0, 9.0, 16.0]), (M, 1, 1))
     cov[0] = 0.0  # no covariance in the first message: the configured sigma
-    data = {'position': np.zeros((M, 3)), 'position_covariance': cov, 'latitude': np.zeros(M),
-            'longitude': np.zeros(M), 'altitude': np.zeros(M), 'covariance_known': np.ones(M)}
+    data = {
+        'position': np.zeros((M, 3)),
+        'position_covariance': cov,
+        'latitude': np.zeros(M),
+        'longitude': np.zeros(M),
+        'altitude': np.zeros(M),
+        'covariance_known': np.ones(M),
+    }
     m = build('navsatfix', data, sigma=(1.0, 1.0, 0.0), sigma_from_covariance=True)
     # internal order north, east, down; the up component is not measured (sigma 0)
     np.testing.assert_allclose(m.weight[0], [1.0, 1.0, 0.0])
