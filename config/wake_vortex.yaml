@@ -86,6 +86,10 @@ estimator:
                                          # near the wake); default []
       robust: true                         # air data take part in solver.robust weighting; default true
 
+    sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
+      names: []            # source names, each configured under sources.<name>.*; default [] (none)
+      map_origin: []       # WGS-84 [lat deg, lon deg, height m] of the map origin; [] = first GNSS fix; default []
+
     parameters:
       fixed: [x0, y0, z0]  # parameter names held at their initial guess (positions: not observable); default []
     # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)

@@ -236,6 +236,7 @@ class Estimate:
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
             'segments': getattr(self.uncertainty, 'segment_rows', []),
+            **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
         }
 
     def _coloured_lags(self) -> dict[str, int]:
