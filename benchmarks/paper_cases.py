@@ -47,6 +47,7 @@ def one_run(scenario: str, seed: int) -> dict:
     wind_err = np.linalg.norm(out.wind.velocity - truth.wind_at_air_data, axis=1) if out.wind else None
     values, se = est.parameter_values(), est.standard_errors()
     se_cr = est.standard_errors(cramer_rao=True)
+    se_col = est.standard_errors(coloured=True)
     names = [n for n in values if se[n] > 0]
     err = np.array([values[n] - truth.parameters[n] for n in names])
     idx = [i for i, n in enumerate(names) if n in ANGLES]
@@ -62,6 +63,7 @@ def one_run(scenario: str, seed: int) -> dict:
         'wind_max': float(np.linalg.norm(truth.wind_at_air_data, axis=1).max()),
         'names': names, 'err': err, 'se': np.array([se[n] for n in names]),
         'se_cr': np.array([se_cr[n] for n in names]),
+        'se_col': np.array([se_col[n] for n in names]),
     }
 
 
@@ -88,11 +90,19 @@ def report(scenario: str, runs: list[dict]) -> None:
     errs = np.array([r['err'] for r in runs])
     se = np.array([r['se'] for r in runs])
     se_cr = np.array([r['se_cr'] for r in runs])
+    se_col = np.array([r['se_col'] for r in runs])
+    # process_noise_coloured: the sandwich with M^-1 replaced by the coloured bound (core.estimator)
+    se_pnc = np.sqrt(np.maximum(se**2 - se_cr**2 + se_col**2, 0.0))
     spread = np.sqrt(np.mean(errs**2, axis=0))
-    print(f'  {"parameter":22s} {"spread/se":>10s} {"spread/cramer-rao":>18s}  {"max |err/se|":>12s}')
+    print(f'  {"parameter":22s} {"spread/se":>10s} {"spread/cramer-rao":>18s} {"spread/coloured":>16s} '
+          f'{"spread/pn+coloured":>19s}  {"max |err/se|":>12s}')
+
+    def ratio(x, i):
+        return spread[i] / x[:, i].mean() if x[:, i].mean() > 0 else float('nan')
+
     for i, name in enumerate(runs[0]['names']):
-        print(f'  {name:22s} {spread[i] / se[:, i].mean():10.2f} {spread[i] / se_cr[:, i].mean():18.2f}  '
-              f'{np.abs(errs[:, i] / se[:, i]).max():12.2f}')
+        print(f'  {name:22s} {ratio(se, i):10.2f} {ratio(se_cr, i):18.2f} {ratio(se_col, i):16.2f} '
+              f'{ratio(se_pnc, i):19.2f}  {np.abs(errs[:, i] / se[:, i]).max():12.2f}')
 
 
 def main() -> None:

@@ -43,3 +43,14 @@ def test_spread_of_errors_matches_reported_standard_errors(run_case, scenario):
 def test_plain_cramer_rao_bound_is_optimistic_on_the_wake_vortex_flight(run_case):
     names, ratio = monte_carlo(run_case, 'wake_vortex', 'cramer_rao')
     assert ratio.max() > 2.0  # what the process-noise correction is for
+
+
+@pytest.mark.slow
+def test_coloured_residual_correction_brings_the_bound_nearer_honest_on_the_wake_vortex_flight(run_case):
+    """Morelli & Klein's correction sees the residual colour the fit leaves (turbulence, IMU drift): it
+    narrows the gap of the plain bound (worst spread / se 11.7 -> 6.2) but cannot see the part the
+    parameters absorbed, which the process-noise model covers (README: Accuracy)."""
+    names, plain = monte_carlo(run_case, 'wake_vortex', 'cramer_rao')
+    _, coloured = monte_carlo(run_case, 'wake_vortex', 'coloured')
+    assert (coloured <= 1.01 * plain).all(), dict(zip(names, coloured.round(2)))
+    assert coloured.max() < 0.7 * plain.max()

@@ -98,7 +98,7 @@ def test_gnss_outliers_leave_the_robust_estimate_where_the_clean_one_is():
     d_robust = normalised_differences(robust, clean)
     d_plain = normalised_differences(plain, clean)
     assert max(abs(x) for x in d_robust.values()) < 1.0, d_robust  # within the reported standard errors
-    # Without robust weighting the outliers pull it much further (8.5 se against 0.32 se on seed 0).
+    # Without robust weighting the outliers pull it much further (5.1 se against 0.41 se on seed 0).
     assert max(abs(x) for x in d_plain.values()) > 4.0 * max(abs(x) for x in d_robust.values())
 
 
