@@ -84,6 +84,8 @@ estimator:
       estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
       zero_weight_windows: [9.0, 21.0]     # s, [start, end, ...] where air data are not fitted (within or
                                          # near the wake); default []
+                                         # (without a hand-set window: [] with solver.robust: tukey,
+                                         # robust_window: 1.0, robust_scale: sigma; README "Accuracy")
       robust: true                         # air data take part in solver.robust weighting; default true
 
     sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
