@@ -69,6 +69,8 @@ class Measurement:
     """
 
     kind: ClassVar[str] = ''
+    #: The fields with one entry per sample (a segment's slice cuts these and only these).
+    per_sample: ClassVar[tuple[str, ...]] = ('t', 'value', 'weight')
     t: np.ndarray
     value: np.ndarray
     weight: np.ndarray

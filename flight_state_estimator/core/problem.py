@@ -208,14 +208,14 @@ def _line_fit(t: np.ndarray, y: np.ndarray, span: float) -> tuple[np.ndarray, np
     return coef[0], coef[1]
 
 
-def _first_position_track(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def first_position_track(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(t, positions NED (M, 3), which axes are measured) of /pose, else of the first position or radar
     source (GNSS, tracker, radar fixes converted to positions), else None."""
-    pose = next((m for m in problem.measurements if m.kind == 'position'), None)
+    pose = next((m for m in problem.measurements if m.kind == 'position' and m.t.size), None)
     if pose is not None:
         return pose.t, pose.value, pose.weight[0] > 0
     for m in problem.measurements:
-        if hasattr(m, 'approximate_positions') and m.weight.any():
+        if hasattr(m, 'approximate_positions') and m.t.size and m.weight.any():
             used = m.weight.any(axis=1)
             measured = np.ones(3, dtype=bool) if m.kind == 'radar' else m.weight[used][0] > 0
             return m.t[used], m.approximate_positions()[used], measured
@@ -227,7 +227,7 @@ def initial_values(problem: Problem) -> ParameterValues:
     accelerometers, heading from the measurement or the ground track, velocity from the position
     track or the air data; biases zero; then the user's initial_guess entries on top."""
     po = problem.options.pose
-    by_kind = {m.kind: m for m in problem.measurements}
+    by_kind = {m.kind: m for m in problem.measurements if m.t.size}  # a segment may hold none of some
     f0 = problem.accel[problem.t <= 0.2].mean(axis=0)
     theta = np.arctan2(f0[0], np.hypot(f0[1], f0[2]))
     phi = np.arctan2(-f0[1], -f0[2])
@@ -235,7 +235,8 @@ def initial_values(problem: Problem) -> ParameterValues:
     att = by_kind.get('euler') or by_kind.get('misalignment')
     attitude_sigma = po.attitude_sigma
     if att is None:  # the IMU's own orientation (AHRS source), if any
-        att = next((m for m in problem.measurements if isinstance(m, ImuOrientationMeasurement)), None)
+        att = next((m for m in problem.measurements
+                    if isinstance(m, ImuOrientationMeasurement) and m.t.size), None)
         attitude_sigma = tuple(att.sigma) if att is not None else attitude_sigma
     if att is not None:
         e = euler_from_R(att.value[0]) if att.kind != 'euler' else att.value[0]
@@ -244,7 +245,7 @@ def initial_values(problem: Problem) -> ParameterValues:
         phi = e[1] if sr > 0 else phi
         psi = e[2] if sy > 0 else psi
     p0, u0 = np.zeros(3), np.zeros(3)
-    track = _first_position_track(problem)
+    track = first_position_track(problem)
     v_n = None
     if track is not None:
         t_pos, positions, measured = track

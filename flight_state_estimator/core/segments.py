@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -52,7 +52,7 @@ from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propa
 from .measurements import Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
-from .problem import Problem, initial_values
+from .problem import Problem, first_position_track, initial_values
 
 __all__ = ['SegmentPlan', 'plan_segments', 'solve_segmented']
 
@@ -131,10 +131,8 @@ def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0
 
 
 def _slice_measurement(m: Measurement, sel: np.ndarray, t0: float) -> Measurement:
-    """The samples ``sel`` of a measurement, times from ``t0``: every per-sample array field is cut."""
-    n = m.t.size
-    cut = {f.name: getattr(m, f.name)[sel] for f in fields(m)
-           if isinstance(getattr(m, f.name), np.ndarray) and getattr(m, f.name).shape[:1] == (n,)}
+    """The samples ``sel`` of a measurement (its ``per_sample`` fields), times from ``t0``."""
+    cut = {name: getattr(m, name)[sel] for name in m.per_sample}
     cut['t'] = m.t[sel] - t0
     return replace(m, **cut)
 
@@ -373,13 +371,14 @@ def _initial(segs: list[_Segment]) -> list[ParameterValues]:
         v = values[-1].copy()
         tr = evaluate(segs[s - 1].problem, values[-1], jacobian=False).traj
         v.R0, v.p0, v_n = tr.R[-1], tr.p[-1], tr.v[-1]
-        measured = {m.kind: m for m in seg.problem.measurements if m.weight.size and m.weight.any()}
-        if 'position' in measured:
-            w0 = measured['position'].weight[0] > 0
-            v.p0 = np.where(w0, guess.p0, v.p0)
-            v_n = np.where(w0, guess.R0 @ guess.u0, v_n)
-        att = measured.get('euler') or measured.get('misalignment')
-        if att is not None and (att.weight[0] > 0).all():
+        track = first_position_track(seg.problem)
+        if track is not None:
+            measured = np.asarray(track[2], dtype=bool)
+            v.p0 = np.where(measured, guess.p0, v.p0)
+            v_n = np.where(measured, guess.R0 @ guess.u0, v_n)
+        attitude = [m for m in seg.problem.measurements
+                    if m.kind in ('euler', 'misalignment', 'imu_orientation') and m.weight.size]
+        if attitude and (attitude[0].weight[0] > 0).all():
             v.R0 = guess.R0
         v.u0 = v.R0.T @ v_n
         values.append(v)

@@ -4,6 +4,7 @@ instrument biases in one joint estimate."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -74,3 +75,18 @@ def test_manoeuvres_estimated_jointly_have_smaller_bias_errors_than_each_alone(w
     for name in IMU_BIASES:
         assert all(se[name] < one.standard_errors()[name] for one in alone), name
         assert abs(values[name] - truth.parameters[name]) < 3.0 * se[name], name
+
+
+def test_segments_bridge_a_gnss_dropout():
+    """30 s without GNSS (three 10-s segments with attitude only): the defects carry the position."""
+    flight = gnss_flight()
+    record = flight.record
+    t = record.pose.t - record.imu.t[0]
+    keep = (t < 40.0) | (t > 70.0)
+    pose = dataclasses.replace(record.pose, t=record.pose.t[keep], position=record.pose.position[keep],
+                               orientation=record.pose.orientation[keep])
+    est = estimate(dataclasses.replace(record, pose=pose),
+                   load_settings('gnss_ahrs', ['segments.length=10']).estimator)
+    assert est.converged
+    position, attitude = errors(est, flight.truth)
+    assert (position < 0.5).all() and attitude < 0.15
