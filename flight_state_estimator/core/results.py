@@ -94,8 +94,11 @@ class Estimate:
         out = {}
         rw = self.solution.reweighting
         for k, (m, term) in enumerate(zip(self.problem.measurements, self.solution.evaluation.terms)):
+            # The configured weights of the samples fitted (multiple shooting with manoeuvre windows fits
+            # only those inside the windows; term.weight is the weight used, robust and noise included).
+            base = term.weight if rw is None else rw.sources[k].base
             for j, label in enumerate(m.labels):
-                w = m.weight[:, j]
+                w = base[:, j]
                 if not (w > 0).any():
                     continue
                 r = term.r[w > 0, j] * (m.public_signs[j] if m.public_signs else 1.0)
