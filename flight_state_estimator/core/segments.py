@@ -325,12 +325,22 @@ def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacob
             extra.append(r)
             if jacobian:
                 asm.add(J, r, cols)
+            _drop_sensitivities(evaluations[s - 1])  # its defect is done: bounded memory over hours
+    if evaluations:
+        _drop_sensitivities(evaluations[-1])
     r_extra = np.concatenate(extra) if extra else np.zeros(0)
     if not jacobian:
         return _Stacked(values, evaluations, r_extra, None, None)
     own = asm.matrix()
     return _Stacked(values, evaluations, r_extra, own + asm_defects.matrix(),
                     asm.gradient + asm_defects.gradient, own, defects)
+
+
+def _drop_sensitivities(ev: Evaluation) -> None:
+    """Free a segment's state sensitivities (N, 9, 15) once its rows are assembled; the error bars
+    recompute them one segment at a time."""
+    ev.traj.dphi = ev.traj.dv = ev.traj.dp = None
+    ev.J = None
 
 
 def _stepped(segs: list[_Segment], values: list[ParameterValues], step: np.ndarray) -> list[ParameterValues]:
@@ -620,10 +630,11 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
-    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+    for s, seg in enumerate(segs):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
         C = _sym(n_inv[:, cols].T @ KN[:, cols])
+        ev = evaluate(seg.problem, st.values[s])  # the sensitivities again, one segment at a time
         tr = ev.traj
         k = keep[s] - seg.start
         S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
@@ -654,9 +665,10 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
     states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
-    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+    for s, seg in enumerate(segs):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
+        ev = evaluate(seg.problem, st.values[s])
         if s == 0:
             C = cov_g[np.ix_(cols, cols)]
         else:
