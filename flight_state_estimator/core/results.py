@@ -37,6 +37,9 @@ class Estimate:
         T = problem.layout.public_jacobian(self.values)[:, problem.layout.free]
         self.public_covariance = T @ unc.covariance @ T.T
         self.public_covariance_cramer_rao = T @ unc.cramer_rao @ T.T
+        # Not computed by the multiple-shooting solver (core.segments): standard errors 0 there.
+        coloured = unc.coloured if unc.coloured is not None else np.zeros_like(unc.cramer_rao)
+        self.public_covariance_coloured = T @ coloured @ T.T
 
     @property
     def converged(self) -> bool:
@@ -55,9 +58,13 @@ class Estimate:
         """Public value of every parameter (ROS frames and units)."""
         return self.problem.layout.public_values(self.values)
 
-    def standard_errors(self, cramer_rao: bool = False) -> dict[str, float]:
-        """Public standard error of every parameter; 0 for fixed ones."""
-        cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance
+    def standard_errors(self, cramer_rao: bool = False, coloured: bool = False) -> dict[str, float]:
+        """Public standard error of every parameter; 0 for fixed ones. Default: the reported ones
+        (solver.uncertainty); cramer_rao: the paper's bound; coloured: that bound corrected for the
+        residual autocorrelation (``core.coloured``; 0 where not computed: multiple shooting)."""
+        cov = self.public_covariance
+        if cramer_rao or coloured:
+            cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance_coloured
         free = set(self.problem.layout.free_names)
         return {s.name: (float(math.sqrt(max(cov[i, i], 0.0))) if s.name in free else 0.0)
                 for i, s in enumerate(self.problem.layout.specs)}
@@ -72,23 +79,49 @@ class Estimate:
 
     def parameter_rows(self, truth: dict[str, float] | None = None) -> list[ParameterRow]:
         values, se, se_cr = self.parameter_values(), self.standard_errors(), self.standard_errors(True)
+        se_col = self.standard_errors(coloured=True)
         free = set(self.problem.layout.free_names)
         return [ParameterRow(s.name, values[s.name], se[s.name], s.unit, s.name in free, se_cr[s.name],
-                             None if truth is None else truth.get(s.name))
+                             None if truth is None else truth.get(s.name), se_col[s.name])
                 for s in self.problem.layout.specs]
 
     def residual_statistics(self) -> dict[str, dict[str, float]]:
         """Per measured component: rms residual, its mean (sign of the ROS component: up, pitch, left,
-        ...), its sigma and the number of weighted samples."""
+        ...), its configured sigma and the number of weighted samples (configured weights); with
+        ``solver.noise: estimated`` also ``sigma_estimated``, with ``solver.robust`` also
+        ``down_weighted`` (robust factor below 0.5), ``rejected`` (factor 0) and ``robust_scale``
+        (the robust scale, in configured sigmas)."""
         out = {}
-        for m, term in zip(self.problem.measurements, self.solution.evaluation.terms):
+        rw = self.solution.reweighting
+        for k, (m, term) in enumerate(zip(self.problem.measurements, self.solution.evaluation.terms)):
+            # The configured weights of the samples fitted (multiple shooting with manoeuvre windows fits
+            # only those inside the windows; term.weight is the weight used, robust and noise included).
+            base = term.weight if rw is None else rw.sources[k].base
             for j, label in enumerate(m.labels):
-                w = term.weight[:, j]
+                w = base[:, j]
                 if not (w > 0).any():
                     continue
                 r = term.r[w > 0, j] * (m.public_signs[j] if m.public_signs else 1.0)
+                sigma = float(1.0 / np.sqrt(w[w > 0].max()))
                 out[label] = {'rms': float(np.sqrt(np.mean(r**2))), 'mean': float(np.mean(r)),
-                              'sigma': float(1.0 / np.sqrt(w[w > 0].max())), 'samples': int(r.size)}
+                              'sigma': sigma, 'samples': int(r.size)}
+                if rw is not None:
+                    out[label].update(_reweighting_statistics(rw, k, j, sigma))
+        return out
+
+    def robust_weights(self) -> dict[str, dict[str, np.ndarray]]:
+        """Per fitted component, with ``solver.robust``: ``t`` (absolute s) and ``factor`` (the final
+        robust factor in [0, 1] of each weighted sample; weight used = factor / sigma^2)."""
+        rw = self.solution.reweighting
+        if rw is None or rw.function == 'none':
+            return {}
+        out = {}
+        times = rw.times or [m.t for m in self.problem.measurements]
+        for m, src, t in zip(self.problem.measurements, rw.sources, times):
+            for j, label in enumerate(m.labels):
+                mask = src.mask[:, j]
+                if mask.any() and src.robust:
+                    out[label] = {'t': t[mask] + self.problem.t_origin, 'factor': src.factor[mask, j]}
         return out
 
     def measured_components(self) -> dict[str, dict]:
@@ -196,6 +229,9 @@ class Estimate:
             't_start': float(self.t[0]),
             't_end': float(self.t[-1]),
             'uncertainty': self.problem.options.solver.uncertainty,
+            'robust': self.problem.options.solver.robust,
+            'noise': self.problem.options.solver.noise,
+            'coloured_lags': self._coloured_lags(),
             'attitude_model': self.problem.options.pose.attitude_model,
             'measured': self.measured_components(),
             'priors': self.priors(),
@@ -205,6 +241,12 @@ class Estimate:
             'segments': getattr(self.uncertainty, 'segment_rows', []),
             **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
         }
+
+    def _coloured_lags(self) -> dict[str, int]:
+        """Per fitted component: the lag (samples) at which its residual autocorrelation was truncated
+        for the coloured standard errors (0 = white)."""
+        ms = self.problem.measurements
+        return {ms[k].labels[j]: int(lag) for k, j, lag in self.uncertainty.coloured_lags}
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:
         """Pairs of free parameters whose estimates correlate beyond ``limit`` (weakly separable)."""
@@ -219,6 +261,20 @@ class Estimate:
                             parameters=self.parameter_rows(truth), summary=self.summary())
 
 
+def _reweighting_statistics(rw, k: int, j: int, sigma: float) -> dict[str, float | int]:
+    """What the weights that followed the residuals did to component j of source k."""
+    src = rw.sources[k]
+    out: dict[str, float | int] = {}
+    if rw.noise == 'estimated':
+        out['sigma_estimated'] = float(sigma * np.sqrt(src.variance_scale[j]))
+    if rw.function != 'none' and src.robust:
+        out['down_weighted'] = int(src.down_weighted()[j])
+        out['rejected'] = int(src.rejected()[j])
+        scale = src.scale[j] if src.scale is not None else np.nan
+        out['robust_scale'] = float(scale) if np.isfinite(scale) else 0.0
+    return out
+
+
 def _runs(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
     """[first, last] times of each run of consecutive True samples in ``mask``."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
@@ -228,8 +284,9 @@ def _runs(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
 def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, float] | None = None) -> dict:
     """The result as plain JSON-able data: parameters (SI units, ROS frames) and the fit.
 
-    parameters: name, value, std_error, std_error_cramer_rao, unit, free, true_value (None unless known);
-    residuals: per fitted component rms, mean, sigma, samples; high_correlations: pairs beyond 0.95.
+    parameters: name, value, std_error, std_error_cramer_rao, std_error_coloured, unit, free, true_value
+    (None unless known); residuals: per fitted component rms, mean, sigma, samples (and sigma_estimated,
+    down_weighted, rejected, robust_scale where they apply); high_correlations: pairs beyond 0.95.
     """
     def true_value(row: ParameterRow) -> float | None:
         return row.true_value if row.true_value is not None else (truth or {}).get(row.name)
@@ -240,7 +297,8 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'iterations': summary.get('iterations'),
         'cost': summary.get('cost'),
         'parameters': [{'name': r.name, 'value': r.value, 'std_error': r.std_error,
-                        'std_error_cramer_rao': r.std_error_cramer_rao, 'unit': r.unit, 'free': r.free,
+                        'std_error_cramer_rao': r.std_error_cramer_rao,
+                        'std_error_coloured': r.std_error_coloured, 'unit': r.unit, 'free': r.free,
                         'true_value': true_value(r)} for r in rows],
         'residuals': dict(summary.get('residuals', {})),
         'high_correlations': [{'a': a, 'b': b, 'correlation': c}
@@ -266,19 +324,24 @@ def truth_error(row: ParameterRow, true_value: float) -> float:
 
 
 def format_parameter_table(rows: list[ParameterRow], truth: dict[str, float] | None = None) -> str:
-    """A plain-text table: name, value, standard error (and Cramer-Rao bound), unit, truth if known.
+    """A plain-text table: name, value, standard error (and Cramer-Rao bound, coloured-residual bound
+    where computed), unit, truth if known.
 
     Angles are shown in degrees; the stored values stay in SI units.
     """
     show_truth = truth is not None or any(r.true_value is not None for r in rows)
-    head = ['parameter', 'value', 'std error', 'cramer-rao', 'unit']
+    show_coloured = any(r.std_error_coloured > 0 for r in rows)
+    head = ['parameter', 'value', 'std error', 'cramer-rao', *(['coloured'] if show_coloured else []), 'unit']
     head += ['true', 'error/se'] if show_truth else []
     lines = [head]
     for r in rows:
         val, unit = display_value(r.value, r.unit)
         se = display_value(r.std_error, r.unit)[0] if r.free else 'fixed'
         cr = display_value(r.std_error_cramer_rao, r.unit)[0] if r.free else ''
-        row = [r.name, val, se, cr, unit]
+        row = [r.name, val, se, cr]
+        if show_coloured:
+            row.append(display_value(r.std_error_coloured, r.unit)[0] if r.free else '')
+        row.append(unit)
         if show_truth:
             tv = r.true_value if r.true_value is not None else (truth or {}).get(r.name)
             if tv is None:
