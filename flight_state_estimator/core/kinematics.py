@@ -8,25 +8,36 @@ no singularity at theta = +/-90 deg:
     v_{k+1} = v_k + dt_k / 2 (R_k f_k + R_{k+1} f_{k+1}) + g_n dt_k
     p_{k+1} = p_k + dt_k / 2 (v_k + v_{k+1})
 
-with omega = gyro - b_g and f = accel - b_a (bias = measured - true; the paper's m = m' + m_b with
-m_b = -bias), g_n = (0, 0, g) in NED. The rotation recursion is a prefix product (vectorised scan); the
-velocity and position recursions are cumulative sums, so nothing loops over samples in Python.
+with the IMU error model measured = (I + S) true + bias per triad (bias = measured - true; the paper's
+m = m' + m_b with m_b = -bias), inverted exactly:
+
+    omega = C_g^-1 (gyro - b_g),   f = C_a^-1 (accel - b_a),   C = I + S
+
+S = diag(scale factors) + off-diagonal cross-coupling (axis misalignment / non-orthogonality), zero
+unless estimated (``ImuCalibration``); g_n = (0, 0, g) in NED. The rotation recursion is a prefix
+product (vectorised scan); the velocity and position recursions are cumulative sums, so nothing loops
+over samples in Python.
 
 Sensitivities (the paper's influence functions, "an auxiliary set of equations linearised about the
 estimated states") are the exact derivatives of this discrete map with respect to the 15 kinematic
-parameters, in this column order:
+parameters and then the IMU calibration terms, in this column order:
 
-    p0 (3, NED), u0 (3, body FRD velocity at t0), att0 (3, nav rotation vector), b_a (3), b_g (3)
+    p0 (3, NED), u0 (3, body FRD velocity at t0), att0 (3, nav rotation vector), b_a (3), b_g (3),
+    then one column per ``ImuCalibration.terms`` entry (an element S[i, j] of one triad)
 
-Attitude perturbations are left nav-frame rotation vectors: R -> Exp(dphi) R. Because the attitude does
-not depend on velocity or position, the linearised equations are cumulative sums too:
+Every input error enters through per-sample input sensitivities G_k = d omega_k / d gamma and
+F_k = d f_k / d gamma (biases: -C^-1; an element S[i, j]: -C^-1 e_i omega_j, resp. f_j), so biases,
+scale factors and misalignments share one code path. Attitude perturbations are left nav-frame
+rotation vectors: R -> Exp(dphi) R. Because the attitude does not depend on velocity or position, the
+linearised equations are cumulative sums too:
 
-    dphi_k = dphi_0 - sum_{j<k} R_{j+1} Jr(theta_j) dt_j db_g
-    dv_{k+1} = dv_k + dt_k / 2 (-[a_k]x dphi_k - R_k db_a - [a_{k+1}]x dphi_{k+1} - R_{k+1} db_a)
+    dphi_{k+1} = dphi_k + R_{k+1} Jr(theta_k) dt_k / 2 (G_k + G_{k+1})
+    dv_{k+1} = dv_k + dt_k / 2 (-[a_k]x dphi_k + R_k F_k - [a_{k+1}]x dphi_{k+1} + R_{k+1} F_{k+1})
     dp_{k+1} = dp_k + dt_k / 2 (dv_k + dv_{k+1})
 
 with a_k = R_k f_k. ``imu_noise_gradients`` is the adjoint of the same linear system driven by white
-IMU noise; the estimator uses it for error bars that account for integrated IMU noise.
+IMU noise; the estimator uses it for error bars that account for integrated IMU noise (the noise
+enters through C^-1 = I - S + ...; with |S| of a few per cent that factor is left out).
 """
 
 from __future__ import annotations
@@ -46,6 +57,9 @@ from .frames import (
 )
 
 __all__ = [
+    'DIAGONAL',
+    'IMU_CALIBRATION_BLOCKS',
+    'ImuCalibration',
     'KIN_ACCEL_BIAS',
     'KIN_ATTITUDE0',
     'KIN_GYRO_BIAS',
@@ -54,8 +68,10 @@ __all__ = [
     'N_KINEMATIC',
     'StatesAt',
     'Trajectory',
+    'imu_calibration',
     'imu_noise_gradients',
     'noise_covariance',
+    'OFF_DIAGONAL',
     'propagate',
     'propagate_noise_inputs',
     'states_at',
@@ -68,14 +84,59 @@ KIN_ACCEL_BIAS = slice(9, 12)
 KIN_GYRO_BIAS = slice(12, 15)
 N_KINEMATIC = 15
 
+#: Elements (i, j) of a triad's error matrix S, in the order of the parameter blocks.
+DIAGONAL = ((0, 0), (1, 1), (2, 2))
+OFF_DIAGONAL = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+#: IMU calibration block key -> (triad, elements of S it holds), body FRD.
+IMU_CALIBRATION_BLOCKS = {
+    'accel_scale': ('accel', DIAGONAL),
+    'gyro_scale': ('gyro', DIAGONAL),
+    'accel_misalignment': ('accel', OFF_DIAGONAL),
+    'gyro_misalignment': ('gyro', OFF_DIAGONAL),
+}
+
+
+@dataclass(frozen=True)
+class ImuCalibration:
+    """Scale-factor and cross-coupling errors of both triads: measured = (I + S) true + bias, body FRD.
+
+    accel, gyro (3, 3): S_a, S_g (S[i, j]: the fraction of true axis j that measured axis i reads;
+    the diagonal holds the scale factors). terms: one (triad, i, j) per extra sensitivity column.
+    """
+
+    accel: np.ndarray
+    gyro: np.ndarray
+    terms: tuple[tuple[str, int, int], ...] = ()
+
+    @property
+    def size(self) -> int:
+        return len(self.terms)
+
+
+def imu_calibration(blocks: dict[str, np.ndarray], keys=()) -> ImuCalibration:
+    """The calibration held by the blocks ``keys`` (``IMU_CALIBRATION_BLOCKS``), columns in that order."""
+    S = {'accel': np.zeros((3, 3)), 'gyro': np.zeros((3, 3))}
+    terms = []
+    for key in keys:
+        triad, elements = IMU_CALIBRATION_BLOCKS[key]
+        for (i, j), value in zip(elements, blocks[key], strict=True):
+            S[triad][i, j] += value
+            terms.append((triad, i, j))
+    return ImuCalibration(S['accel'], S['gyro'], tuple(terms))
+
+
+NO_CALIBRATION = ImuCalibration(np.zeros((3, 3)), np.zeros((3, 3)))
+
 
 @dataclass
 class Trajectory:
     """States at the IMU sample times, in the paper's axes, with their sensitivities.
 
     t (N,) s from the window start; R (N, 3, 3) body FRD -> NED; v (N, 3) m/s NED; p (N, 3) m NED;
-    omega, f (N, 3) bias-corrected rates (rad/s) and specific force (m/s^2), body FRD; rotvec (N-1, 3)
-    attitude increment per interval. dphi, dv, dp (N, 3, 15): d(state)/d(kinematic parameters), or None.
+    omega, f (N, 3) corrected rates (rad/s) and specific force (m/s^2), body FRD; rotvec (N-1, 3)
+    attitude increment per interval. dphi, dv, dp (N, 3, 15 + calibration terms): d(state)/d(kinematic
+    parameters), or None. gyro_columns: the columns the rates depend on; drotvec (N-1, 3, len of them):
+    d rotvec / d(those parameters), for the interpolation.
     """
 
     t: np.ndarray
@@ -88,6 +149,8 @@ class Trajectory:
     dphi: np.ndarray | None = None
     dv: np.ndarray | None = None
     dp: np.ndarray | None = None
+    gyro_columns: np.ndarray | None = None
+    drotvec: np.ndarray | None = None
 
     @property
     def velocity_body(self) -> np.ndarray:
@@ -114,15 +177,19 @@ def propagate(
     gyro_bias: np.ndarray,
     gravity: float,
     sensitivities: bool = True,
+    calibration: ImuCalibration = NO_CALIBRATION,
 ) -> Trajectory:
     """Integrate the kinematic equations from the initial state along the IMU samples.
 
     t (N,) s strictly increasing; gyro (N, 3) rad/s and accel (N, 3) m/s^2, measured, body FRD;
-    p0 (3,) m NED; u0 (3,) m/s body FRD; R0 (3, 3) body FRD -> NED; biases (3,) FRD.
+    p0 (3,) m NED; u0 (3,) m/s body FRD; R0 (3, 3) body FRD -> NED; biases (3,) FRD; calibration:
+    the scale-factor and cross-coupling terms (their sensitivity columns follow the 15).
     """
     dt = np.diff(t)
-    omega = gyro - gyro_bias
-    f = accel - accel_bias
+    cg_inv = np.linalg.inv(np.eye(3) + calibration.gyro)
+    ca_inv = np.linalg.inv(np.eye(3) + calibration.accel)
+    omega = (gyro - gyro_bias) @ cg_inv.T
+    f = (accel - accel_bias) @ ca_inv.T
     rotvec = 0.5 * (omega[:-1] + omega[1:]) * dt[:, None]
     steps = np.concatenate([quaternion_from_R(R0)[None], quaternion_from_rotvec(rotvec)])
     R = R_from_quaternion(cumulative_quaternion_product(steps))
@@ -133,36 +200,58 @@ def propagate(
     p = p0 + _cumsum0(0.5 * dt[:, None] * (v[:-1] + v[1:]))
     traj = Trajectory(t=t, R=R, v=v, p=p, omega=omega, f=f, rotvec=rotvec)
     if sensitivities:
-        _add_sensitivities(traj, dt, a, R0, v0)
+        _add_sensitivities(traj, dt, a, R0, v0, calibration, (cg_inv, ca_inv))
     return traj
 
 
-def _add_sensitivities(traj: Trajectory, dt: np.ndarray, a: np.ndarray, R0: np.ndarray, v0: np.ndarray):
+def _input_sensitivities(triad: str, calibration: ImuCalibration, c_inv: np.ndarray, x: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Columns and (N, 3, k) d x / d(those parameters) of the corrected input x (omega or f) of a triad:
+    the bias (-C^-1) and each element S[i, j] of that triad (-C^-1 e_i x_j)."""
+    bias = KIN_GYRO_BIAS if triad == 'gyro' else KIN_ACCEL_BIAS
+    terms = [(N_KINEMATIC + c, i, j) for c, (tr, i, j) in enumerate(calibration.terms) if tr == triad]
+    columns = np.array(list(range(bias.start, bias.stop)) + [c for c, _, _ in terms], dtype=int)
+    sens = np.empty((x.shape[0], 3, columns.size))
+    sens[:, :, :3] = -c_inv
+    for col, (_, i, j) in enumerate(terms, start=3):
+        sens[:, :, col] = -c_inv[:, i] * x[:, j, None]
+    return columns, sens
+
+
+def _add_sensitivities(traj: Trajectory, dt: np.ndarray, a: np.ndarray, R0: np.ndarray, v0: np.ndarray,
+                       calibration: ImuCalibration, c_inv: tuple[np.ndarray, np.ndarray]):
     n = traj.t.size
     R = traj.R
     half = 0.5 * dt[:, None, None]
+    n_cols = N_KINEMATIC + calibration.size
 
-    dphi = np.zeros((n, 3, N_KINEMATIC))
+    dphi = np.zeros((n, 3, n_cols))
     dphi[:, :, KIN_ATTITUDE0] = np.eye(3)
     jr = right_jacobian(traj.rotvec)
-    dphi[:, :, KIN_GYRO_BIAS] = -_cumsum0(R[1:] @ jr * dt[:, None, None])
+    gyro_cols, G = _input_sensitivities('gyro', calibration, c_inv[0], traj.omega)
+    drotvec = half * (G[:-1] + G[1:])
+    dphi[:, :, gyro_cols] = _cumsum0(R[1:] @ jr @ drotvec)
 
-    # d(R f)/d(gamma) = -[a]x dphi - R d(b_a)
+    # d(R f)/d(gamma) = -[a]x dphi + R d(f)
     da = -skew(a) @ dphi
-    da[:, :, KIN_ACCEL_BIAS] -= R
+    accel_cols, F = _input_sensitivities('accel', calibration, c_inv[1], traj.f)
+    da[:, :, accel_cols] += R @ F
     dv = _cumsum0(half * (da[:-1] + da[1:]))
     dv[:, :, KIN_VELOCITY0] += R0
     dv[:, :, KIN_ATTITUDE0] += -skew(v0)
     dp = _cumsum0(half * (dv[:-1] + dv[1:]))
     dp[:, :, KIN_POSITION0] += np.eye(3)
     traj.dphi, traj.dv, traj.dp = dphi, dv, dp
+    traj.gyro_columns, traj.drotvec = gyro_cols, drotvec
 
 
 @dataclass
 class StatesAt:
     """States interpolated to measurement times (same meaning and frames as ``Trajectory``).
 
-    index, alpha (M,): the interval k and fraction in [0, 1] of each time; d* (M, 3, 15) or None.
+    index, alpha (M,): the interval k and fraction in [0, 1] of each time; d* (M, 3, columns) or None.
+    rates (M, 9): time derivative of the interpolated (phi, v, p) (nav rotation rate R rotvec_k / dt_k,
+    (v_k+1 - v_k) / dt_k, (p_k+1 - p_k) / dt_k): what a time shift of the measurement changes.
     """
 
     index: np.ndarray
@@ -174,6 +263,7 @@ class StatesAt:
     dphi: np.ndarray | None
     dv: np.ndarray | None
     dp: np.ndarray | None
+    rates: np.ndarray | None = None
 
 
 def interval_of(t: np.ndarray, t_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,16 +282,18 @@ def states_at(traj: Trajectory, t_m: np.ndarray) -> StatesAt:
     v = w0 * traj.v[k] + w1 * traj.v[k + 1]
     p = w0 * traj.p[k] + w1 * traj.p[k + 1]
     omega = w0 * traj.omega[k] + w1 * traj.omega[k + 1]
+    dt_k = (traj.t[k + 1] - traj.t[k])[:, None]
+    rates = np.concatenate([np.einsum('mij,mj->mi', R, traj.rotvec[k]), traj.v[k + 1] - traj.v[k],
+                            traj.p[k + 1] - traj.p[k]], axis=1) / dt_k
     dphi = dv = dp = None
     if traj.dphi is not None:
         w0, w1 = w0[:, :, None], w1[:, :, None]
         dv = w0 * traj.dv[k] + w1 * traj.dv[k + 1]
         dp = w0 * traj.dp[k] + w1 * traj.dp[k + 1]
         dphi = traj.dphi[k].copy()
-        dt = traj.t[k + 1] - traj.t[k]
         jr = right_jacobian(alpha[:, None] * traj.rotvec[k])
-        dphi[:, :, KIN_GYRO_BIAS] -= (alpha * dt)[:, None, None] * (R @ jr)
-    return StatesAt(index=k, alpha=alpha, R=R, v=v, p=p, omega=omega, dphi=dphi, dv=dv, dp=dp)
+        dphi[:, :, traj.gyro_columns] += alpha[:, None, None] * (R @ jr @ traj.drotvec[k])
+    return StatesAt(index=k, alpha=alpha, R=R, v=v, p=p, omega=omega, dphi=dphi, dv=dv, dp=dp, rates=rates)
 
 
 def _noise_maps(traj: Trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -125,3 +125,70 @@ def test_noise_covariance_matches_its_forward_map():
     for k in (1, n // 2, n - 1):
         ref = x[k] @ x[k].T
         assert np.allclose(P[k], ref, rtol=1e-9, atol=1e-15 * np.abs(ref).max())
+
+
+CAL_KEYS = ('accel_scale', 'gyro_scale', 'accel_misalignment', 'gyro_misalignment')
+CAL_VALUES = {'accel_scale': np.array([0.01, -0.02, 0.015]), 'gyro_scale': np.array([-0.01, 0.02, 0.03]),
+              'accel_misalignment': np.array([0.002, -0.003, 0.004, 0.001, -0.002, 0.003]),
+              'gyro_misalignment': np.array([-0.004, 0.002, 0.003, -0.001, 0.005, -0.002])}
+
+
+def calibrated(values):
+    return K.imu_calibration(values, CAL_KEYS)
+
+
+def test_calibration_inverts_the_sensor_error_model():
+    # measured = (I + S) true + b: the corrected inputs are the true ones.
+    t, gyro, accel = imu_series()
+    cal = calibrated(CAL_VALUES)
+    meas_gyro = gyro @ (np.eye(3) + cal.gyro).T + PARAMS['gyro_bias']
+    meas_accel = accel @ (np.eye(3) + cal.accel).T + PARAMS['accel_bias']
+    traj = K.propagate(t, meas_gyro, meas_accel, gravity=G, calibration=cal, sensitivities=False,
+                       **{k: v for k, v in PARAMS.items()})
+    assert np.allclose(traj.omega, gyro, atol=1e-12) and np.allclose(traj.f, accel, atol=1e-12)
+
+
+@pytest.mark.parametrize('col', list(range(9, 15)) + list(range(15, 15 + 18)))
+def test_calibration_sensitivities_match_central_differences(col):
+    # Bias columns with calibration present (they are -C^-1 then) and every calibration column.
+    def run_cal(values, params, sens=True):
+        t, gyro, accel = imu_series()
+        return K.propagate(t, gyro, accel, gravity=G, calibration=calibrated(values), sensitivities=sens,
+                           **params)
+
+    def shifted(h):
+        values = {k: v.copy() for k, v in CAL_VALUES.items()}
+        if col < 15:
+            return values, perturbed(col, h)
+        c = col - 15
+        for key in CAL_KEYS:
+            if c < values[key].size:
+                values[key][c] += h
+                break
+            c -= values[key].size
+        return values, PARAMS
+
+    traj = run_cal(CAL_VALUES, PARAMS)
+    assert traj.dphi.shape[2] == 33
+    h = 1e-6
+    plus, minus = run_cal(*shifted(h), sens=False), run_cal(*shifted(-h), sens=False)
+    fd_phi = log_so3(plus.R @ np.swapaxes(minus.R, 1, 2)) / (2 * h)
+    for fd, an in ((fd_phi, traj.dphi[:, :, col]), ((plus.v - minus.v) / (2 * h), traj.dv[:, :, col]),
+                   ((plus.p - minus.p) / (2 * h), traj.dp[:, :, col])):
+        scale = max(np.abs(fd).max(), 1e-12)
+        assert np.abs(fd - an).max() / scale < 1e-6
+    # ... and between the samples.
+    tm = np.linspace(traj.t[0], traj.t[-1], 41)[1:-1] + 0.0037
+    st = K.states_at(traj, tm)
+    sp, sm = K.states_at(plus, tm), K.states_at(minus, tm)
+    fd = log_so3(sp.R @ np.swapaxes(sm.R, 1, 2)) / (2 * h)
+    assert np.abs(fd - st.dphi[:, :, col]).max() <= 1e-6 * max(np.abs(fd).max(), 1e-12)
+
+
+def test_state_rates_are_the_time_derivatives_of_the_interpolants():
+    traj = run(PARAMS)
+    tm = np.linspace(traj.t[0], traj.t[-1], 31)[1:-1] + 0.0021
+    h = 1e-6
+    st, sp, sm = K.states_at(traj, tm), K.states_at(traj, tm + h), K.states_at(traj, tm - h)
+    fd = np.concatenate([log_so3(sp.R @ np.swapaxes(sm.R, 1, 2)), sp.v - sm.v, sp.p - sm.p], axis=1) / (2 * h)
+    assert np.abs(fd - st.rates).max() <= 1e-6 * np.abs(fd).max()
