@@ -69,6 +69,12 @@ ATTITUDE_MODELS = ('euler', 'misalignment')
 STORAGES = ('mcap', 'sqlite3')
 UNCERTAINTIES = ('process_noise', 'cramer_rao')
 QOS_CHOICES = ('sensor_data', 'reliable')
+IMU_MODES = ('strapdown', 'platform')
+_PLATFORM_ONLY = ('platform_drift_x', 'platform_drift_y', 'platform_drift_z')
+_STRAPDOWN_ONLY = ('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z',
+                   *(f'gyro_{k}_{e}' for k, es in (('scale', 'xyz'), ('misalignment', ('xy', 'xz', 'yx', 'yz',
+                                                                                      'zx', 'zy')))
+                     for e in es))
 _EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
 _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
 
@@ -185,6 +191,19 @@ SCHEMA: tuple[Entry, ...] = (
           'bias x, y, z (body FLU); false = hold it at 0 (or at initial_guess).'),
     Entry('imu.estimate_gyro_bias', 'flags3', [True, True, True], '', 'Estimate the rate-gyro bias '
           'x, y, z (body FLU).'),
+    Entry('imu.estimate_accel_scale', 'flags3', [False, False, False], '', 'Estimate the accelerometer '
+          'scale factor x, y, z (body FLU; measured = (1 + accel_scale) true + bias).'),
+    Entry('imu.estimate_gyro_scale', 'flags3', [False, False, False], '', 'Estimate the rate-gyro scale '
+          'factor x, y, z (body FLU; measured = (1 + gyro_scale) true + bias).'),
+    Entry('imu.estimate_accel_misalignment', 'misalignment', [], '', 'Estimate accelerometer cross-coupling '
+          '(axis misalignment): 3 flags for yx, zx, zy (non-orthogonality) or 6 for xy, xz, yx, yz, zx, zy; '
+          'ij = the fraction of true body axis j that measured axis i reads (FLU); [] = none.'),
+    Entry('imu.estimate_gyro_misalignment', 'misalignment', [], '', 'Estimate rate-gyro cross-coupling: '
+          '3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz, zx, zy), as for the accelerometer; [] = none.'),
+    Entry('imu.mode', 'choice', 'strapdown', '', 'strapdown (body rate gyros drive the attitude) or '
+          'platform (the paper\'s inertial platform: /imu accelerations in platform axes, rates not '
+          'measured; the gyro-bias flags then estimate the platform drift rates platform_drift_x/y/z).',
+          choices=IMU_MODES),
     Entry('imu.accel_noise_density', 'float', 0.0, 'm/s^2/sqrt(Hz)', 'Accelerometer white noise '
           '(velocity random walk), for honest error bars; 0 = perfect IMU.', minimum=0.0),
     Entry('imu.gyro_noise_density', 'float', 0.0, 'rad/s/sqrt(Hz)', 'Rate-gyro white noise (angle '
@@ -329,6 +348,11 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             estimate_gyro_bias=tuple(v['imu.estimate_gyro_bias']),
             accel_noise_density=v['imu.accel_noise_density'],
             gyro_noise_density=v['imu.gyro_noise_density'],
+            estimate_accel_scale=tuple(v['imu.estimate_accel_scale']),
+            estimate_gyro_scale=tuple(v['imu.estimate_gyro_scale']),
+            estimate_accel_misalignment=tuple(v['imu.estimate_accel_misalignment']),
+            estimate_gyro_misalignment=tuple(v['imu.estimate_gyro_misalignment']),
+            mode=v['imu.mode'],
         ),
         pose=PoseOptions(
             position_sigma=tuple(v['pose.position_sigma']),
@@ -483,6 +507,7 @@ def _rule(entry: Entry) -> str:
         'float': f'a number{bound}',
         'vec3': f'3 numbers{bound}',
         'flags3': '3 booleans (true/false)',
+        'misalignment': '[], 3 or 6 booleans',
         'windows': 'a flat list of start, end pairs in s (0 <= start < end)',
         'names': 'a list of parameter names',
     }[entry.kind]
@@ -554,6 +579,12 @@ def _check_flags3(entry: Entry, value: Any) -> tuple[str | None, Any]:
     return _fail(entry, value)
 
 
+def _check_misalignment(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    if isinstance(value, (list, tuple)) and len(value) in (0, 3, 6) and all(isinstance(x, bool) for x in value):
+        return None, list(value)
+    return _fail(entry, value)
+
+
 def _check_windows(entry: Entry, value: Any) -> tuple[str | None, Any]:
     if not (isinstance(value, (list, tuple)) and len(value) % 2 == 0 and all(_is_number(x) for x in value)):
         return _fail(entry, value)
@@ -578,7 +609,7 @@ _CHECKS = {
     'str': _check_string, 'path': _check_string, 'report': _check_report, 'topic': _check_topic,
     'frame': _check_frame,
     'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
-    'vec3': _check_vec3, 'flags3': _check_flags3, 'windows': _check_windows, 'names': _check_names,
+    'vec3': _check_vec3, 'flags3': _check_flags3, 'misalignment': _check_misalignment, 'windows': _check_windows, 'names': _check_names,
 }
 
 
@@ -603,14 +634,23 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
     if min_window > window:
         out.append((('live.min_window', 'live.window'),
                     f"'live.min_window' ({min_window:g} s) must not exceed 'live.window' ({window:g} s)"))
-    model = values['pose.attitude_model']
+    model, mode = values['pose.attitude_model'], values['imu.mode']
     wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
+    wrong_mode = _STRAPDOWN_ONLY if mode == 'platform' else _PLATFORM_ONLY
     for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:
         names = values[key] if key == 'parameters.fixed' else [key.split('.', 1)[1]]
         for name in names:
             if name in wrong:
                 out.append(((key, 'pose.attitude_model'), f"'{key}': parameter '{name}' does not exist "
                             f"with pose.attitude_model '{model}'"))
+            if name in wrong_mode:
+                out.append(((key, 'imu.mode'), f"'{key}': parameter '{name}' does not exist with imu.mode "
+                            f"'{mode}'"))
+    if mode == 'platform':
+        for key in ('imu.estimate_gyro_scale', 'imu.estimate_gyro_misalignment'):
+            if any(values[key]):
+                out.append(((key, 'imu.mode'), f"'{key}' needs measured rates: imu.mode 'platform' has "
+                            'none (set it to false / [])'))
     return out
 
 

@@ -37,8 +37,8 @@ from ..errors import EstimationError
 from .frames import exp_so3
 from .kinematics import (
     KIN_ATTITUDE0,
-    N_KINEMATIC,
     Trajectory,
+    imu_calibration,
     imu_noise_gradients,
     noise_covariance,
     propagate,
@@ -99,19 +99,26 @@ class Evaluation:
 
 
 def _kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi, dv, dp) -> np.ndarray:
-    """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities."""
+    """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities: every
+    kinematic-side column (initial conditions, IMU biases, IMU calibration terms)."""
     S = np.concatenate([dphi, dv, dp], axis=1)
     S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(values.R0)
     full = np.zeros(S.shape[:2] + (layout.n_full,))
-    full[:, :, :N_KINEMATIC] = S
+    full[:, :, :layout.n_kinematic] = S
     return full
+
+
+def trajectory(problem: Problem, values: ParameterValues, sensitivities: bool = True) -> Trajectory:
+    """The kinematics integrated from ``values`` (initial conditions, IMU biases and calibration)."""
+    return propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
+                     accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
+                     gravity=problem.options.gravity, sensitivities=sensitivities,
+                     calibration=imu_calibration(values.blocks, problem.layout.imu_keys))
 
 
 def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -> Evaluation:
     """Propagate, then residuals (and Jacobians) of every weighted source and of the priors."""
-    traj = propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
-                     accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
-                     gravity=problem.options.gravity, sensitivities=jacobian)
+    traj = trajectory(problem, values, jacobian)
     layout = problem.layout
     rows_r, rows_J, terms = [], [], []
     for m in problem.measurements:

@@ -15,6 +15,7 @@ __all__ = [
     'ImuOptions',
     'PoseOptions',
     'SolverOptions',
+    'MISALIGNMENT_ELEMENTS',
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
     'parameter_names_help',
@@ -25,19 +26,48 @@ Flags3 = tuple[bool, bool, bool]
 Windows = tuple[tuple[float, float], ...]
 
 
+#: The misalignment flags of a triad: 3 = the lower triangle (yx, zx, zy: non-orthogonality of an
+#: axis set whose x axis and x-y plane define the body), 6 = every off-diagonal element.
+MISALIGNMENT_ELEMENTS = {3: ('yx', 'zx', 'zy'), 6: ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')}
+
+
 @dataclass(frozen=True)
 class ImuOptions:
-    """The IMU: which input biases are estimated and how noisy it is (for honest error bars).
+    """The IMU: which input errors are estimated and how noisy it is (for honest error bars).
 
+    Error model per triad (body FLU): measured = (I + S) true + bias, S = diag(scale) + cross-coupling
+    (``<triad>_misalignment_<i><j>``: measured axis i reading true axis j). Misalignment flags: 3
+    (yx, zx, zy) or 6 (xy, xz, yx, yz, zx, zy), ``MISALIGNMENT_ELEMENTS``; () = none.
     Noise densities are of the white noise on each sample: accel in m/s^2/sqrt(Hz), gyro in
     rad/s/sqrt(Hz) (datasheet 'velocity / angle random walk'). Zero means: assume a perfect IMU and
     report the paper's Cramer-Rao bound only.
+    mode: 'strapdown' (body rate gyros drive the attitude) or 'platform' (the paper's inertial
+    platform: accelerations in platform axes, rates not measured; the gyro-bias coordinates are the
+    platform drift rates ``platform_drift_x/y/z``, estimated per ``estimate_gyro_bias``).
     """
 
     estimate_accel_bias: Flags3 = (True, True, True)
     estimate_gyro_bias: Flags3 = (True, True, True)
     accel_noise_density: float = 0.0
     gyro_noise_density: float = 0.0
+    estimate_accel_scale: Flags3 = (False, False, False)
+    estimate_gyro_scale: Flags3 = (False, False, False)
+    estimate_accel_misalignment: tuple[bool, ...] = ()
+    estimate_gyro_misalignment: tuple[bool, ...] = ()
+    mode: str = 'strapdown'
+
+    def calibration_flags(self) -> dict[str, tuple[bool, ...]]:
+        """IMU calibration block key -> exists flags in the block's element order (any True only)."""
+        out = {}
+        for triad in ('accel', 'gyro'):
+            scale = tuple(getattr(self, f'estimate_{triad}_scale'))
+            if any(scale):
+                out[f'{triad}_scale'] = scale
+            mis = tuple(getattr(self, f'estimate_{triad}_misalignment'))
+            if any(mis):
+                chosen = dict(zip(MISALIGNMENT_ELEMENTS[len(mis)], mis, strict=True))
+                out[f'{triad}_misalignment'] = tuple(chosen.get(e, False) for e in MISALIGNMENT_ELEMENTS[6])
+        return out
 
 
 @dataclass(frozen=True)
@@ -111,6 +141,10 @@ PARAMETER_UNITS: dict[str, str] = {
     'roll0': 'rad', 'pitch0': 'rad', 'yaw0': 'rad',  # ROS roll, pitch, yaw (Z-Y-X of FLU in ENU)
     'accel_bias_x': 'm/s^2', 'accel_bias_y': 'm/s^2', 'accel_bias_z': 'm/s^2',  # body FLU
     'gyro_bias_x': 'rad/s', 'gyro_bias_y': 'rad/s', 'gyro_bias_z': 'rad/s',  # body FLU
+    **{f'{triad}_scale_{a}': '-' for triad in ('accel', 'gyro') for a in 'xyz'},  # measured = (1 + s) true
+    **{f'{triad}_misalignment_{e}': '-' for triad in ('accel', 'gyro')
+       for e in ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')},  # measured axis i reads S_ij of true axis j, FLU
+    'platform_drift_x': 'rad/s', 'platform_drift_y': 'rad/s', 'platform_drift_z': 'rad/s',  # imu.mode platform
     'pose_position_bias_x': 'm', 'pose_position_bias_y': 'm', 'pose_position_bias_z': 'm',  # ENU
     'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
     'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec

@@ -1,8 +1,10 @@
 """The parameter vector gamma = (s_0, m_b, s_b) of the paper (Eq. 14), with names, frames and units.
 
 Internally gamma is a concatenation of blocks in the paper's axes: the kinematic blocks (initial
-conditions and IMU biases, ``KINEMATIC_BLOCKS``) and then the blocks each measurement source declares
-for itself (its biases, and any other parameters of its model). The initial attitude is the one
+conditions and IMU biases, ``KINEMATIC_BLOCKS``), the IMU calibration blocks that are estimated (scale
+factors, cross-coupling: ``imu_calibration_block``; kinematic-side too: the states depend on them),
+and then the blocks each measurement source declares for itself (its biases, and any other
+parameters of its model). The initial attitude is the one
 exception: it is held as a rotation matrix R0 and updated multiplicatively, R0 <- Exp(B c) R0, where
 c are the three attitude coordinates about the heading frame of R0 (forward-level, right-level, down),
 so no Euler singularity enters the estimate. Publicly every parameter has a ROS name and unit
@@ -39,6 +41,8 @@ __all__ = [
     'ParameterSpec',
     'ParameterValues',
     'heading_basis',
+    'imu_calibration_block',
+    'platform_drift_block',
     'vector_block',
 ]
 
@@ -92,6 +96,32 @@ KINEMATIC_BLOCKS = (
     vector_block('gyro_bias', ('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z'), FRD_AS_FLU),  # rad/s
 )
 N_KINEMATIC_COORDS = 15
+
+_AXIS = 'xyz'
+_FLU_SIGN = (1.0, -1.0, -1.0)  # FLU component = sign * FRD component
+
+
+def imu_calibration_block(key: str, exists=None) -> ParameterBlock:
+    """The block of ``kinematics.IMU_CALIBRATION_BLOCKS[key]``: scale factors ``<triad>_scale_x`` ...
+    or cross-coupling ``<triad>_misalignment_<i><j>`` (measured axis i reading true axis j, body FLU;
+    dimensionless). An element S[i, j] changes sign from FRD to FLU when exactly one of i, j is y or z.
+    """
+    from .kinematics import IMU_CALIBRATION_BLOCKS  # kinematics does not import this module
+
+    triad, elements = IMU_CALIBRATION_BLOCKS[key]
+    kind = key.split('_', 1)[1]
+    names = tuple(f'{triad}_{kind}_{_AXIS[i]}' if i == j else f'{triad}_{kind}_{_AXIS[i]}{_AXIS[j]}'
+                  for i, j in elements)
+    mapping = tuple((c, _FLU_SIGN[i] * _FLU_SIGN[j]) for c, (i, j) in enumerate(elements))
+    return vector_block(key, names, mapping, exists)
+
+
+def platform_drift_block(exists=None) -> ParameterBlock:
+    """The gyro-bias coordinates as the paper's platform drift rates gamma_p, gamma_q, gamma_r: with no
+    rates measured the platform turns at omega = -b_g; public ``platform_drift_x/y/z`` (rad/s, platform
+    FLU axes) = that rate."""
+    return vector_block('gyro_bias', ('platform_drift_x', 'platform_drift_y', 'platform_drift_z'),
+                        ((0, -1.0), (1, 1.0), (2, 1.0)), exists)
 
 
 @dataclass(frozen=True)
@@ -165,8 +195,11 @@ class ParameterLayout:
     length is ``n_full``. ``free`` indexes the estimated coordinates in it.
     """
 
-    def __init__(self, blocks: list[ParameterBlock], fixed: set[str]):
+    def __init__(self, blocks: list[ParameterBlock], fixed: set[str], n_kinematic_blocks: int | None = None):
         self.blocks = list(blocks)
+        n_kin = len(KINEMATIC_BLOCKS) if n_kinematic_blocks is None else n_kinematic_blocks
+        #: IMU calibration block keys, in the order of their kinematic sensitivity columns.
+        self.imu_keys = tuple(b.key for b in self.blocks[len(KINEMATIC_BLOCKS):n_kin])
         self.block_by_key = {b.key: b for b in self.blocks}
         self.offsets: dict[str, int] = {}
         self.specs: list[ParameterSpec] = []
@@ -179,17 +212,25 @@ class ParameterLayout:
                                                     offset + b.components[j]))
             offset += b.size
         self.n_full = offset
+        #: Internal coordinates the states depend on: the first n_kinematic (kinematics' columns).
+        self.n_kinematic = sum(b.size for b in self.blocks[:n_kin])
         self.by_name = {s.name: s for s in self.specs}
         self.free_specs = [s for s in self.specs if s.name not in fixed]
         self.free = np.array([s.index for s in self.free_specs], dtype=int)
 
     @classmethod
-    def build(cls, blocks: list[ParameterBlock], fixed: set[str]) -> ParameterLayout:
-        """The kinematic blocks followed by ``blocks`` (one per key: sources may share a block)."""
+    def build(cls, blocks: list[ParameterBlock], fixed: set[str],
+              kinematic: tuple[ParameterBlock, ...] = ()) -> ParameterLayout:
+        """The kinematic blocks, then the ``kinematic`` extras (IMU calibration; a block with the key
+        of a kinematic block replaces it, e.g. the platform drift), then ``blocks`` (one per key:
+        sources may share a block)."""
         unique: dict[str, ParameterBlock] = {b.key: b for b in KINEMATIC_BLOCKS}
+        for b in kinematic:
+            unique[b.key] = b
+        n_kin = len(unique)
         for b in blocks:
             unique.setdefault(b.key, b)
-        return cls(list(unique.values()), fixed)
+        return cls(list(unique.values()), fixed, n_kin)
 
     @property
     def free_names(self) -> list[str]:

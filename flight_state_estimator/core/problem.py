@@ -22,7 +22,7 @@ from .measurements import (
     position_measurement,
 )
 from .options import EstimatorOptions
-from .parameters import ParameterLayout, ParameterValues
+from .parameters import ParameterLayout, ParameterValues, imu_calibration_block, platform_drift_block
 from .records import FlightRecord
 
 __all__ = ['Problem', 'build_problem', 'initial_values']
@@ -90,6 +90,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
     t = t_abs - t_origin
     shift = t_origin - t_rec0  # user times are from the first IMU sample of the record
     gyro = imu.angular_velocity[keep] @ FLU_FROM_FRD.T
+    if options.imu.mode == 'platform':
+        gyro = np.zeros_like(gyro)  # the paper's platform: rates not measured, only its drift
     accel = imu.linear_acceleration[keep] @ FLU_FROM_FRD.T
 
     def rel_windows(windows):
@@ -152,12 +154,17 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
 
 
 def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:
-    """The kinematic blocks and every weighted source's own blocks; IMU biases fixed where asked."""
+    """The kinematic blocks, the IMU calibration blocks asked for and every weighted source's own
+    blocks; IMU biases fixed where asked."""
     io = options.imu
     fixed = set(options.fixed)
+    gyro = 'platform_drift' if io.mode == 'platform' else 'gyro_bias'
     fixed |= {f'accel_bias_{a}' for a, e in zip('xyz', io.estimate_accel_bias) if not e}
-    fixed |= {f'gyro_bias_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
-    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed)
+    fixed |= {f'{gyro}_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
+    kinematic = [imu_calibration_block(key, flags) for key, flags in io.calibration_flags().items()]
+    if io.mode == 'platform':
+        kinematic.insert(0, platform_drift_block())
+    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed, tuple(kinematic))
     for name in set(options.prior) | set(options.initial_guess):
         if name not in layout.by_name:
             log.warning('parameter %s is not part of this estimate (its component is not measured or its '

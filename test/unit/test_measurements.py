@@ -78,3 +78,52 @@ def test_parameter_count_and_names_follow_the_config():
     assert 'pose_position_bias_x' in names and 'pose_position_bias_y' not in names
     assert {'pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'} <= set(names)
     assert len(names) == 15 + 2 + 3 + 3
+
+
+def fd_check(problem, values, tol=1e-6):
+    """Every free column of evaluate()'s Jacobian against central differences of the residuals."""
+    ev = evaluate(problem, values)
+    free = problem.layout.free
+    for c in range(free.size):
+        h = 1e-6
+        e = np.zeros(free.size)
+        e[c] = h
+        rp = evaluate(problem, problem.layout.stepped(values, e), jacobian=False).r
+        rm = evaluate(problem, problem.layout.stepped(values, -e), jacobian=False).r
+        fd = (rp - rm) / (2 * h)
+        scale = np.abs(fd).max()
+        assert np.abs(fd - ev.J[:, c]).max() <= tol * scale + 1e-9, problem.layout.free_names[c]
+    return ev
+
+
+def test_imu_calibration_columns_through_evaluate():
+    imu = ImuOptions(estimate_accel_scale=(True, True, True), estimate_gyro_scale=(True, False, True),
+                     estimate_accel_misalignment=(True, True, True),
+                     estimate_gyro_misalignment=(True,) * 6)
+    opts = options('misalignment')
+    opts = EstimatorOptions(imu=imu, pose=opts.pose, air_data=opts.air_data)
+    problem = build_problem(synthetic_record(), opts)
+    names = problem.layout.free_names
+    assert problem.layout.imu_keys == ('accel_scale', 'accel_misalignment', 'gyro_scale', 'gyro_misalignment')
+    assert 'gyro_scale_y' not in names and {'accel_misalignment_yx', 'gyro_misalignment_xz'} <= set(names)
+    assert 'accel_misalignment_xy' not in names  # 3 flags: the lower triangle only
+    values = initial_values(problem)
+    values.gyro_scale[:] = [0.01, 0.0, -0.02]
+    values.accel_misalignment[:] = [0.0, 0.0, 0.003, 0.0, -0.002, 0.004]
+    values.gyro_misalignment[:] = [0.002, -0.001, 0.003, 0.001, -0.002, 0.004]
+    fd_check(problem, values)
+
+
+def test_imu_calibration_public_signs_follow_flu():
+    # A public FLU cross-coupling term S_flu[i, j] is the FRD element times the signs of axes i and j.
+    from flight_state_estimator.core.kinematics import OFF_DIAGONAL, imu_calibration
+    from flight_state_estimator.core.parameters import ParameterLayout, imu_calibration_block
+
+    layout = ParameterLayout.build([], set(), (imu_calibration_block('gyro_misalignment'),))
+    values = layout.initial(np.zeros(3), np.zeros(3), np.eye(3))
+    values.gyro_misalignment[:] = np.arange(1.0, 7.0)
+    S_frd = imu_calibration(values.blocks, layout.imu_keys).gyro
+    S_flu = FLU_FROM_FRD @ S_frd @ FLU_FROM_FRD.T
+    public = layout.public_values(values)
+    for i, j in OFF_DIAGONAL:
+        assert public[f'gyro_misalignment_{"xyz"[i]}{"xyz"[j]}'] == pytest.approx(S_flu[i, j])
