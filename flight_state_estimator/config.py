@@ -580,7 +580,8 @@ def _check_flags3(entry: Entry, value: Any) -> tuple[str | None, Any]:
 
 
 def _check_misalignment(entry: Entry, value: Any) -> tuple[str | None, Any]:
-    if isinstance(value, (list, tuple)) and len(value) in (0, 3, 6) and all(isinstance(x, bool) for x in value):
+    flags = isinstance(value, (list, tuple)) and all(isinstance(x, bool) for x in value)
+    if flags and len(value) in (0, 3, 6):
         return None, list(value)
     return _fail(entry, value)
 
@@ -609,7 +610,8 @@ _CHECKS = {
     'str': _check_string, 'path': _check_string, 'report': _check_report, 'topic': _check_topic,
     'frame': _check_frame,
     'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
-    'vec3': _check_vec3, 'flags3': _check_flags3, 'misalignment': _check_misalignment, 'windows': _check_windows, 'names': _check_names,
+    'vec3': _check_vec3, 'flags3': _check_flags3, 'misalignment': _check_misalignment,
+    'windows': _check_windows, 'names': _check_names,
 }
 
 

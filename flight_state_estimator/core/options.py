@@ -144,7 +144,7 @@ PARAMETER_UNITS: dict[str, str] = {
     **{f'{triad}_scale_{a}': '-' for triad in ('accel', 'gyro') for a in 'xyz'},  # measured = (1 + s) true
     **{f'{triad}_misalignment_{e}': '-' for triad in ('accel', 'gyro')
        for e in ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')},  # measured axis i reads S_ij of true axis j, FLU
-    'platform_drift_x': 'rad/s', 'platform_drift_y': 'rad/s', 'platform_drift_z': 'rad/s',  # imu.mode platform
+    'platform_drift_x': 'rad/s', 'platform_drift_y': 'rad/s', 'platform_drift_z': 'rad/s',  # platform mode
     'pose_position_bias_x': 'm', 'pose_position_bias_y': 'm', 'pose_position_bias_z': 'm',  # ENU
     'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
     'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec
