@@ -221,6 +221,9 @@ SCHEMA: tuple[Entry, ...] = (
           'roll, pitch, yaw (misalignment: x, y, z) of /pose (measured components only).'),
     Entry('pose.zero_weight_windows', 'windows', [], 's', 'Time windows where /pose is ignored: flat list '
           'start, end, start, end, ... from the first IMU sample; [] = none.', minimum=0.0),
+    Entry('pose.estimate_delay', 'bool', False, '', 'Estimate a constant time shift of /pose, parameter '
+          'pose_delay (s, stamp minus true time: > 0 = the source lags; radar / GNSS latency). Samples '
+          'within 0.5 s of the window ends then get no weight.'),
     Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s', 'Air-data velocity noise, body FLU x, y, z; '
           '0 = not fitted (the air data still give the wind output).', minimum=0.0),
     Entry('air_data.estimate_bias', 'flags3', [False, False, False], '', 'Estimate a constant air-data '
@@ -228,6 +231,9 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
           'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
           minimum=0.0),
+    Entry('air_data.estimate_delay', 'bool', False, '', 'Estimate a constant time shift of the air data, '
+          'parameter air_data_delay (s, > 0 = lags: pneumatic lag, vane ahead of the aerodynamic centre; '
+          'fitted air data only).'),
     Entry('parameters.fixed', 'names', [], '', 'Parameters held at their initial guess instead of '
           'estimated, e.g. [x0, y0, z0] when no position is measured.'),
     Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
@@ -361,11 +367,13 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             attitude_model=v['pose.attitude_model'],
             estimate_attitude_bias=tuple(v['pose.estimate_attitude_bias']),
             zero_weight_windows=_pairs(v['pose.zero_weight_windows']),
+            estimate_delay=v['pose.estimate_delay'],
         ),
         air_data=AirDataOptions(
             sigma=tuple(v['air_data.sigma']),
             estimate_bias=tuple(v['air_data.estimate_bias']),
             zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
+            estimate_delay=v['air_data.estimate_delay'],
         ),
         solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
         fixed=tuple(v['parameters.fixed']),

@@ -122,8 +122,9 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -
     layout = problem.layout
     rows_r, rows_J, terms = [], [], []
     for m in problem.measurements:
-        st = states_at(traj, m.t)
-        r, H, Hb = m.residuals(st, layout.theta(values, m.block_keys))
+        theta = layout.theta(values, m.block_keys)
+        st = states_at(traj, np.clip(m.sample_times(theta), problem.t[0], problem.t[-1]))
+        r, H, Hb = m.residuals(st, theta)
         J = None
         if jacobian:
             J_full = np.einsum('mij,mjk->mik', H, _kinematic_jacobian(layout, values, st.dphi, st.dv, st.dp))

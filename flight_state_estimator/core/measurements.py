@@ -10,6 +10,11 @@ the measurement time, H (M, d, 9) over (attitude as nav rotation vector, v_n, p_
 to the source's own parameters theta (its blocks, concatenated), Hb (M, d, k). Chaining H with the
 state sensitivities gives the paper's influence functions (with the opposite sign: A = -d(eps)/d(gamma)).
 
+Time delays (any source): a source whose stamps lag the true time by a constant tau (s) measures at
+stamp t the quantity at t - tau. ``Measurement.sample_times`` gives the times at which the states are
+predicted, and ``residuals`` appends the column d eps / d tau = -H x_dot (x_dot: the time derivative of
+the interpolated states, ``StatesAt.rates``), so every model gets a delay without code of its own.
+
 Models:
 * position: p' = p + b (NED);
 * attitude ``euler`` (vertical gyro): (theta, phi, psi)' = euler(R) + b, psi wrapped;
@@ -19,7 +24,7 @@ Models:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -41,6 +46,7 @@ from .kinematics import StatesAt
 from .parameters import FRD_AS_FLU, NED_AS_ENU, ParameterBlock, vector_block
 
 __all__ = [
+    'DELAY_GUARD',
     'AirDataMeasurement',
     'EulerMeasurement',
     'Measurement',
@@ -48,12 +54,17 @@ __all__ = [
     'PositionMeasurement',
     'air_data_measurement',
     'attitude_measurement',
+    'delay_block',
+    'with_delay',
     'position_measurement',
     'weights_from_sigma',
 ]
 
 PHI, VEL, POS = slice(0, 3), slice(3, 6), slice(6, 9)
 MAX_EULER_PITCH = np.deg2rad(85.0)  # the Euler model is singular at +/-90 deg pitch
+#: s: with a delay estimated, samples this close to either end of the window get no weight (their
+#: shifted times must stay inside the IMU span); delays up to this size are supported.
+DELAY_GUARD = 0.5
 
 
 @dataclass
@@ -78,15 +89,24 @@ class Measurement:
     blocks: tuple[ParameterBlock, ...] = ()
     public_signs: tuple[float, ...] = ()
     name: str = ''
+    delay: bool = False  # the last block is the source's time shift tau, s (``with_delay``)
 
     @property
     def block_keys(self) -> tuple[str, ...]:
         return tuple(b.key for b in self.blocks)
 
+    def sample_times(self, theta: np.ndarray) -> np.ndarray:
+        """(M,) s: when the measured quantities were true, the stamps minus the delay tau."""
+        return self.t - theta[-1] if self.delay else self.t
+
     def residuals(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """eps (M, d) = measured - predicted, H (M, d, 9) = d eps / d(phi, v_n, p_n) and
-        Hb (M, d, k) = d eps / d theta at the interpolated ``states``."""
-        return self.model(states, theta)
+        Hb (M, d, k) = d eps / d theta at the interpolated ``states`` (at ``sample_times``)."""
+        if not self.delay:
+            return self.model(states, theta)
+        r, H, Hb = self.model(states, theta[:-1])
+        d_tau = -np.einsum('mij,mj->mi', H, states.rates)  # eps(t - tau): d/d tau = -H x_dot
+        return r, H, np.concatenate([Hb, d_tau[:, :, None]], axis=2)
 
     def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
@@ -151,6 +171,19 @@ class MisalignmentMeasurement(Measurement):
         H[:, :, PHI] = -jinv @ Rm_t
         Hb = -jinv @ Rm_t @ states.R @ right_jacobian(-theta)
         return r, H, Hb
+
+
+def delay_block(source: str) -> ParameterBlock:
+    """The time shift of a source: public ``<source>_delay`` (s, stamp minus true time: > 0 = lags)."""
+    return ParameterBlock(f'{source}_delay', (f'{source}_delay',), ('s',), (0,), (1.0,))
+
+
+def with_delay(m: Measurement, source: str, t_end: float) -> Measurement:
+    """``m`` with its source's delay estimated: the delay block appended (shared by the source's
+    measurements), no weight within ``DELAY_GUARD`` of the IMU span [0, t_end] s."""
+    weight = m.weight.copy()
+    weight[(m.t < DELAY_GUARD) | (m.t > t_end - DELAY_GUARD)] = 0.0
+    return replace(m, weight=weight, blocks=m.blocks + (delay_block(source),), delay=True)
 
 
 def weights_from_sigma(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:

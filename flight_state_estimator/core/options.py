@@ -86,6 +86,7 @@ class PoseOptions:
     attitude_model: str = 'euler'
     estimate_attitude_bias: Flags3 = (True, True, True)
     zero_weight_windows: Windows = ()
+    estimate_delay: bool = False  # a constant time shift of /pose (s, stamp minus true time)
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,7 @@ class AirDataOptions:
     sigma: Vec3 = (0.0, 0.0, 0.0)
     estimate_bias: Flags3 = (False, False, False)
     zero_weight_windows: Windows = ()
+    estimate_delay: bool = False  # a constant time shift of the air data (s, stamp minus true time)
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,7 @@ PARAMETER_UNITS: dict[str, str] = {
     'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
     'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec
     'air_data_bias_x': 'm/s', 'air_data_bias_y': 'm/s', 'air_data_bias_z': 'm/s',  # body FLU
+    'pose_delay': 's', 'air_data_delay': 's',  # stamp minus true time (> 0: the source lags)
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETER_UNITS)
 

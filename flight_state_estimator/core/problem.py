@@ -20,6 +20,7 @@ from .measurements import (
     air_data_measurement,
     attitude_measurement,
     position_measurement,
+    with_delay,
 )
 from .options import EstimatorOptions
 from .parameters import ParameterLayout, ParameterValues, imu_calibration_block, platform_drift_block
@@ -129,6 +130,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                     log.warning('pose: %d attitude samples beyond 85 deg pitch get no weight in the euler '
                                 'model; use pose.attitude_model: misalignment for such flights', steep)
             measurements.append(m)
+        if po.estimate_delay:
+            measurements = [with_delay(m, 'pose', t[-1]) for m in measurements]
     air = None
     if record.air_data is not None and record.air_data.t.size:
         ad = record.air_data
@@ -137,6 +140,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         if sel.any():
             air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
                                        rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias)
+            if ao.estimate_delay:
+                air = with_delay(air, 'air_data', t[-1])
     if any(s > 0 for s in ao.sigma):
         if air is None:
             raise InputError('the config measures air data (air_data.sigma > 0) but the record has no '

@@ -156,8 +156,10 @@ class Estimate:
         air = self.problem.air_data
         if air is None:
             return None
-        st = states_at(self.trajectory, air.t)
-        va = air.value - self.values.blocks.get('air_data_bias', np.zeros(3))
+        theta = np.concatenate([self.values.blocks.get(b.key, np.zeros(b.size)) for b in air.blocks])
+        t_s = np.clip(air.sample_times(theta), self.problem.t[0], self.problem.t[-1])
+        st = states_at(self.trajectory, t_s)
+        va = air.value - theta[:3]
         w = st.v - np.einsum('mij,mj->mi', st.R, va)
         return WindSeries(t=air.t + self.problem.t_origin, velocity=w @ ENU_FROM_NED.T)
 

@@ -127,3 +127,16 @@ def test_imu_calibration_public_signs_follow_flu():
     public = layout.public_values(values)
     for i, j in OFF_DIAGONAL:
         assert public[f'gyro_misalignment_{"xyz"[i]}{"xyz"[j]}'] == pytest.approx(S_flu[i, j])
+
+
+def test_delay_columns_through_evaluate():
+    opts = options('euler')
+    opts = EstimatorOptions(imu=opts.imu, pose=PoseOptions(**{**opts.pose.__dict__, 'estimate_delay': True}),
+                            air_data=AirDataOptions(**{**opts.air_data.__dict__, 'estimate_delay': True}))
+    problem = build_problem(synthetic_record(), opts)
+    names = problem.layout.free_names
+    assert names.count('pose_delay') == 1 and 'air_data_delay' in names
+    values = initial_values(problem)
+    values.pose_delay[:] = 0.03
+    values.air_data_delay[:] = -0.02
+    fd_check(problem, values, tol=2e-6)
