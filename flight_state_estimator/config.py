@@ -70,6 +70,12 @@ STORAGES = ('mcap', 'sqlite3')
 UNCERTAINTIES = ('process_noise', 'cramer_rao')
 QOS_CHOICES = ('sensor_data', 'reliable')
 IMU_MODES = ('strapdown', 'platform')
+AIR_DATA_ENCODINGS = ('velocity', 'airspeed_angles', 'airspeed')
+_AIR_DATA_ONLY = {  # parameter names that exist only with one air-data encoding
+    'velocity': tuple(f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'),
+    'airspeed_angles': ('air_data_alpha_bias', 'air_data_beta_bias', 'air_data_alpha_scale',
+                        'air_data_beta_scale'),
+}
 _PLATFORM_ONLY = ('platform_drift_x', 'platform_drift_y', 'platform_drift_z')
 _STRAPDOWN_ONLY = ('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z',
                    *(f'gyro_{k}_{e}' for k, es in (('scale', 'xyz'), ('misalignment', ('xy', 'xz', 'yx', 'yz',
@@ -224,10 +230,25 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('pose.estimate_delay', 'bool', False, '', 'Estimate a constant time shift of /pose, parameter '
           'pose_delay (s, stamp minus true time: > 0 = the source lags; radar / GNSS latency). Samples '
           'within 0.5 s of the window ends then get no weight.'),
-    Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s', 'Air-data velocity noise, body FLU x, y, z; '
+    Entry('air_data.encoding', 'choice', 'velocity', '', 'What the /air_data Vector3 holds: velocity (body '
+          'FLU velocity relative to the air, m/s), airspeed_angles (x = true airspeed m/s, y = angle of '
+          'attack alpha = atan2(w, u) rad, z = sideslip beta = asin(v / V) rad, u v w body FRD: alpha > 0 '
+          'nose above the airflow, beta > 0 airflow from the right) or airspeed (x = true airspeed m/s; '
+          'y, z ignored).', choices=AIR_DATA_ENCODINGS),
+    Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s, rad', 'Air-data noise per component of the '
+          'encoding (velocity: FLU x, y, z m/s; airspeed_angles: m/s, rad, rad; airspeed: m/s, -, -); '
           '0 = not fitted (the air data still give the wind output).', minimum=0.0),
     Entry('air_data.estimate_bias', 'flags3', [False, False, False], '', 'Estimate a constant air-data '
-          'velocity bias x, y, z (body FLU; fitted components only).'),
+          'bias per component (velocity: air_data_bias_x/y/z, body FLU; airspeed_angles: '
+          'air_data_airspeed_bias and the vane offsets air_data_alpha_bias, air_data_beta_bias; fitted '
+          'components only).'),
+    Entry('air_data.estimate_scale', 'flags3', [False, False, False], '', 'Estimate a scale factor per '
+          'component, measured = (1 + scale) true + bias (velocity: air_data_scale_x/y/z; airspeed_angles: '
+          'air_data_airspeed_scale and the upwash / sidewash factors air_data_alpha_scale, '
+          'air_data_beta_scale; fitted components only).'),
+    Entry('air_data.estimate_wind', 'flags3', [False, False, False], '', 'Estimate a constant wind '
+          'wind_x/y/z (m/s, ENU air-mass velocity; air-relative velocity = R^T (v - wind)); needs fitted '
+          'air data.'),
     Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
           'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
           minimum=0.0),
@@ -374,6 +395,9 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             estimate_bias=tuple(v['air_data.estimate_bias']),
             zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
             estimate_delay=v['air_data.estimate_delay'],
+            encoding=v['air_data.encoding'],
+            estimate_scale=tuple(v['air_data.estimate_scale']),
+            estimate_wind=tuple(v['air_data.estimate_wind']),
         ),
         solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
         fixed=tuple(v['parameters.fixed']),
@@ -653,6 +677,11 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
             if name in wrong:
                 out.append(((key, 'pose.attitude_model'), f"'{key}': parameter '{name}' does not exist "
                             f"with pose.attitude_model '{model}'"))
+            encoding = values['air_data.encoding']
+            for other, names_only in _AIR_DATA_ONLY.items():
+                if name in names_only and encoding != other:
+                    out.append(((key, 'air_data.encoding'), f"'{key}': parameter '{name}' does not exist "
+                                f"with air_data.encoding '{encoding}'"))
             if name in wrong_mode:
                 out.append(((key, 'imu.mode'), f"'{key}': parameter '{name}' does not exist with imu.mode "
                             f"'{mode}'"))

@@ -19,7 +19,14 @@ Models:
 * position: p' = p + b (NED);
 * attitude ``euler`` (vertical gyro): (theta, phi, psi)' = euler(R) + b, psi wrapped;
 * attitude ``misalignment`` (AHRS): R' = R Exp(b) (b: body FRD rotation vector), eps = Log(Exp(-b) R^T R');
-* air data: u' = R^T v_n + b (body FRD), the paper's use of air data as velocity measurements.
+* air data, with u_a = R^T (v_n - w_n) the air-relative velocity (body FRD; w_n a constant wind, NED,
+  zero unless estimated) and per component measured = (1 + k) true + b (scale k, bias b):
+  - ``velocity`` (the contract: body velocity relative to the air): u' = (1 + k) u_a + b, the paper's
+    use of air data as velocity measurements when there is no wind;
+  - ``airspeed_angles``: (V, alpha, beta)' with V = |u_a|, alpha = atan2(w, u), beta = asin(v / V)
+    (aerodynamic angles of u_a in body FRD: alpha > 0 nose above the airflow, beta > 0 airflow from the
+    right); k are the airspeed scale and the vanes' upwash / sidewash factors, b the vane offsets;
+  - ``airspeed`` (small drones): V' = (1 + k) V + b.
 """
 
 from __future__ import annotations
@@ -47,7 +54,10 @@ from .parameters import FRD_AS_FLU, NED_AS_ENU, ParameterBlock, vector_block
 
 __all__ = [
     'DELAY_GUARD',
+    'AIR_DATA_ENCODINGS',
     'AirDataMeasurement',
+    'AirspeedAnglesMeasurement',
+    'AirspeedMeasurement',
     'EulerMeasurement',
     'Measurement',
     'MisalignmentMeasurement',
@@ -129,17 +139,85 @@ class PositionMeasurement(Measurement):
 
 
 class AirDataMeasurement(Measurement):
-    """u' = R^T v_n + b, body FRD: the paper's use of air data as velocity measurements."""
+    """u' = (1 + k) u_a + b, u_a = R^T (v_n - w_n), body FRD; theta = (b, k, w_n) (d, d, 3)."""
 
     kind = 'air_data'
 
+    def components(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The measured quantities g (M, d) of the air-relative velocity u (M, 3) and dg/du (M, d, 3)."""
+        return u, np.broadcast_to(np.eye(3), u.shape[:1] + (3, 3))
+
+    def body_velocity(self, g: np.ndarray, u_predicted: np.ndarray | None) -> np.ndarray:
+        """(M, 3) air-relative body velocity (FRD) from calibrated measured components g (M, d)."""
+        return g
+
     def model(self, states, theta):
-        H, Hb = _jacobians(self.t.size, 3, 3)
+        d = self.value.shape[1]
+        b, k, w = theta[:d], theta[d:2 * d], theta[2 * d:2 * d + 3]
         Rt = np.swapaxes(states.R, 1, 2)
-        r = self.value - np.einsum('mij,mj->mi', Rt, states.v) - theta
-        H[:, :, PHI] = -Rt @ skew(states.v)
-        H[:, :, VEL] = -Rt
+        x = states.v - w
+        g, D = self.components(np.einsum('mij,mj->mi', Rt, x))
+        r = self.value - (1.0 + k) * g - b
+        r = self._wrap(r)
+        DR = (1.0 + k)[:, None] * D @ Rt  # d(prediction) / d(v_n), (M, d, 3)
+        H = np.zeros((self.t.size, d, 9))
+        H[:, :, PHI] = -DR @ skew(x)
+        H[:, :, VEL] = -DR
+        Hb = np.concatenate([np.broadcast_to(-np.eye(d), (self.t.size, d, d)),
+                             -g[:, :, None] * np.eye(d), DR], axis=2)
         return r, H, Hb
+
+    def _wrap(self, r: np.ndarray) -> np.ndarray:
+        return r
+
+    def air_velocity(self, states, theta: np.ndarray) -> np.ndarray:
+        """(M, 3) the measured air-relative velocity, body FRD, with the scale and bias removed
+        (airspeed alone: along the predicted airflow direction)."""
+        d = self.value.shape[1]
+        b, k, w = theta[:d], theta[d:2 * d], theta[2 * d:2 * d + 3]
+        g = (self.value - b) / (1.0 + k)
+        u = None if states is None else np.einsum('mji,mj->mi', states.R, states.v - w)
+        return self.body_velocity(g, u)
+
+
+class AirspeedAnglesMeasurement(AirDataMeasurement):
+    """(V, alpha, beta)' = (1 + k) (V, alpha, beta)(u_a) + b: true airspeed, angle of attack, sideslip."""
+
+    kind = 'airspeed_angles'
+
+    def components(self, u):
+        V = np.linalg.norm(u, axis=1)
+        uw2 = u[:, 0] ** 2 + u[:, 2] ** 2
+        g = np.column_stack([V, np.arctan2(u[:, 2], u[:, 0]), np.arcsin(np.clip(u[:, 1] / V, -1.0, 1.0))])
+        D = np.zeros((u.shape[0], 3, 3))
+        D[:, 0] = u / V[:, None]
+        D[:, 1, 0], D[:, 1, 2] = -u[:, 2] / uw2, u[:, 0] / uw2
+        D[:, 2] = (np.eye(3)[1] - u[:, 1, None] * u / (V ** 2)[:, None]) / np.sqrt(uw2)[:, None]
+        return g, D
+
+    def body_velocity(self, g, u_predicted):
+        V, alpha, beta = g.T
+        return np.column_stack([V * np.cos(beta) * np.cos(alpha), V * np.sin(beta),
+                                V * np.cos(beta) * np.sin(alpha)])
+
+    def _wrap(self, r):
+        r[:, 1] = wrap_angle(r[:, 1])
+        return r
+
+
+class AirspeedMeasurement(AirDataMeasurement):
+    """V' = (1 + k) |u_a| + b: true airspeed alone (d = 1)."""
+
+    kind = 'airspeed'
+
+    def components(self, u):
+        V = np.linalg.norm(u, axis=1)
+        return V[:, None], (u / V[:, None])[:, None, :]
+
+    def body_velocity(self, g, u_predicted):
+        if u_predicted is None:  # no direction known: along the body x axis
+            return g * np.eye(3)[0]
+        return g * u_predicted / np.linalg.norm(u_predicted, axis=1, keepdims=True)
 
 
 class EulerMeasurement(Measurement):
@@ -187,10 +265,10 @@ def with_delay(m: Measurement, source: str, t_end: float) -> Measurement:
 
 
 def weights_from_sigma(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
-    """(M, 3) weights 1/sigma^2, zero for sigma 0 and inside any (start, end) window (s)."""
+    """(M, d) weights 1/sigma^2, zero for sigma 0 and inside any (start, end) window (s)."""
     sigma = np.asarray(sigma, dtype=float)
     w = np.where(sigma > 0.0, 1.0 / np.where(sigma > 0.0, sigma, 1.0) ** 2, 0.0)
-    weight = np.broadcast_to(w, (t.size, 3)).copy()
+    weight = np.broadcast_to(w, (t.size, sigma.size)).copy()
     for start, end in windows:
         weight[(t >= start) & (t <= end)] = 0.0
     return weight
@@ -238,13 +316,42 @@ def attitude_measurement(t, quat_enu_flu, sigma_rpy, model, windows, topic,
                                    (block,), (1.0, -1.0, -1.0), 'pose')
 
 
-def air_data_measurement(t, velocity_flu, sigma_flu, windows, topic,
-                         estimate_bias=(False, False, False)) -> Measurement:
-    """Air-data body velocities (FLU) as FRD, sigma (x, y, z) m/s; bias body FLU (``air_data_bias``)."""
-    value = velocity_flu @ FLU_FROM_FRD.T
-    sigma = np.abs(np.asarray(sigma_flu, dtype=float))  # FLU -> FRD flips signs only
-    exists = [bool(s > 0 and e) for s, e in zip(sigma_flu, estimate_bias)]
-    block = vector_block('air_data_bias', tuple(f'air_data_bias_{a}' for a in 'xyz'), FRD_AS_FLU, exists)
-    return AirDataMeasurement(t, value, weights_from_sigma(t, sigma, windows),
-                              ('air_data.x', 'air_data.y', 'air_data.z'), topic, sigma, (block,),
-                              (1.0, -1.0, -1.0), 'air_data')
+AIR_DATA_ENCODINGS = ('velocity', 'airspeed_angles', 'airspeed')
+_AIR_NAMES = {  # encoding: (class, labels, bias names, scale names, public signs)
+    'velocity': (AirDataMeasurement, ('air_data.x', 'air_data.y', 'air_data.z'),
+                 tuple(f'air_data_bias_{a}' for a in 'xyz'), tuple(f'air_data_scale_{a}' for a in 'xyz'),
+                 (1.0, -1.0, -1.0)),
+    'airspeed_angles': (AirspeedAnglesMeasurement, ('air_data.airspeed', 'air_data.alpha', 'air_data.beta'),
+                        ('air_data_airspeed_bias', 'air_data_alpha_bias', 'air_data_beta_bias'),
+                        ('air_data_airspeed_scale', 'air_data_alpha_scale', 'air_data_beta_scale'),
+                        (1.0, 1.0, 1.0)),
+    'airspeed': (AirspeedMeasurement, ('air_data.airspeed',), ('air_data_airspeed_bias',),
+                 ('air_data_airspeed_scale',), (1.0,)),
+}
+
+
+def air_data_measurement(t, vector, sigma, windows, topic, estimate_bias=(False, False, False), *,
+                         encoding: str = 'velocity', estimate_scale=(False, False, False),
+                         estimate_wind=(False, False, False)) -> Measurement:
+    """Air data from Vector3Stamped ``vector`` (M, 3) in one of ``AIR_DATA_ENCODINGS``:
+
+    velocity: body FLU m/s (converted to FRD); airspeed_angles: x = true airspeed m/s, y = angle of
+    attack rad, z = sideslip rad (aerodynamic conventions, no axis flip); airspeed: x = true airspeed
+    m/s (y, z ignored). sigma, estimate_bias, estimate_scale per component of the encoding (fitted
+    components only); estimate_wind per ENU axis (blocks ``air_data_bias``, ``air_data_scale``, ``wind``).
+    """
+    cls, labels, bias_names, scale_names, signs = _AIR_NAMES[encoding]
+    d = len(labels)
+    sigma = np.abs(np.asarray(sigma, dtype=float))[:d]  # FLU -> FRD flips signs only
+    value = vector @ FLU_FROM_FRD.T if encoding == 'velocity' else np.asarray(vector, dtype=float)[:, :d]
+    fitted = sigma > 0
+    mapping = tuple((j, 1.0) for j in range(d))
+    bias_map = FRD_AS_FLU if encoding == 'velocity' else mapping
+    blocks = (
+        vector_block('air_data_bias', bias_names, bias_map, fitted & np.asarray(estimate_bias[:d], bool)),
+        vector_block('air_data_scale', scale_names, mapping, fitted & np.asarray(estimate_scale[:d], bool)),
+        vector_block('wind', ('wind_x', 'wind_y', 'wind_z'), NED_AS_ENU,
+                     np.asarray(estimate_wind, bool) & fitted.any()),
+    )
+    weight = weights_from_sigma(t, sigma, windows)
+    return cls(t, value, weight, labels, topic, sigma, blocks, signs, 'air_data')

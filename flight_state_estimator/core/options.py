@@ -91,13 +91,20 @@ class PoseOptions:
 
 @dataclass(frozen=True)
 class AirDataOptions:
-    """The air-data source (body FLU velocity relative to the air mass).
+    """The air-data source: a Vector3Stamped in one of three encodings (``core.measurements``):
+    velocity (body FLU velocity relative to the air mass, the contract), airspeed_angles (x = true
+    airspeed m/s, y = angle of attack rad, z = sideslip rad) or airspeed (x = true airspeed m/s).
 
-    sigma 0 = the component is not used in the fit (it still gives the wind output).
+    sigma, estimate_bias and estimate_scale are per component of the encoding (measured = (1 + scale)
+    true + bias); sigma 0 = the component is not used in the fit (it still gives the wind output).
+    estimate_wind: a constant wind, ENU x, y, z (air-relative velocity = R^T (v - wind)).
     """
 
     sigma: Vec3 = (0.0, 0.0, 0.0)
     estimate_bias: Flags3 = (False, False, False)
+    encoding: str = 'velocity'
+    estimate_scale: Flags3 = (False, False, False)
+    estimate_wind: Flags3 = (False, False, False)
     zero_weight_windows: Windows = ()
     estimate_delay: bool = False  # a constant time shift of the air data (s, stamp minus true time)
 
@@ -151,6 +158,10 @@ PARAMETER_UNITS: dict[str, str] = {
     'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
     'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec
     'air_data_bias_x': 'm/s', 'air_data_bias_y': 'm/s', 'air_data_bias_z': 'm/s',  # body FLU
+    'air_data_scale_x': '-', 'air_data_scale_y': '-', 'air_data_scale_z': '-',  # velocity encoding
+    'air_data_airspeed_bias': 'm/s', 'air_data_alpha_bias': 'rad', 'air_data_beta_bias': 'rad',  # vanes
+    'air_data_airspeed_scale': '-', 'air_data_alpha_scale': '-', 'air_data_beta_scale': '-',  # upwash ...
+    'wind_x': 'm/s', 'wind_y': 'm/s', 'wind_z': 'm/s',  # constant wind, ENU (air-mass velocity)
     'pose_delay': 's', 'air_data_delay': 's',  # stamp minus true time (> 0: the source lags)
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETER_UNITS)

@@ -139,7 +139,9 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         sel = inside(ad.t - t_origin)
         if sel.any():
             air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
-                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias)
+                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias,
+                                       encoding=ao.encoding, estimate_scale=ao.estimate_scale,
+                                       estimate_wind=ao.estimate_wind)
             if ao.estimate_delay:
                 air = with_delay(air, 'air_data', t[-1])
     if any(s > 0 for s in ao.sigma):
@@ -219,6 +221,8 @@ def initial_values(problem: Problem) -> ParameterValues:
     if v_n is not None:
         u0 = R0.T @ v_n
     elif problem.air_data is not None:
-        u0 = problem.air_data.value[0].copy()  # calm air assumed for the first guess
+        air = problem.air_data
+        theta = np.zeros(sum(b.size for b in air.blocks))
+        u0 = air.air_velocity(None, theta)[0]  # calm air assumed for the first guess
     values = problem.layout.initial(p0, u0, R0)
     return problem.layout.apply_public(values, problem.options.initial_guess)

@@ -152,14 +152,18 @@ class Estimate:
         return cov + noise * np.eye(3)
 
     def wind(self) -> WindSeries | None:
-        """Air-mass velocity over ground (ENU) at the air-data times: v - R (air data - bias)."""
+        """Air-mass velocity over ground (ENU) at the air-data times: v - R u_air, with u_air the measured
+        air-relative velocity corrected by the estimated air-data scale and bias (``air_velocity``).
+
+        With wind parameters this is the estimated constant wind plus what the air data say beyond it
+        (turbulence, the fit's residual); without, the air data minus the inertial velocity."""
         air = self.problem.air_data
         if air is None:
             return None
         theta = np.concatenate([self.values.blocks.get(b.key, np.zeros(b.size)) for b in air.blocks])
         t_s = np.clip(air.sample_times(theta), self.problem.t[0], self.problem.t[-1])
         st = states_at(self.trajectory, t_s)
-        va = air.value - theta[:3]
+        va = air.air_velocity(st, theta)
         w = st.v - np.einsum('mij,mj->mi', st.R, va)
         return WindSeries(t=air.t + self.problem.t_origin, velocity=w @ ENU_FROM_NED.T)
 

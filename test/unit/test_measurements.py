@@ -140,3 +140,62 @@ def test_delay_columns_through_evaluate():
     values.pose_delay[:] = 0.03
     values.air_data_delay[:] = -0.02
     fd_check(problem, values, tol=2e-6)
+
+
+def angles_from_flu(v_flu):
+    """(V, alpha, beta) of body FLU air-relative velocities: alpha = atan2(w, u), beta = asin(v / V), FRD."""
+    u, v, w = v_flu[:, 0], -v_flu[:, 1], -v_flu[:, 2]
+    V = np.linalg.norm(v_flu, axis=1)
+    return np.column_stack([V, np.arctan2(w, u), np.arcsin(v / V)])
+
+
+@pytest.mark.parametrize('encoding', ['velocity', 'airspeed_angles', 'airspeed'])
+def test_air_data_models_through_evaluate(encoding):
+    rec = synthetic_record()
+    if encoding != 'velocity':
+        rec.air_data = AirDataSeries(rec.air_data.t, angles_from_flu(rec.air_data.velocity))
+    sigma = {'velocity': (0.3, 0.3, 0.4), 'airspeed_angles': (0.3, 0.01, 0.01), 'airspeed': (0.3, 0.0, 0.0)}
+    air = AirDataOptions(sigma=sigma[encoding], encoding=encoding, estimate_bias=(True, True, True),
+                         estimate_scale=(True, True, True), estimate_wind=(True, True, True),
+                         estimate_delay=True)
+    opts = EstimatorOptions(pose=options('euler').pose, air_data=air)
+    problem = build_problem(rec, opts)
+    names = problem.layout.free_names
+    assert {'wind_x', 'wind_y', 'wind_z', 'air_data_delay'} <= set(names)
+    if encoding == 'airspeed_angles':
+        assert {'air_data_alpha_bias', 'air_data_beta_scale', 'air_data_airspeed_scale'} <= set(names)
+    if encoding == 'airspeed':
+        assert 'air_data_alpha_bias' not in names and 'air_data_airspeed_bias' in names
+    values = initial_values(problem)
+    values.wind[:] = [2.0, -3.0, 0.5]
+    values.air_data_scale[:] = 0.02
+    values.air_data_bias[:] = 0.01
+    values.air_data_delay[:] = 0.05
+    fd_check(problem, values, tol=2e-6)
+
+
+def test_airspeed_angles_convention_and_wind_output():
+    # Air data in the angles encoding built from the truth with a known wind: the model reproduces
+    # them exactly, and the wind output is that wind.
+    from flight_state_estimator.core.results import Estimate
+
+    rec = synthetic_record()
+    air = AirDataOptions(sigma=(0.3, 0.01, 0.01), encoding='airspeed_angles',
+                         estimate_wind=(True, True, True))
+    problem = build_problem(rec, EstimatorOptions(pose=options('euler').pose, air_data=air))
+    values = initial_values(problem)
+    wind_ned = np.array([3.0, -4.0, 0.5])
+    st = K.states_at(evaluate(problem, values).traj, problem.air_data.t)
+    u = np.einsum('mji,mj->mi', st.R, st.v - wind_ned)
+    V = np.linalg.norm(u, axis=1)
+    problem.air_data.value[:] = np.column_stack([V, np.arctan2(u[:, 2], u[:, 0]), np.arcsin(u[:, 1] / V)])
+    values.wind[:] = wind_ned
+    ev = evaluate(problem, values)
+    air_term = ev.terms[[m.kind for m in problem.measurements].index('airspeed_angles')]
+    assert np.abs(air_term.r).max() < 1e-9
+    assert np.allclose(problem.air_data.air_velocity(st, problem.layout.theta(values, ('air_data_bias',
+                       'air_data_scale', 'wind'))), u)
+    est = Estimate.__new__(Estimate)
+    est.problem, est.values, est.trajectory = problem, values, ev.traj
+    assert np.allclose(est.wind().velocity, wind_ned @ ENU_FROM_NED.T, atol=1e-9)
+    assert np.allclose(problem.layout.public_values(values)['wind_x'], wind_ned[1])  # east
