@@ -50,7 +50,8 @@ from .parameters import ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
 
-__all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
+__all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'conditioning', 'estimate',
+           'evaluate', 'solve']
 
 log = logging.getLogger('flight_state_estimator')
 
@@ -145,6 +146,20 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True) -
     return Evaluation(values, traj, r_all, J_all, terms, r_prior.size)
 
 
+def conditioning(info: np.ndarray, names: list[str], limit: float) -> tuple[float, list[str]]:
+    """Condition number of the scaled information matrix (the correlation form D^-1/2 M D^-1/2, so
+    units do not matter) and the parameter groups along its eigenvectors weaker than 1/limit of the
+    strongest: 'a + b' = a combination the data cannot tell apart."""
+    d = np.diag(info)
+    scale = 1.0 / np.sqrt(d)
+    eigval, eigvec = np.linalg.eigh(info * scale[:, None] * scale[None, :])
+    groups = []
+    for j in np.flatnonzero(eigval < eigval[-1] / limit):
+        v = np.abs(eigvec[:, j])
+        groups.append(' + '.join(names[i] for i in np.flatnonzero(v > 0.25 * v.max())))
+    return float(eigval[-1] / max(eigval[0], 1e-300)), groups
+
+
 def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     """Raise EstimationError naming the free parameters the information matrix cannot determine."""
     names = problem.layout.free_names
@@ -155,19 +170,10 @@ def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     if zero:
         raise EstimationError(f'no measurement depends on {", ".join(zero)}: fix them (parameters.fixed) or '
                               'give a prior (prior.<name>: [value, sigma])')
-    scale = 1.0 / np.sqrt(d)
-    corr = info * scale[:, None] * scale[None, :]
-    eigval, eigvec = np.linalg.eigh(corr)
-    limit = eigval[-1] / problem.options.solver.condition_limit
-    weak = eigval < limit
-    if weak.any():
-        groups = []
-        for j in np.flatnonzero(weak):
-            v = np.abs(eigvec[:, j])
-            groups.append(' + '.join(names[i] for i in np.flatnonzero(v > 0.25 * v.max())))
+    cond, groups = conditioning(info, names, problem.options.solver.condition_limit)
+    if groups:
         raise EstimationError(
-            'parameters cannot be identified from this data (condition number '
-            f'{eigval[-1] / max(eigval[0], 1e-300):.1e});'
+            f'parameters cannot be identified from this data (condition number {cond:.1e});'
             f' linearly dependent: {"; ".join(groups)}. Fix one of each group (parameters.fixed) or give a '
             'prior (prior.<name>: [value, sigma]) - e.g. initial position with no position measured')
 
@@ -346,6 +352,16 @@ def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValue
     return best
 
 
+def _warn_weak(ident: dict) -> None:
+    """One warning per weakly identified term, naming it and the paper's remedy."""
+    for w in ident['weak_parameters']:
+        log.warning('%s is weakly identified: %s', w['name'], w['reason'])
+    if ident['dependent_parameters']:
+        log.warning('nearly dependent parameters (scaled condition number %.1e): %s; a prior on one of each '
+                    'group (prior.<name>: [value, sigma]) or fixing it (parameters.fixed) settles them',
+                    ident['condition_number'], '; '.join(ident['dependent_parameters']))
+
+
 def estimate(record: FlightRecord, options: EstimatorOptions,
              progress: Callable[[IterationReport], None] | None = None):
     """Estimate states, biases and wind from one recorded flight.
@@ -362,8 +378,13 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
              ', '.join(problem.layout.free_names))
     solution = solve(problem, values, progress)
     log.info(solution.message)
+    # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
+    # until it cancels the gyro noise): refuse that solution the same way as a singular start.
+    J = solution.evaluation.J
+    check_identifiable(problem, J.T @ J)
     unc = uncertainty(problem, solution.evaluation)
     result = Estimate(problem, solution, unc)
+    _warn_weak(result.identifiability())
     pairs = sorted(result.high_correlations(), key=lambda p: -abs(p[2]))
     if pairs:
         shown = ', '.join(f'{a}~{b} ({r:+.3f})' for a, b, r in pairs[:4])

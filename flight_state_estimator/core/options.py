@@ -19,6 +19,7 @@ __all__ = [
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
     'parameter_names_help',
+    'plausible_magnitude',
 ]
 
 Vec3 = tuple[float, float, float]
@@ -165,6 +166,25 @@ PARAMETER_UNITS: dict[str, str] = {
     'pose_delay': 's', 'air_data_delay': 's',  # stamp minus true time (> 0: the source lags)
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETER_UNITS)
+
+
+#: Largest standard error at which a calibration term still means something (public units): beyond it
+#: the flight did not excite the term and the estimate is reported as weakly identified.
+_PLAUSIBLE = (
+    (('accel_scale_', 'gyro_scale_', 'accel_misalignment_', 'gyro_misalignment_'), 0.02),
+    (('air_data_scale_', 'air_data_airspeed_scale', 'air_data_alpha_scale', 'air_data_beta_scale'), 0.1),
+    (('air_data_alpha_bias', 'air_data_beta_bias'), 0.035),  # 2 deg
+    (('wind_',), 2.0),  # m/s
+    (('_delay',), 0.1),  # s
+)
+
+
+def plausible_magnitude(name: str) -> float | None:
+    """The standard error beyond which a calibration term is weakly identified, or None (no limit)."""
+    for patterns, limit in _PLAUSIBLE:
+        if any(name.startswith(pat) or (pat.startswith('_') and name.endswith(pat)) for pat in patterns):
+            return limit
+    return None
 
 
 def parameter_names_help() -> str:

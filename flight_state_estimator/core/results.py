@@ -11,9 +11,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .estimator import Solution, Uncertainty, state_covariance
+from .estimator import Solution, Uncertainty, conditioning, state_covariance
 from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
 from .kinematics import states_at
+from .options import plausible_magnitude
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
 
@@ -206,7 +207,31 @@ class Estimate:
             'residuals': self.residual_statistics(),
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
+            **self.identifiability(),
         }
+
+    def identifiability(self) -> dict:
+        """How well the flight determines the parameters: ``condition_number`` of the scaled information
+        matrix; ``weak_parameters`` (name, std_error, limit, reason): calibration terms whose standard
+        error exceeds ``options.plausible_magnitude`` (the flight does not excite them);
+        ``dependent_parameters``:
+        groups along directions weaker than 1/100 of the refusal limit (solver.condition_limit)."""
+        J = self.solution.evaluation.J
+        names = self.problem.layout.free_names
+        limit = self.problem.options.solver.condition_limit
+        cond, dependent = conditioning(J.T @ J, names, limit / 100.0)
+        se = self.standard_errors()
+        weak = []
+        for name in names:
+            size = plausible_magnitude(name)
+            if size is not None and se[name] > size:
+                unit = self.problem.layout.by_name[name].unit
+                unit = '' if unit in ('', '-') else f' {unit}'
+                reason = (f'standard error {se[name]:.3g}{unit} exceeds {size:g}{unit}, the flight '
+                          f'does not excite it; give a prior (prior.{name}: [value, sigma], the paper\'s '
+                          'gamma_0 and Q = 1/sigma^2) or fix it (parameters.fixed)')
+                weak.append({'name': name, 'std_error': se[name], 'limit': size, 'reason': reason})
+        return {'condition_number': cond, 'weak_parameters': weak, 'dependent_parameters': dependent}
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:
         """Pairs of free parameters whose estimates correlate beyond ``limit`` (weakly separable)."""
@@ -231,7 +256,9 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
     """The result as plain JSON-able data: parameters (SI units, ROS frames) and the fit.
 
     parameters: name, value, std_error, std_error_cramer_rao, unit, free, true_value (None unless known);
-    residuals: per fitted component rms, mean, sigma, samples; high_correlations: pairs beyond 0.95.
+    residuals: per fitted component rms, mean, sigma, samples; high_correlations: pairs beyond 0.95;
+    condition_number of the scaled information matrix, weak_parameters (name, std_error, limit,
+    reason), dependent_parameters (nearly dependent groups), correlation (names, matrix).
     """
     def true_value(row: ParameterRow) -> float | None:
         return row.true_value if row.true_value is not None else (truth or {}).get(row.name)
@@ -247,6 +274,10 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'residuals': dict(summary.get('residuals', {})),
         'high_correlations': [{'a': a, 'b': b, 'correlation': c}
                               for a, b, c in summary.get('high_correlations', [])],
+        'condition_number': summary.get('condition_number'),
+        'weak_parameters': list(summary.get('weak_parameters', [])),
+        'dependent_parameters': list(summary.get('dependent_parameters', [])),
+        'correlation': summary.get('correlation'),
     }
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from flight_state_estimator.core import estimate
 from flight_state_estimator.core.estimator import PROGRESS_RECORD
+from flight_state_estimator.core.frames import exp_so3
 from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries
 from flight_state_estimator.core.results import fit_summary
@@ -195,3 +196,66 @@ def test_no_nan_in_any_output(flight):
         assert np.isfinite(arr).all()
     cov = out.odometry.pose_covariance
     assert (np.linalg.eigvalsh(cov) >= -1e-12).all()
+
+
+def level_flight(seed=0, n=6000, rate=100.0, roll_rate=0.002):
+    """Straight and level at 20 m/s for 60 s with gentle pitch and yaw motion and next to no roll rate
+    (amplitude ``roll_rate`` rad/s): GNSS-like positions (1 m), AHRS attitude (0.3 deg) at 10 Hz, a
+    noisy IMU."""
+    from flight_state_estimator.core import kinematics as K
+    from flight_state_estimator.core.frames import ENU_FROM_NED, FLU_FROM_FRD, ros_quaternion_from_R_nb
+    from flight_state_estimator.core.records import PoseSeries
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    gyro = np.column_stack([roll_rate * np.sin(2 * np.pi * t / 11.0), 0.03 * np.sin(2 * np.pi * t / 17.0),
+                            0.05 * np.sin(2 * np.pi * t / 23.0)])
+    accel = np.column_stack([0.3 * np.sin(2 * np.pi * t / 13.0), np.zeros(n), np.full(n, -9.80665)])
+    truth = K.propagate(t, gyro, accel, p0=np.zeros(3), u0=np.array([20.0, 0.0, 0.0]), R0=np.eye(3),
+                        accel_bias=np.zeros(3), gyro_bias=np.zeros(3), gravity=9.80665, sensitivities=False)
+    gyro_m = gyro + np.array([0.002, -0.001, 0.0015]) + 1e-4 * np.sqrt(rate) * rng.standard_normal((n, 3))
+    accel_m = accel + np.array([0.05, -0.03, 0.04]) + 2e-3 * np.sqrt(rate) * rng.standard_normal((n, 3))
+    k = np.arange(0, n, 10)
+    position = truth.p[k] @ ENU_FROM_NED.T + rng.normal(0.0, 1.0, (k.size, 3))
+    quat = ros_quaternion_from_R_nb(truth.R[k] @ exp_so3(rng.normal(0.0, 0.005, (k.size, 3))))
+    imu = ImuSeries(1e9 + t, gyro_m @ FLU_FROM_FRD.T, accel_m @ FLU_FROM_FRD.T)
+    return FlightRecord(imu=imu, pose=PoseSeries(1e9 + t[k], position, quat))
+
+
+def level_options(**kw):
+    return EstimatorOptions(
+        imu=ImuOptions(accel_noise_density=2e-3, gyro_noise_density=1e-4,
+                       estimate_gyro_scale=(True, False, True)),
+        pose=PoseOptions(position_sigma=(1.0, 1.0, 1.0), attitude_sigma=(0.005, 0.005, 0.005),
+                         attitude_model='misalignment', estimate_attitude_bias=(False, False, False)), **kw)
+
+
+def test_unexcited_scale_factor_is_named_and_a_prior_settles_it(caplog):
+    record = level_flight()
+    with caplog.at_level(logging.WARNING, logger='flight_state_estimator'):
+        est = estimate(record, level_options())
+    ident = est.identifiability()
+    weak = {w['name'] for w in ident['weak_parameters']}
+    assert weak == {'gyro_scale_x'}  # no roll rate: the roll gyro's scale is not excited; yaw's is
+    messages = [r.getMessage() for r in caplog.records]
+    assert any('gyro_scale_x is weakly identified' in m and 'prior.gyro_scale_x' in m for m in messages)
+    summary = fit_summary(est.parameter_rows(), est.summary())
+    assert summary['condition_number'] == pytest.approx(ident['condition_number'])
+    assert summary['weak_parameters'][0]['name'] == 'gyro_scale_x'
+    assert len(summary['correlation']['names']) == len(est.problem.layout.free_names)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger='flight_state_estimator'):
+        settled = estimate(record, level_options(prior={'gyro_scale_x': (0.0, 0.005)}))
+    assert settled.identifiability()['weak_parameters'] == []
+    assert not any('weakly identified' in r.getMessage() for r in caplog.records)
+    se = settled.standard_errors()
+    assert se['gyro_scale_x'] <= 0.005 and abs(settled.parameter_values()['gyro_scale_x']) < 3 * 0.005
+    assert se['gyro_scale_z'] < 0.02
+    assert abs(settled.parameter_values()['gyro_scale_z']) < 3 * se['gyro_scale_z']
+
+
+def test_scale_factor_of_an_axis_that_never_turns_is_refused_with_the_remedy():
+    # Zero roll rate: the roll gyro reads bias + noise, and its scale factor grows until it cancels the
+    # noise; the solution is then singular, which is refused naming the term and the prior remedy.
+    with pytest.raises(EstimationError, match=r'gyro_bias_x \+ gyro_scale_x.*prior'):
+        estimate(level_flight(roll_rate=0.0), level_options())
