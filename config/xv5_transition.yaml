@@ -57,6 +57,15 @@ estimator:
       estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
       accel_noise_density: 0.002   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
       gyro_noise_density: 0.0001   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+      estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
+                                                   # measured = (1 + scale) true + bias; default all false
+      estimate_gyro_scale: [false, false, false]   # rate-gyro scale factors x, y, z; default all false
+      estimate_accel_misalignment: []  # accel cross-coupling: 3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz,
+                                       # zx, zy); ij = share of true axis j read by axis i; default []
+      estimate_gyro_misalignment: []   # rate-gyro cross-coupling, as above; default []
+      mode: strapdown      # strapdown (rate gyros drive the attitude) | platform (paper's inertial platform:
+                           # accelerations in platform axes, rates not measured; gyro-bias flags estimate
+                           # the drift rates platform_drift_x/y/z); default strapdown
 
     pose:
       position_sigma: [0.6, 0.6, 0.6]      # m, radar noise ENU x, y, z; 0 = not measured; default [0, 0, 0]
@@ -68,11 +77,17 @@ estimator:
                                                    # default all true
       zero_weight_windows: []              # s from first IMU sample: [start, end, start, end, ...] where /pose
                                            # is ignored; [] = none; default []
+      estimate_delay: false                # estimate pose_delay, s (stamp - true time; latency); default false
 
     air_data:
       sigma: [0.0, 0.0, 0.0]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
       estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
       zero_weight_windows: []              # s, [start, end, ...] where air data are not fitted; default []
+      encoding: velocity                   # /air_data holds: velocity (FLU m/s) | airspeed_angles (x = TAS m/s,
+                                           # y = alpha rad, z = beta rad) | airspeed (x = TAS); default velocity
+      estimate_scale: [false, false, false]  # scale per component (airspeed, upwash, sidewash); default false
+      estimate_wind: [false, false, false]   # constant wind ENU x, y, z (m/s), fitted air data; default false
+      estimate_delay: false                # estimate air_data_delay, s (> 0 = lags); default false
 
     parameters:
       fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []

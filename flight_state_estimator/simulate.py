@@ -32,6 +32,18 @@ check of the estimator. Scenarios (``_SENSORS`` holds every sensor number; sigma
   MEMS IMU 200 Hz; /pose 10 Hz: GNSS (1.5 m horizontal, 2.5 m vertical) + AHRS misaligned by the body
   rotation vector ~(0.5, -0.8, 1.5) deg (noise 0.3, 0.3, 1.0 deg about body x, y, z); air data 20 Hz.
 
+* ``calibration``: the ``gnss_ahrs`` eight with roll doublets (+/-25 deg), angle-of-attack and sideslip
+  oscillations, in a steady 6 m/s wind without turbulence: an IMU with scale factors and cross-coupling,
+  GNSS (0.5 m, 0.8 m vertical) 0.1 s late, AHRS (0.2 deg), and air data as true airspeed + vane angles
+  with airspeed scale, upwash / sidewash factors and vane offsets, 0.15 s late (``SensorErrors``).
+* ``platform``: the paper's inertial platform on the XV-5 path: a local-level platform that starts
+  0.3 deg off level and drifts at constant rates (gamma_p, q, r ~ 0.01-0.02 deg/s); its accelerometers
+  measure in platform axes, rates are not measured (zero in /imu); radar x, y, z (0.6 m). The truth
+  attitude and body velocity are the platform's (the paper's interpretation of the states).
+
+Every scenario's truth lists the calibration parameters too (zero unless simulated; the wind is the
+mean wind), and ``simulate(..., errors=SensorErrors(...))`` adds such errors to any scenario.
+
 ``simulate`` returns what the sensors recorded (``core.records.FlightRecord``, ROS frames) with the
 truth beside it; ``write_simulation`` writes the bag and ``<bag>.truth.npz``; ``load_truth`` reads it.
 """
@@ -44,7 +56,7 @@ import os
 import tempfile
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +70,7 @@ from flight_state_estimator.errors import BagError, ConfigError
 
 __all__ = [
     'SCENARIOS',
+    'SensorErrors',
     'SimulatedFlight',
     'Truth',
     'load_truth',
@@ -67,7 +80,7 @@ __all__ = [
     'write_simulation',
 ]
 
-SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'calibration', 'platform')
 
 GRAVITY = 9.80665  # m/s^2, g_n = (0, 0, -GRAVITY) in ENU
 EPOCH = 1_700_000_004.0  # s, header stamp of the first IMU sample
@@ -118,6 +131,38 @@ class Truth:
     wake_windows: list[tuple[float, float]]
     specific_force: np.ndarray
     attitude_model: str = 'euler'
+
+
+_OFF_DIAGONAL = ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')
+
+
+@dataclass(frozen=True)
+class SensorErrors:
+    """Sensor errors beyond biases and noise (ROS frames; zero = none), as the estimator models them.
+
+    IMU triads: measured = (I + S) true + bias + noise, S = diag(scale) + off-diagonal misalignment
+    (order xy, xz, yx, yz, zx, zy: measured axis i reading true axis j, body FLU). Air data in
+    ``air_data_encoding`` (velocity | airspeed_angles | airspeed), per component measured = (1 + scale)
+    true + bias + noise. Delays: a stream stamped t measured the truth at t - delay (s).
+    """
+
+    accel_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_misalignment: tuple[float, ...] = (0.0,) * 6
+    gyro_misalignment: tuple[float, ...] = (0.0,) * 6
+    air_data_encoding: str = 'velocity'
+    air_data_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    air_data_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pose_delay: float = 0.0
+    air_data_delay: float = 0.0
+
+    def imu_matrix(self, triad: str) -> np.ndarray:
+        """I + S of the 'accel' or 'gyro' triad, body FLU."""
+        S = np.diag(getattr(self, f'{triad}_scale'))
+        for (i, j), value in zip(((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
+                                 getattr(self, f'{triad}_misalignment'), strict=True):
+            S[i, j] = value
+        return np.eye(3) + S
 
 
 @dataclass
@@ -449,6 +494,7 @@ class _World:
     motion: MotionFn
     wind: WindFn
     wake_windows: list[tuple[float, float]]
+    mean_wind: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m/s ENU, the constant part
 
 
 def _steady_wind(mean: np.ndarray, turbulence: Callable[[np.ndarray], np.ndarray]) -> WindFn:
@@ -490,7 +536,7 @@ def _xv5_world(duration: float, rng: np.random.Generator) -> _World:
         return _Motion((east, north, up), roll, pitch, yaw)
 
     turbulence = _turbulence(rng, duration, (1.0, 1.0, 0.6), (2.0, 2.0, 1.0))
-    return _World(motion, _steady_wind(_XV5_WIND, turbulence), [])
+    return _World(motion, _steady_wind(_XV5_WIND, turbulence), [], _XV5_WIND)
 
 
 _WAKE_SPEED = 120.0  # m/s
@@ -600,7 +646,29 @@ def _gnss_world(duration: float, rng: np.random.Generator) -> _World:
         return _fixed_wing_motion(position, _GNSS_WIND, 4.0 * _DEG)
 
     turbulence = _turbulence(rng, duration, (0.5, 0.5, 0.3), (3.0, 3.0, 1.5))
-    return _World(motion, _steady_wind(_GNSS_WIND, turbulence), [])
+    return _World(motion, _steady_wind(_GNSS_WIND, turbulence), [], _GNSS_WIND)
+
+
+_CAL_WIND = 6.0 * np.array([-math.sqrt(0.5), math.sqrt(0.5), 0.0])  # from the south-east
+
+
+def _calibration_world(duration: float, rng: np.random.Generator) -> _World:
+    """The ``gnss_ahrs`` eight flown with roll doublets (+/-25 deg, 6 s), angle of attack 4 +/- 3 deg
+    (5 s) and sideslip +/- 3 deg (7 s), climbing between ~65 m and ~85 m, in a steady 6 m/s wind
+    from the south-east: every axis of the IMU and both vanes excited."""
+
+    def motion(t: _Jet) -> _Motion:
+        east, north = _gnss_eight(t)
+        up = 75.0 + 10.0 * _sin(2.0 * math.pi * t / 30.0)
+        position = (east + _CAL_WIND[0] * t - 150.0, north + _CAL_WIND[1] * t - 120.0, up)
+        alpha = 4.0 * _DEG + 3.0 * _DEG * _sin(2.0 * math.pi * t / 5.0)
+        m = _fixed_wing_motion(position, _CAL_WIND, alpha, 25.0 * _DEG * _sin(2.0 * math.pi * t / 6.0))
+        return _Motion(m.position, m.roll, m.pitch, m.yaw + 3.0 * _DEG * _sin(2.0 * math.pi * t / 7.0 + 1.0))
+
+    def wind(tau: np.ndarray, position: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(_CAL_WIND, (np.asarray(tau).size, 3)).copy()
+
+    return _World(motion, wind, [], _CAL_WIND)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -629,6 +697,8 @@ class _Sensors:
     air_sigma: tuple[float, float, float]  # m/s FLU
     pose_offset: float = 0.003
     air_offset: float = 0.007
+    platform_tilt: tuple[float, float, float] | None = None  # rad ROS rpy of the platform at tau = 0
+    platform_drift: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad/s, platform FLU axes
 
 
 def _deg3(x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -655,13 +725,36 @@ _SENSORS: dict[str, _Sensors] = {
         pose_rate=10.0, position_sigma=(1.5, 1.5, 2.5), attitude_model='misalignment',
         attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
         air_rate=20.0, air_sigma=(0.3, 0.3, 0.3)),
+    'calibration': _Sensors(
+        imu_rate=200.0, accel_bias=(0.12, -0.07, 0.18), gyro_bias=_deg3(0.30, -0.45, 0.25),
+        accel_noise_density=0.002, gyro_noise_density=0.0003,
+        pose_rate=10.0, position_sigma=(0.5, 0.5, 0.8), attitude_model='misalignment',
+        attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.2, 0.2, 0.5),
+        air_rate=20.0, air_sigma=(0.3, 0.3 * _DEG, 0.3 * _DEG)),
+    'platform': _Sensors(
+        imu_rate=100.0, accel_bias=(0.0, 0.0, 0.10), gyro_bias=(0.0, 0.0, 0.0),
+        accel_noise_density=0.002, gyro_noise_density=0.0,
+        pose_rate=20.0, position_sigma=(0.6, 0.6, 0.6), attitude_model='euler',
+        attitude_bias=(0.0, 0.0, 0.0), attitude_sigma=(0.0, 0.0, 0.0),
+        air_rate=20.0, air_sigma=(0.3, 0.3, 0.3),
+        platform_tilt=_deg3(0.3, -0.2, 0.0), platform_drift=_deg3(0.010, -0.015, 0.020)),
+}
+
+#: Sensor errors each scenario simulates by default (``simulate(errors=...)`` replaces them).
+_ERRORS: dict[str, SensorErrors] = {
+    'calibration': SensorErrors(
+        gyro_scale=(0.02, -0.01, 0.015), air_data_encoding='airspeed_angles',
+        air_data_scale=(0.03, 0.10, 0.0), air_data_bias=(0.0, 1.0 * _DEG, -0.5 * _DEG),
+        pose_delay=0.1, air_data_delay=0.15),
 }
 
 _WORLDS: dict[str, Callable[[float, np.random.Generator], _World]] = {
     'xv5_transition': _xv5_world, 'wake_vortex': _wake_world, 'gnss_ahrs': _gnss_world,
+    'calibration': _calibration_world, 'platform': _xv5_world,
 }
 _DURATIONS: dict[str, tuple[float, float]] = {  # (nominal, minimum) s
     'xv5_transition': (40.0, 20.0), 'wake_vortex': (30.0, 20.0), 'gnss_ahrs': (120.0, 20.0),
+    'calibration': (120.0, 20.0), 'platform': (40.0, 20.0),
 }
 
 
@@ -691,13 +784,30 @@ def _stream_times(rate: float, offset: float, duration: float) -> np.ndarray:
     return offset + np.arange(n) / rate
 
 
-def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator) -> ImuSeries:
+def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, errors: SensorErrors,
+                rng: np.random.Generator) -> ImuSeries:
     n = state.tau.size
     root_rate = math.sqrt(sensors.imu_rate)
-    accel = (state.specific_force_b + biases.accel
+    accel = (state.specific_force_b @ errors.imu_matrix('accel').T + biases.accel
              + sensors.accel_noise_density * root_rate * rng.standard_normal((n, 3)))
-    gyro = state.omega_b + biases.gyro + sensors.gyro_noise_density * root_rate * rng.standard_normal((n, 3))
+    gyro = (state.omega_b @ errors.imu_matrix('gyro').T + biases.gyro
+            + sensors.gyro_noise_density * root_rate * rng.standard_normal((n, 3)))
+    if sensors.platform_tilt is not None:
+        gyro = np.zeros((n, 3))  # the platform's rates are not measured
     return ImuSeries(t=EPOCH + state.tau, angular_velocity=gyro, linear_acceleration=accel)
+
+
+def _on_platform(state: _State, sensors: _Sensors) -> _State:
+    """The platform's motion instead of the aircraft's: R_p(tau) = R_p0 Exp(gamma tau) (constant rates
+    gamma in platform FLU axes), same path; its accelerometers read R_p^T (a_n - g_n)."""
+    r0 = Rotation.from_euler('ZYX', np.asarray(sensors.platform_tilt)[::-1])
+    gamma = np.asarray(sensors.platform_drift)
+    rotation = r0 * Rotation.from_rotvec(state.tau[:, None] * gamma)
+    return _State(tau=state.tau, position=state.position, velocity_enu=state.velocity_enu,
+                  acceleration_enu=state.acceleration_enu, rpy=rotation.as_euler('ZYX')[:, ::-1],
+                  rotation=rotation, omega_b=np.broadcast_to(gamma, (state.tau.size, 3)).copy(),
+                  specific_force_b=_specific_force(rotation, state.acceleration_enu),
+                  velocity_b=rotation.inv().apply(state.velocity_enu))
 
 
 def _measured_orientation(state: _State, sensors: _Sensors, biases: _Biases,
@@ -712,19 +822,34 @@ def _measured_orientation(state: _State, sensors: _Sensors, biases: _Biases,
     return Rotation.from_euler('ZYX', rpy[:, ::-1]).as_quat()
 
 
-def _pose_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator) -> PoseSeries:
+def _pose_series(state: _State, stamps: np.ndarray, sensors: _Sensors, biases: _Biases,
+                 rng: np.random.Generator) -> PoseSeries:
     sigma = np.asarray(sensors.position_sigma)
     noise = sigma * rng.standard_normal((state.tau.size, 3))
     position = np.where(sigma > 0.0, state.position + biases.position + noise, 0.0)
     orientation = _measured_orientation(state, sensors, biases, rng)
-    return PoseSeries(t=EPOCH + state.tau, position=position, orientation=orientation)
+    return PoseSeries(t=EPOCH + stamps, position=position, orientation=orientation)
 
 
-def _air_series(state: _State, wind: np.ndarray, sensors: _Sensors, biases: _Biases,
-                rng: np.random.Generator) -> AirDataSeries:
+def _air_series(state: _State, stamps: np.ndarray, wind: np.ndarray, sensors: _Sensors, biases: _Biases,
+                errors: SensorErrors, rng: np.random.Generator) -> AirDataSeries:
+    """Air data in ``errors.air_data_encoding``: body FLU velocity relative to the air, or (true
+    airspeed, alpha = atan2(w, u), beta = asin(v / V)) of it in body FRD, or airspeed alone."""
     relative = state.rotation.inv().apply(state.velocity_enu - wind)
+    if errors.air_data_encoding == 'velocity':
+        true = relative
+    else:
+        u, v, w = relative[:, 0], -relative[:, 1], -relative[:, 2]
+        speed = np.linalg.norm(relative, axis=1)
+        true = np.column_stack([speed, np.arctan2(w, u), np.arcsin(v / speed)])
+        if errors.air_data_encoding == 'airspeed':
+            true[:, 1:] = 0.0
     noise = np.asarray(sensors.air_sigma) * rng.standard_normal((state.tau.size, 3))
-    return AirDataSeries(t=EPOCH + state.tau, velocity=relative + biases.air + noise)
+    bias = biases.air + np.asarray(errors.air_data_bias)
+    measured = (1.0 + np.asarray(errors.air_data_scale)) * true + bias + noise
+    if errors.air_data_encoding == 'airspeed':
+        measured[:, 1:] = 0.0
+    return AirDataSeries(t=EPOCH + stamps, velocity=measured)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -735,14 +860,26 @@ def _xyz(prefix: str, values: np.ndarray) -> dict[str, float]:
     return {f'{prefix}_{axis}': float(v) for axis, v in zip('xyz', values, strict=True)}
 
 
-def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases) -> dict[str, float]:
+def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases, errors: SensorErrors,
+                     mean_wind: np.ndarray) -> dict[str, float]:
     """Every applicable public parameter (``core.options.PARAMETER_UNITS``) at the first IMU sample."""
     roll0, pitch0, yaw0 = state.rpy[0]
     params = {'x0': state.position[0, 0], 'y0': state.position[0, 1], 'z0': state.position[0, 2],
               'vx0': state.velocity_b[0, 0], 'vy0': state.velocity_b[0, 1], 'vz0': state.velocity_b[0, 2],
               'roll0': roll0, 'pitch0': pitch0, 'yaw0': (yaw0 + math.pi) % (2.0 * math.pi) - math.pi}
     params.update(_xyz('accel_bias', biases.accel))
-    params.update(_xyz('gyro_bias', biases.gyro))
+    if sensors.platform_tilt is not None:
+        params.update(_xyz('platform_drift', np.asarray(sensors.platform_drift)))
+    else:
+        params.update(_xyz('gyro_bias', biases.gyro))
+        params.update(_xyz('gyro_scale', np.asarray(errors.gyro_scale)))
+        params.update({f'gyro_misalignment_{e}': v for e, v in zip(_OFF_DIAGONAL, errors.gyro_misalignment,
+                                                                   strict=True)})
+    params.update(_xyz('accel_scale', np.asarray(errors.accel_scale)))
+    params.update({f'accel_misalignment_{e}': v for e, v in zip(_OFF_DIAGONAL, errors.accel_misalignment,
+                                                                strict=True)})
+    params.update(_xyz('wind', mean_wind))
+    params.update(pose_delay=errors.pose_delay, air_data_delay=errors.air_data_delay)
     if any(s > 0.0 for s in sensors.position_sigma):
         params.update(_xyz('pose_position_bias', biases.position))
     if sensors.attitude_model == 'misalignment':
@@ -752,7 +889,15 @@ def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases) -> dict[
                                      strict=True):
             if sigma > 0.0:
                 params[f'pose_{name}_bias'] = bias
-    params.update(_xyz('air_data_bias', biases.air))
+    air_bias = biases.air + np.asarray(errors.air_data_bias)
+    if errors.air_data_encoding == 'velocity':
+        params.update(_xyz('air_data_bias', air_bias))
+        params.update(_xyz('air_data_scale', np.asarray(errors.air_data_scale)))
+    else:
+        count = 3 if errors.air_data_encoding == 'airspeed_angles' else 1
+        for name, bias, scale in list(zip(('airspeed', 'alpha', 'beta'), air_bias, errors.air_data_scale,
+                                          strict=True))[:count]:
+            params[f'air_data_{name}_bias'], params[f'air_data_{name}_scale'] = bias, scale
     return {k: float(v) for k, v in params.items()}
 
 
@@ -765,13 +910,14 @@ def _noise_levels(sensors: _Sensors) -> dict[str, float]:
     return {k: float(v) for k, v in noise.items()}
 
 
-def _truth(state: _State, air: _State, world: _World, sensors: _Sensors, biases: _Biases,
-           air_wind: np.ndarray) -> Truth:
+def _truth(state: _State, air: _State, air_stamps: np.ndarray, world: _World, sensors: _Sensors,
+           biases: _Biases, errors: SensorErrors, air_wind: np.ndarray) -> Truth:
     return Truth(
         t=EPOCH + state.tau, position=state.position, orientation=state.rotation.as_quat(),
         velocity=state.velocity_b, velocity_enu=state.velocity_enu, angular_velocity=state.omega_b,
-        wind=world.wind(state.tau, state.position), wind_t=EPOCH + air.tau, wind_at_air_data=air_wind,
-        parameters=_true_parameters(state, sensors, biases), noise=_noise_levels(sensors),
+        wind=world.wind(state.tau, state.position), wind_t=EPOCH + air_stamps, wind_at_air_data=air_wind,
+        parameters=_true_parameters(state, sensors, biases, errors, world.mean_wind),
+        noise=_noise_levels(sensors),
         wake_windows=[(float(a), float(b)) for a, b in world.wake_windows],
         specific_force=state.specific_force_b, attitude_model=sensors.attitude_model,
     )
@@ -797,30 +943,37 @@ def _check_arguments(scenario: object, seed: object, duration: object) -> float:
     return float(duration)
 
 
-def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> SimulatedFlight:
+def simulate(scenario: str, seed: int = 0, *, duration: float | None = None,
+             errors: SensorErrors | None = None) -> SimulatedFlight:
     """Simulate one flight of ``scenario`` (one of ``SCENARIOS``) for ``duration`` s (default nominal).
 
     Deterministic for a given seed; other seeds change the sensor noise, the turbulence and the
-    biases (drawn around the nominal values). Raises ``ConfigError`` for an unknown scenario or a
-    bad seed or duration.
+    biases (drawn around the nominal values). ``errors``: scale factors, misalignments, air-data
+    encoding and calibration, delays (default: the scenario's own, none but for ``calibration``).
+    Raises ``ConfigError`` for an unknown scenario or a bad seed or duration.
     """
     duration_s = _check_arguments(scenario, seed, duration)
     streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(5)
     rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams)
     sensors = _SENSORS[scenario]
+    errors = _ERRORS.get(scenario, SensorErrors()) if errors is None else errors
     world = _WORLDS[scenario](duration_s, rng_wind)
     biases = _draw_biases(sensors, rng_bias)
     imu = _evaluate(world.motion, _stream_times(sensors.imu_rate, 0.0, duration_s))
-    pose = _evaluate(world.motion, _stream_times(sensors.pose_rate, sensors.pose_offset, duration_s))
-    air = _evaluate(world.motion, _stream_times(sensors.air_rate, sensors.air_offset, duration_s))
+    pose_stamps = _stream_times(sensors.pose_rate, sensors.pose_offset, duration_s)
+    air_stamps = _stream_times(sensors.air_rate, sensors.air_offset, duration_s)
+    pose = _evaluate(world.motion, pose_stamps - errors.pose_delay)  # stamped late by the delay
+    air = _evaluate(world.motion, air_stamps - errors.air_data_delay)
+    if sensors.platform_tilt is not None:
+        imu = _on_platform(imu, sensors)
     air_wind = world.wind(air.tau, air.position)
     record = FlightRecord(
-        imu=_imu_series(imu, sensors, biases, rng_imu),
-        pose=_pose_series(pose, sensors, biases, rng_pose),
-        air_data=_air_series(air, air_wind, sensors, biases, rng_air),
+        imu=_imu_series(imu, sensors, biases, errors, rng_imu),
+        pose=_pose_series(pose, pose_stamps, sensors, biases, rng_pose),
+        air_data=_air_series(air, air_stamps, air_wind, sensors, biases, errors, rng_air),
         source=f'simulated {scenario} seed {seed}',
     )
-    truth = _truth(imu, air, world, sensors, biases, air_wind)
+    truth = _truth(imu, air, air_stamps, world, sensors, biases, errors, air_wind)
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
 
 
