@@ -312,7 +312,7 @@ def test_build_settings_uses_the_bagio_names():
 
 def test_shipped_configs_match_the_scenarios():
     shipped = config.shipped_configs()
-    assert {'xv5_transition', 'wake_vortex', 'gnss_ahrs'} <= set(shipped)
+    assert {'xv5_transition', 'wake_vortex', 'gnss_ahrs', 'calibration', 'platform'} <= set(shipped)
     xv5 = config.load_settings('xv5_transition').estimator
     assert xv5.pose.position_sigma == (0.6, 0.6, 0.6) and xv5.pose.attitude_sigma == (0.0035, 0.0035, 0.0)
     assert xv5.pose.estimate_attitude_bias == (True, True, False) and xv5.air_data.sigma == (0.0, 0.0, 0.0)
@@ -328,7 +328,7 @@ def test_shipped_configs_match_the_scenarios():
     assert gnss.air_data.sigma == (0.0, 0.0, 0.0)  # wind output only: fitting needs wind parameters
 
 
-@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
+@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs', 'calibration', 'platform'])
 def test_shipped_configs_set_and_comment_every_key(name):
     path = ROOT / 'config' / f'{name}.yaml'
     keys = set(config.read_params_file(path))

@@ -28,7 +28,10 @@ RATES = {  # scenario: (imu, pose, air data) Hz
     'xv5_transition': (100.0, 20.0, 20.0),
     'wake_vortex': (100.0, 50.0, 50.0),
     'gnss_ahrs': (200.0, 10.0, 20.0),
+    'calibration': (200.0, 10.0, 20.0),
+    'platform': (100.0, 20.0, 20.0),
 }
+BASIC = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # biases and noise only, no delays
 
 
 @pytest.fixture(scope='module')
@@ -60,11 +63,11 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'calibration', 'platform')
 
 
 def test_unknown_scenario_names_the_choices() -> None:
-    with pytest.raises(ConfigError, match='xv5_transition, wake_vortex, gnss_ahrs'):
+    with pytest.raises(ConfigError, match='xv5_transition, wake_vortex, gnss_ahrs, calibration, platform'):
         sim.simulate('learjet')
 
 
@@ -100,13 +103,23 @@ def test_record_shapes(flights: dict[str, sim.SimulatedFlight]) -> None:
 
 
 def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
-    common = {'x0', 'y0', 'z0', 'vx0', 'vy0', 'vz0', 'roll0', 'pitch0', 'yaw0',
-              *(f'{kind}_bias_{a}' for kind in ('accel', 'gyro', 'air_data') for a in 'xyz')}
+    off = ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')
+    accel = {*(f'accel_bias_{a}' for a in 'xyz'), *(f'accel_scale_{a}' for a in 'xyz'),
+             *(f'accel_misalignment_{e}' for e in off)}
+    gyro = {*(f'gyro_bias_{a}' for a in 'xyz'), *(f'gyro_scale_{a}' for a in 'xyz'),
+            *(f'gyro_misalignment_{e}' for e in off)}
+    base = {'x0', 'y0', 'z0', 'vx0', 'vy0', 'vz0', 'roll0', 'pitch0', 'yaw0', 'pose_delay', 'air_data_delay',
+            *(f'wind_{a}' for a in 'xyz')} | accel
+    common = base | gyro | {f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'}
     position = {f'pose_position_bias_{a}' for a in 'xyz'}
+    angles = {f'air_data_{c}_{k}' for c in ('airspeed', 'alpha', 'beta') for k in ('bias', 'scale')}
     expected = {
         'xv5_transition': common | position | {'pose_roll_bias', 'pose_pitch_bias'},
         'wake_vortex': common | {'pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'},
         'gnss_ahrs': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
+        'calibration': base | gyro | angles | position | {f'pose_misalignment_{a}' for a in 'xyz'},
+        'platform': (base | position | {f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'}
+                     | {f'platform_drift_{a}' for a in 'xyz'}),
     }
     for name, flight in flights.items():
         assert set(flight.truth.parameters) == expected[name], name
@@ -197,7 +210,8 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
     assert 1.7e9 < rec.imu.t[0] < 1.7e9 + 60
-    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0}[scenario]
+    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0, 'calibration': 120.0,
+                'platform': 40.0}[scenario]
     assert rec.imu.t.size == round(duration * imu_rate) + 1
     for t, rate in ((rec.imu.t, imu_rate), (rec.pose.t, pose_rate), (rec.air_data.t, air_rate)):
         np.testing.assert_allclose(np.diff(t), 1.0 / rate, atol=1e-6)
@@ -208,7 +222,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
         assert np.all(np.minimum(phase, 1.0 - phase) > 0.2)  # >= 1 ms off every IMU sample
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', BASIC)
 def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -278,7 +292,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
     assert np.sign(bias).tolist() == [1.0, -1.0, 1.0]
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', BASIC)
 def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
@@ -439,3 +453,56 @@ def test_write_simulation_bag_round_trip(tmp_path) -> None:
         for name in fields:
             np.testing.assert_allclose(getattr(theirs, name), getattr(mine, name), atol=1e-12, err_msg=name)
     _assert_same_truth(sim.load_truth(bag), flight.truth)
+
+
+# ---------------------------------------------------------------------------------------------- calibration
+
+def test_calibration_imu_reads_scaled_true_inputs(flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['calibration'].record, flights['calibration'].truth
+    p, noise = truth.parameters, truth.noise
+    S = np.diag([p[f'gyro_scale_{a}'] for a in 'xyz'])
+    pairs = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+    for (i, j), e in zip(pairs, ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')):
+        S[i, j] = p[f'gyro_misalignment_{e}']
+    assert np.abs(np.diag(S)).min() > 0.005
+    residual = rec.imu.angular_velocity - truth.angular_velocity @ (np.eye(3) + S).T
+    sigma = noise['gyro_noise_density'] * math.sqrt(200.0)
+    bias = [p[f'gyro_bias_{a}'] for a in 'xyz']
+    np.testing.assert_allclose(residual.mean(axis=0), bias, atol=4 * sigma / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.05)
+
+
+def test_calibration_streams_are_late_and_air_data_are_airspeed_and_vane_angles(
+        flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['calibration'].record, flights['calibration'].truth
+    p = truth.parameters
+    assert p['pose_delay'] == 0.1 and p['air_data_delay'] == 0.15
+    late = rec.pose.t - p['pose_delay'] >= truth.t[0]
+    position, _, _ = _truth_at(truth, rec.pose.t[late] - p['pose_delay'])
+    residual = rec.pose.position[late] - position
+    np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=4 * 0.8 / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), [0.5, 0.5, 0.8], rtol=0.12)  # not 0.1 s x 15 m/s
+    late = rec.air_data.t - p['air_data_delay'] >= truth.t[0]
+    _, velocity, attitude = _truth_at(truth, rec.air_data.t[late] - p['air_data_delay'])
+    flu = attitude.inv().apply(velocity - truth.wind_at_air_data[late])
+    u, v, w = flu[:, 0], -flu[:, 1], -flu[:, 2]  # body FRD
+    speed = np.linalg.norm(flu, axis=1)
+    true = np.column_stack([speed, np.arctan2(w, u), np.arcsin(v / speed)])
+    names = ('airspeed', 'alpha', 'beta')
+    scale = np.array([p[f'air_data_{n}_scale'] for n in names])
+    bias = np.array([p[f'air_data_{n}_bias'] for n in names])
+    residual = rec.air_data.velocity[late] - ((1.0 + scale) * true + bias)
+    sigma = np.array([truth.noise[f'air_data_sigma_{a}'] for a in 'xyz'])
+    np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=4 * sigma.max() / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.12)
+    assert np.ptp(true[:, 1]) > 4 * DEG and np.ptp(true[:, 2]) > 2 * DEG  # the vanes are excited
+    np.testing.assert_allclose(truth.wind_at_air_data, [p['wind_x'], p['wind_y'], p['wind_z']], atol=1e-12)
+
+
+def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['platform'].record, flights['platform'].truth
+    p = truth.parameters
+    np.testing.assert_array_equal(rec.imu.angular_velocity, 0.0)
+    drift = np.array([p[f'platform_drift_{a}'] for a in 'xyz'])
+    np.testing.assert_allclose(truth.angular_velocity, np.broadcast_to(drift, truth.angular_velocity.shape))
+    assert 'gyro_bias_x' not in p and np.abs(_rpy(truth.orientation)[:, :2]).max() < 2 * DEG  # near level

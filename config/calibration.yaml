@@ -1,0 +1,110 @@
+# flight_state_estimator: instrument calibration of a drone (fse simulate --scenario calibration).
+# GNSS positions (0.5 m, 0.8 m vertical) arriving 0.1 s late and AHRS attitude (0.2 deg, yaw 0.5 deg) on
+# /pose; air data as true airspeed + angle of attack + sideslip (air_data.encoding: airspeed_angles) in a
+# steady wind, 0.15 s late. Estimated besides the 18 parameters of gnss_ahrs: the rate-gyro scale
+# factors, the constant wind, the airspeed scale, the angle-of-attack upwash factor, both vane offsets
+# and the delays of /pose and /air_data (30 parameters). What this flight cannot separate is left out:
+# at a nearly constant airspeed the airspeed bias is one unknown with its scale, and the sideslip
+# excursions (+/-3 deg) are too small for a sidewash factor (fse warns about such terms).
+#
+# One file for both front ends:
+#   ros2 run flight_state_estimator estimator --ros-args --params-file config/calibration.yaml \
+#       -p input_bag:=IN -p output_bag:=OUT
+#   fse estimate IN -o OUT -c calibration
+# Units: m, s, rad, m/s; body base_link FLU, world map ENU; attitude = ROS roll, pitch, yaw.
+# Write floats with a decimal point where a list mixes values (ROS refuses [0, 0.5]; [0, 0, 0] is fine).
+# With a node namespace, use '/**:' instead of 'estimator:' (a plain node name no longer matches).
+estimator:
+  ros__parameters:
+    input_bag: ''          # recorded bag to estimate from (rosbag2 folder, .mcap, .db3, ROS 1 .bag); default ''
+    output_bag: ''         # output bag, '' = none; default ''
+    output_storage: mcap   # output storage: mcap | sqlite3; default mcap
+    overwrite: false       # replace an existing output bag or report; default false
+    report: ''             # flight-test report after the estimate: .html (+ PNGs in NAME_files/) or .pdf,
+                           # '' = none; default ''
+    keep_alive: false      # node only: keep spinning after publishing the results; default false
+    linger: 1.0            # node only: s to keep serving the results before exiting; default 1.0
+    # use_sim_time: false  # standard ROS parameter, declared by rclpy: true = time from /clock; default false
+    live:                  # live mode (no input_bag): subscribe, buffer a window, estimate, publish
+      window: 30.0         # s, the latest IMU stamps estimated each time; default 30.0
+      period: 5.0          # s on the node clock (/clock with use_sim_time); 0 = on request only; default 5.0
+      min_window: 5.0      # s of data before the periodic estimates start; default 5.0
+      max_rate: 2000.0     # Hz: each topic's ring buffer holds window x max_rate samples; default 2000.0
+      queue_depth: 10000   # messages, history depth of each input subscription; default 10000
+      jump_threshold: 1.0  # s: a stamp jump this large restarts the buffers; default 1.0
+      qos:                 # input subscriptions: sensor_data (best effort) | reliable
+        imu: sensor_data   # default sensor_data
+        pose: reliable     # default reliable
+        air_data: reliable # default reliable
+
+    topics:                # topic names (defaults shown)
+      imu: /imu                        # in: sensor_msgs/Imu, body FLU rates rad/s, specific force m/s^2
+      pose: /pose                      # in: geometry_msgs/PoseStamped, frame map (ENU)
+      air_data: /air_data              # in: geometry_msgs/Vector3Stamped, air-relative velocity m/s, FLU
+      odometry: /fse/odometry          # out: nav_msgs/Odometry, smoothed states at IMU times
+      wind: /fse/wind                  # out: Vector3Stamped, wind m/s ENU at air-data times
+      bias_accel: /fse/bias/accel      # out: Vector3Stamped, accelerometer bias m/s^2 FLU
+      bias_gyro: /fse/bias/gyro        # out: Vector3Stamped, rate-gyro bias rad/s FLU
+      bias_attitude: /fse/bias/attitude  # out: Vector3Stamped, attitude bias rad (roll, pitch, yaw)
+      parameters: /fse/parameters      # out: diagnostic_msgs/DiagnosticArray, every parameter + std error
+      tf: /tf                          # out (bag): tf2_msgs/TFMessage map -> base_link
+    frames:
+      map: map             # world frame id (local ENU); default map
+      base_link: base_link # body frame id (FLU); default base_link
+
+    window:
+      start: 0.0           # s from the first IMU sample; default 0.0
+      end: 0.0             # s from the first IMU sample, 0 = to the end of the record; default 0.0
+
+    imu:
+      estimate_accel_bias: [true, true, true]  # estimate accelerometer bias x, y, z (FLU); default all true
+      estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
+      accel_noise_density: 0.002   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
+      gyro_noise_density: 0.0003   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+      estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
+                                                   # measured = (1 + scale) true + bias; default all false
+      estimate_gyro_scale: [true, true, true]  # rate-gyro scale factors x, y, z (FLU); default all false
+      estimate_accel_misalignment: []  # accel cross-coupling: 3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz,
+                                       # zx, zy); ij = share of true axis j read by axis i; default []
+      estimate_gyro_misalignment: []   # rate-gyro cross-coupling, as above; default []
+      mode: strapdown      # strapdown (rate gyros drive the attitude) | platform (paper's inertial platform:
+                           # accelerations in platform axes, rates not measured; gyro-bias flags estimate
+                           # the drift rates platform_drift_x/y/z); default strapdown
+
+    pose:
+      position_sigma: [0.5, 0.5, 0.8]  # m, GNSS noise ENU x, y, z; default [0, 0, 0]
+      estimate_position_bias: [false, false, false]  # constant radar bias ENU x, y, z; default all false
+      attitude_sigma: [0.0035, 0.0035, 0.0087]  # rad, AHRS roll, pitch (0.2 deg), yaw (0.5 deg); default 0
+      attitude_model: misalignment         # euler (vertical gyro offsets) | misalignment (AHRS); default euler
+      estimate_attitude_bias: [true, true, true]   # misalignment x, y, z (body FLU rotation vector);
+                                                   # default all true
+      zero_weight_windows: []              # s from first IMU sample: [start, end, start, end, ...] where /pose
+                                           # is ignored; [] = none; default []
+      estimate_delay: true  # estimate pose_delay, s (GNSS latency); default false
+
+    air_data:
+      sigma: [0.3, 0.0052, 0.0052]  # airspeed m/s, alpha and beta rad (0.3 deg); default 0
+      estimate_bias: [false, true, true]  # vane offsets alpha, beta (airspeed bias: one unknown with its scale); default false
+      zero_weight_windows: []              # s, [start, end, ...] where air data are not fitted; default []
+      encoding: airspeed_angles  # x = true airspeed m/s, y = alpha rad, z = beta rad; default velocity
+      estimate_scale: [true, true, false]  # airspeed scale, upwash factor (sidewash: beta barely excited); default false
+      estimate_wind: [true, true, true]  # constant wind ENU x, y, z (m/s); default all false
+      estimate_delay: true  # estimate air_data_delay, s (pneumatic lag); default false
+
+    parameters:
+      fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []
+    # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)
+    #   yaw0: 0.5          #   e.g. rad; names: fse config --keys, README "Parameters"
+    # prior:               # <name>: [value, sigma], prior information (paper's gamma_0, Q = 1/sigma^2)
+    #   gyro_bias_z: [0.0, 0.01]   # rad/s
+    # (leave these commented out when empty: ROS cannot parse an empty map 'prior: {}')
+
+    solver:
+      max_iterations: 30         # most Gauss-Newton iterations; default 30
+      cost_tolerance: 1.0e-9     # converged when the relative cost decrease is below this; default 1e-9
+      step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
+      initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
+      condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
+      uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+
+    gravity: 9.80665       # m/s^2; default 9.80665
