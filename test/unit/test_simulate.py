@@ -496,7 +496,8 @@ def test_calibration_streams_are_late_and_air_data_are_airspeed_and_vane_angles(
     np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=4 * sigma.max() / math.sqrt(len(residual)))
     np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.12)
     assert np.ptp(true[:, 1]) > 4 * DEG and np.ptp(true[:, 2]) > 2 * DEG  # the vanes are excited
-    np.testing.assert_allclose(truth.wind_at_air_data, [p['wind_x'], p['wind_y'], p['wind_z']], atol=1e-12)
+    mean_wind = np.array([p['wind_x'], p['wind_y'], p['wind_z']])
+    np.testing.assert_allclose(truth.wind_at_air_data - mean_wind, 0.0, atol=1e-12)
 
 
 def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.SimulatedFlight]) -> None:
