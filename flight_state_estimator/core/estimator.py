@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -352,6 +352,35 @@ def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValue
     return best
 
 
+#: Blocks held at their initial guess for a first, short solve (``_warm_start``).
+_CALIBRATION_BLOCKS = ('accel_scale', 'gyro_scale', 'accel_misalignment', 'gyro_misalignment',
+                       'air_data_scale')
+_WARM_START_ITERATIONS = 10
+
+
+def _warm_start(problem: Problem, values: ParameterValues,
+                progress: Callable[[IterationReport], None] | None) -> ParameterValues:
+    """With scale factors or cross-coupling free, first solve for the rest with them held: from a poor
+    start the full Gauss-Newton step lets these weakly determined terms absorb the initial errors of
+    attitude and heading and walk off (measured on the calibration flight with 6 gyro cross-coupling
+    terms: no convergence in 30 iterations from the data-derived guess, 9 iterations after this)."""
+    layout = problem.layout
+    held = {s.name for s in layout.free_specs if s.block in _CALIBRATION_BLOCKS}
+    if not held:
+        return values
+    fixed = {s.name for s in layout.specs} - set(layout.free_names) | held
+    n_kin = len(layout.blocks) - sum(1 for b in layout.blocks if layout.offsets[b.key] >= layout.n_kinematic)
+    reduced = ParameterLayout(layout.blocks, fixed, n_kin)
+    short = replace(problem.options.solver, max_iterations=_WARM_START_ITERATIONS)
+    opts = replace(problem.options, solver=short)
+    try:
+        first = solve(replace(problem, layout=reduced, options=opts), values, progress)
+    except EstimationError:
+        return values  # the reduced problem is not identifiable on its own: start from the guess
+    log.info('warm start with %s held: %s', ', '.join(sorted(held)), first.message)
+    return first.evaluation.values
+
+
 def _warn_weak(ident: dict) -> None:
     """One warning per weakly identified term, naming it and the paper's remedy."""
     for w in ident['weak_parameters']:
@@ -372,7 +401,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     from .results import Estimate  # results imports this module's types
 
     problem = build_problem(record, options)
-    values = _search_heading(problem, initial_values(problem))
+    values = _warm_start(problem, _search_heading(problem, initial_values(problem)), progress)
     log.info('estimating %d free parameters from %d IMU samples (%.1f s at %.0f Hz): %s',
              problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
              ', '.join(problem.layout.free_names))
