@@ -299,8 +299,7 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
         np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
     g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
     dt = np.diff(problem.t)
-    extra = (gyro_psd * np.einsum('n,nic,nid->cd', dt, g_gyro, g_gyro)
-             + accel_psd * np.einsum('n,nic,nid->cd', dt, g_accel, g_accel))
+    extra = gyro_psd * noise_gram(dt, g_gyro) + accel_psd * noise_gram(dt, g_accel)
     cov = m_inv + m_inv @ extra @ m_inv
     cross = propagate_noise_inputs(ev.traj, gyro_psd * dt[:, None, None] * g_gyro,
                                    accel_psd * dt[:, None, None] * g_accel)
@@ -321,10 +320,25 @@ def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.n
     if unc.noise_cross is not None:
         cross = S @ unc.cramer_rao @ np.swapaxes(unc.noise_cross, 1, 2)
         P = P + unc.noise_states - cross - np.swapaxes(cross, 1, 2)
-    P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    # Clip rounding-level negative eigenvalues so the covariances published are valid.
-    w, V = np.linalg.eigh(P)
-    return (V * np.maximum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+    return clip_psd(P)
+
+
+def clip_psd(P: np.ndarray) -> np.ndarray:
+    """Stacked covariances (..., n, n) symmetrised, with rounding-level negative eigenvalues set to zero
+    so the covariances published are valid; the eigendecomposition only runs when a Cholesky fails."""
+    P = 0.5 * (P + np.swapaxes(P, -1, -2))
+    try:
+        np.linalg.cholesky(P)
+        return P
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(P)
+        return (V * np.maximum(w, 0.0)[..., None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def noise_gram(dt: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """sum_n dt_n g_n^T g_n for g (N, 3, C): one matrix product instead of an einsum over samples."""
+    G = (g * np.sqrt(dt)[:, None, None]).reshape(-1, g.shape[2])
+    return G.T @ G
 
 
 def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValues:
@@ -369,8 +383,7 @@ def _warm_start(problem: Problem, values: ParameterValues,
     if not held:
         return values
     fixed = {s.name for s in layout.specs} - set(layout.free_names) | held
-    n_kin = len(layout.blocks) - sum(1 for b in layout.blocks if layout.offsets[b.key] >= layout.n_kinematic)
-    reduced = ParameterLayout(layout.blocks, fixed, n_kin)
+    reduced = ParameterLayout(layout.blocks, fixed)
     short = replace(problem.options.solver, max_iterations=_WARM_START_ITERATIONS)
     opts = replace(problem.options, solver=short)
     try:
@@ -399,19 +412,27 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     unidentifiable parameters; non-convergence is reported in the result (``converged``, ``message``).
     """
     from .results import Estimate  # results imports this module's types
+    from .segments import plan_segments, solve_segmented
 
     problem = build_problem(record, options)
-    values = _warm_start(problem, _search_heading(problem, initial_values(problem)), progress)
+    plan = plan_segments(problem.t, options, problem.t_shift)
     log.info('estimating %d free parameters from %d IMU samples (%.1f s at %.0f Hz): %s',
              problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
              ', '.join(problem.layout.free_names))
-    solution = solve(problem, values, progress)
-    log.info(solution.message)
-    # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
-    # until it cancels the gyro noise): refuse that solution the same way as a singular start.
-    J = solution.evaluation.J
-    check_identifiable(problem, J.T @ J)
-    unc = uncertainty(problem, solution.evaluation)
+    if plan.count > 1:
+        log.info('multiple shooting: %d segments (%d linked), biases %s', plan.count, sum(plan.linked),
+                 options.segments.bias_model)
+        solution, unc = solve_segmented(problem, plan, progress)
+        log.info(solution.message)
+    else:
+        values = _warm_start(problem, _search_heading(problem, initial_values(problem)), progress)
+        solution = solve(problem, values, progress)
+        log.info(solution.message)
+        # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
+        # until it cancels the gyro noise): refuse that solution the same way as a singular start.
+        J = solution.evaluation.J
+        check_identifiable(problem, J.T @ J)
+        unc = uncertainty(problem, solution.evaluation)
     result = Estimate(problem, solution, unc)
     _warn_weak(result.identifiability())
     pairs = sorted(result.high_correlations(), key=lambda p: -abs(p[2]))

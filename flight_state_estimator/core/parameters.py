@@ -195,9 +195,13 @@ class ParameterLayout:
     length is ``n_full``. ``free`` indexes the estimated coordinates in it.
     """
 
-    def __init__(self, blocks: list[ParameterBlock], fixed: set[str], n_kinematic_blocks: int | None = None):
+    def __init__(self, blocks: list[ParameterBlock], fixed: set[str]):
+        from .kinematics import IMU_CALIBRATION_BLOCKS  # kinematics does not import this module
+
         self.blocks = list(blocks)
-        n_kin = len(KINEMATIC_BLOCKS) if n_kinematic_blocks is None else n_kinematic_blocks
+        n_kin = len(KINEMATIC_BLOCKS)  # then the IMU calibration blocks, also kinematic-side
+        while n_kin < len(self.blocks) and self.blocks[n_kin].key in IMU_CALIBRATION_BLOCKS:
+            n_kin += 1
         #: IMU calibration block keys, in the order of their kinematic sensitivity columns.
         self.imu_keys = tuple(b.key for b in self.blocks[len(KINEMATIC_BLOCKS):n_kin])
         self.block_by_key = {b.key: b for b in self.blocks}
@@ -227,10 +231,9 @@ class ParameterLayout:
         unique: dict[str, ParameterBlock] = {b.key: b for b in KINEMATIC_BLOCKS}
         for b in kinematic:
             unique[b.key] = b
-        n_kin = len(unique)
         for b in blocks:
             unique.setdefault(b.key, b)
-        return cls(list(unique.values()), fixed, n_kin)
+        return cls(list(unique.values()), fixed)
 
     @property
     def free_names(self) -> list[str]:

@@ -116,7 +116,9 @@ class Estimate:
     # --- outputs in ROS frames -------------------------------------------------------------------
     def odometry(self) -> OdometrySeries:
         traj = self.trajectory
-        P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
+        P = getattr(self.uncertainty, 'states', None)
+        if P is None:
+            P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
         pose_cov = _BLOCK_TO_ENU @ P @ _BLOCK_TO_ENU.T
         Rt = np.swapaxes(traj.R, 1, 2)
         u = np.einsum('nij,nj->ni', Rt, traj.v)
@@ -208,6 +210,7 @@ class Estimate:
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
             **self.identifiability(),
+            'segments': getattr(self.uncertainty, 'segment_rows', []),
         }
 
     def identifiability(self) -> dict:
@@ -219,7 +222,9 @@ class Estimate:
         J = self.solution.evaluation.J
         names = self.problem.layout.free_names
         limit = self.problem.options.solver.condition_limit
-        cond, dependent = conditioning(J.T @ J, names, limit / 100.0)
+        # Multiple shooting keeps no dense Jacobian: its marginal information on these coordinates.
+        info = J.T @ J if J is not None else np.linalg.pinv(self.uncertainty.cramer_rao)
+        cond, dependent = conditioning(info, names, limit / 100.0)
         se = self.standard_errors()
         weak = []
         for name in names:
