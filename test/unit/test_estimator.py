@@ -254,8 +254,17 @@ def test_unexcited_scale_factor_is_named_and_a_prior_settles_it(caplog):
     assert abs(settled.parameter_values()['gyro_scale_z']) < 3 * se['gyro_scale_z']
 
 
-def test_scale_factor_of_an_axis_that_never_turns_is_refused_with_the_remedy():
-    # Zero roll rate: the roll gyro reads bias + noise, and its scale factor grows until it cancels the
-    # noise; the solution is then singular, which is refused naming the term and the prior remedy.
-    with pytest.raises(EstimationError, match=r'gyro_bias_x \+ gyro_scale_x.*prior'):
-        estimate(level_flight(roll_rate=0.0), level_options())
+def test_scale_factor_of_an_axis_that_never_turns_is_named_with_the_remedy(caplog):
+    # Zero roll rate: the roll gyro reads bias + noise, and its scale factor grows without bound to cancel
+    # the noise. The estimate says so (not converged) and names the term with the prior remedy; if it
+    # drifts far enough to make the problem singular it is refused, also naming it.
+    with caplog.at_level(logging.WARNING, logger='flight_state_estimator'):
+        try:
+            est = estimate(level_flight(roll_rate=0.0), level_options())
+        except EstimationError as err:
+            assert 'gyro_scale_x' in str(err) and 'prior' in str(err)
+            return
+    assert not est.converged
+    assert [w['name'] for w in est.identifiability()['weak_parameters']] == ['gyro_scale_x']
+    messages = [r.getMessage() for r in caplog.records]
+    assert any('gyro_scale_x is weakly identified' in m and 'prior.gyro_scale_x' in m for m in messages)
