@@ -91,6 +91,10 @@ estimator:
       estimate_wind: [false, false, false]   # constant wind ENU x, y, z (m/s), fitted air data; default false
       estimate_delay: false                # estimate air_data_delay, s (> 0 = lags); default false
 
+    sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
+      names: []            # source names, each configured under sources.<name>.*; default [] (none)
+      map_origin: []       # WGS-84 [lat deg, lon deg, height m] of the map origin; [] = first GNSS fix; default []
+
     parameters:
       fixed: []            # parameter names held at their initial guess (e.g. [x0, y0, z0]); default []
     # initial_guess:       # <name>: value, replaces the guess derived from the data (unit of the parameter)

@@ -211,6 +211,7 @@ class Estimate:
             'high_correlations': self.high_correlations(),
             **self.identifiability(),
             'segments': getattr(self.uncertainty, 'segment_rows', []),
+            **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
         }
 
     def identifiability(self) -> dict:
