@@ -76,9 +76,11 @@ def test_airspeed_only_gives_the_wind_and_the_airspeed_scale():
         'air_data.encoding=airspeed', 'air_data.sigma=[0.3,0.0,0.0]',
         'air_data.estimate_bias=[false,false,false]', 'air_data.estimate_scale=[true,false,false]',
         'air_data.estimate_delay=false', 'pose.estimate_delay=false',
-        'imu.estimate_gyro_scale=[false,false,false]'])
+        'imu.estimate_gyro_scale=[false,false,false]',
+        # the airspeed hardly sees a vertical wind (it is one unknown with the airspeed scale here)
+        'air_data.estimate_wind=[true,true,false]'])
     est = estimate(flight.record, settings.estimator)
-    assert_within_three_se(flight, est, {'wind_x', 'wind_y', 'wind_z', 'air_data_airspeed_scale'})
+    assert_within_three_se(flight, est, {'wind_x', 'wind_y', 'air_data_airspeed_scale'})
 
 
 def test_platform_drift_rates_recovered():
