@@ -62,6 +62,15 @@ estimator:
       estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
       accel_noise_density: 0.003   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
       gyro_noise_density: 0.0005   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+      estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
+                                                   # measured = (1 + scale) true + bias; default all false
+      estimate_gyro_scale: [false, false, false]   # rate-gyro scale factors x, y, z; default all false
+      estimate_accel_misalignment: []  # accel cross-coupling: 3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz,
+                                       # zx, zy); ij = share of true axis j read by axis i; default []
+      estimate_gyro_misalignment: []   # rate-gyro cross-coupling, as above; default []
+      mode: strapdown      # strapdown (rate gyros drive the attitude) | platform (paper's inertial platform:
+                           # accelerations in platform axes, rates not measured; gyro-bias flags estimate
+                           # the drift rates platform_drift_x/y/z); default strapdown
       accel_bias_random_walk: 0.0  # m/s^2/sqrt(s), bias drift linking segments (random_walk); default 0.0
       gyro_bias_random_walk: 0.0   # rad/s/sqrt(s), rate-gyro bias drift (random_walk); default 0.0
 
@@ -78,6 +87,7 @@ estimator:
                                            # is ignored; [] = none; default []
       robust_position: true                # positions take part in solver.robust weighting; default true
       robust_attitude: true                # attitudes take part in solver.robust weighting; default true
+      estimate_delay: false                # estimate pose_delay, s (stamp - true time; latency); default false
 
     air_data:
       sigma: [0.3, 0.3, 0.3]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
@@ -87,6 +97,11 @@ estimator:
                                          # (without a hand-set window: [] with solver.robust: tukey,
                                          # robust_window: 1.0, robust_scale: sigma; README "Accuracy")
       robust: true                         # air data take part in solver.robust weighting; default true
+      encoding: velocity                   # /air_data holds: velocity (FLU m/s) | airspeed_angles (x = TAS m/s,
+                                           # y = alpha rad, z = beta rad) | airspeed (x = TAS); default velocity
+      estimate_scale: [false, false, false]  # scale per component (airspeed, upwash, sidewash); default false
+      estimate_wind: [false, false, false]   # constant wind ENU x, y, z (m/s), fitted air data; default false
+      estimate_delay: false                # estimate air_data_delay, s (> 0 = lags); default false
 
     sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
       names: []            # source names, each configured under sources.<name>.*; default [] (none)

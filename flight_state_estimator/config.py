@@ -79,6 +79,18 @@ ROBUST_SCALES = ('mad', 'sigma')
 NOISE_MODES = ('config', 'estimated')
 BIAS_MODELS = ('shared', 'random_walk')
 QOS_CHOICES = ('sensor_data', 'reliable')
+IMU_MODES = ('strapdown', 'platform')
+AIR_DATA_ENCODINGS = ('velocity', 'airspeed_angles', 'airspeed')
+_AIR_DATA_ONLY = {  # parameter names that exist only with one air-data encoding
+    'velocity': tuple(f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'),
+    'airspeed_angles': ('air_data_alpha_bias', 'air_data_beta_bias', 'air_data_alpha_scale',
+                        'air_data_beta_scale'),
+}
+_PLATFORM_ONLY = ('platform_drift_x', 'platform_drift_y', 'platform_drift_z')
+_STRAPDOWN_ONLY = ('gyro_bias_x', 'gyro_bias_y', 'gyro_bias_z',
+                   *(f'gyro_{k}_{e}' for k, es in (('scale', 'xyz'), ('misalignment', ('xy', 'xz', 'yx', 'yz',
+                                                                                      'zx', 'zy')))
+                     for e in es))
 _EULER_ONLY = ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias')
 _MISALIGNMENT_ONLY = ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
 
@@ -195,6 +207,19 @@ SCHEMA: tuple[Entry, ...] = (
           'bias x, y, z (body FLU); false = hold it at 0 (or at initial_guess).'),
     Entry('imu.estimate_gyro_bias', 'flags3', [True, True, True], '', 'Estimate the rate-gyro bias '
           'x, y, z (body FLU).'),
+    Entry('imu.estimate_accel_scale', 'flags3', [False, False, False], '', 'Estimate the accelerometer '
+          'scale factor x, y, z (body FLU; measured = (1 + accel_scale) true + bias).'),
+    Entry('imu.estimate_gyro_scale', 'flags3', [False, False, False], '', 'Estimate the rate-gyro scale '
+          'factor x, y, z (body FLU; measured = (1 + gyro_scale) true + bias).'),
+    Entry('imu.estimate_accel_misalignment', 'misalignment', [], '', 'Estimate accelerometer cross-coupling '
+          '(axis misalignment): 3 flags for yx, zx, zy (non-orthogonality) or 6 for xy, xz, yx, yz, zx, zy; '
+          'ij = the fraction of true body axis j that measured axis i reads (FLU); [] = none.'),
+    Entry('imu.estimate_gyro_misalignment', 'misalignment', [], '', 'Estimate rate-gyro cross-coupling: '
+          '3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz, zx, zy), as for the accelerometer; [] = none.'),
+    Entry('imu.mode', 'choice', 'strapdown', '', 'strapdown (body rate gyros drive the attitude) or '
+          'platform (the paper\'s inertial platform: /imu accelerations in platform axes, rates not '
+          'measured; the gyro-bias flags then estimate the platform drift rates platform_drift_x/y/z).',
+          choices=IMU_MODES),
     Entry('imu.accel_noise_density', 'float', 0.0, 'm/s^2/sqrt(Hz)', 'Accelerometer white noise '
           '(velocity random walk), for honest error bars; 0 = perfect IMU.', minimum=0.0),
     Entry('imu.gyro_noise_density', 'float', 0.0, 'rad/s/sqrt(Hz)', 'Rate-gyro white noise (angle '
@@ -221,15 +246,36 @@ SCHEMA: tuple[Entry, ...] = (
           'weighting (solver.robust); false = always their configured weight.'),
     Entry('pose.robust_attitude', 'bool', True, '', 'The /pose attitudes take part in the robust '
           'weighting (solver.robust).'),
-    Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s', 'Air-data velocity noise, body FLU x, y, z; '
+    Entry('pose.estimate_delay', 'bool', False, '', 'Estimate a constant time shift of /pose, parameter '
+          'pose_delay (s, stamp minus true time: > 0 = the source lags; radar / GNSS latency). Samples '
+          'within 0.5 s of the window ends then get no weight.'),
+    Entry('air_data.encoding', 'choice', 'velocity', '', 'What the /air_data Vector3 holds: velocity (body '
+          'FLU velocity relative to the air, m/s), airspeed_angles (x = true airspeed m/s, y = angle of '
+          'attack alpha = atan2(w, u) rad, z = sideslip beta = asin(v / V) rad, u v w body FRD: alpha > 0 '
+          'nose above the airflow, beta > 0 airflow from the right) or airspeed (x = true airspeed m/s; '
+          'y, z ignored).', choices=AIR_DATA_ENCODINGS),
+    Entry('air_data.sigma', 'vec3', [0.0, 0.0, 0.0], 'm/s, rad', 'Air-data noise per component of the '
+          'encoding (velocity: FLU x, y, z m/s; airspeed_angles: m/s, rad, rad; airspeed: m/s, -, -); '
           '0 = not fitted (the air data still give the wind output).', minimum=0.0),
     Entry('air_data.estimate_bias', 'flags3', [False, False, False], '', 'Estimate a constant air-data '
-          'velocity bias x, y, z (body FLU; fitted components only).'),
+          'bias per component (velocity: air_data_bias_x/y/z, body FLU; airspeed_angles: '
+          'air_data_airspeed_bias and the vane offsets air_data_alpha_bias, air_data_beta_bias; fitted '
+          'components only).'),
+    Entry('air_data.estimate_scale', 'flags3', [False, False, False], '', 'Estimate a scale factor per '
+          'component, measured = (1 + scale) true + bias (velocity: air_data_scale_x/y/z; airspeed_angles: '
+          'air_data_airspeed_scale and the upwash / sidewash factors air_data_alpha_scale, '
+          'air_data_beta_scale; fitted components only).'),
+    Entry('air_data.estimate_wind', 'flags3', [False, False, False], '', 'Estimate a constant wind '
+          'wind_x/y/z (m/s, ENU air-mass velocity; air-relative velocity = R^T (v - wind)); needs fitted '
+          'air data.'),
     Entry('air_data.zero_weight_windows', 'windows', [], 's', 'Time windows where the air data are not '
           'fitted (e.g. inside a wake vortex): flat start, end pairs from the first IMU sample.',
           minimum=0.0),
     Entry('air_data.robust', 'bool', True, '', 'The air data take part in the robust weighting '
           '(solver.robust).'),
+    Entry('air_data.estimate_delay', 'bool', False, '', 'Estimate a constant time shift of the air data, '
+          'parameter air_data_delay (s, > 0 = lags: pneumatic lag, vane ahead of the aerodynamic centre; '
+          'fitted air data only).'),
     Entry('sources.names', 'source_names', [], '', 'Additional measurement sources (radars, GNSS, '
           'altimeters, trackers, AHRS), each configured under sources.<name>.* (keys below); [] = none.'),
     Entry('sources.map_origin', 'geodetic', [], 'deg, deg, m', 'WGS-84 point of the map frame origin '
@@ -479,6 +525,11 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             estimate_gyro_bias=tuple(v['imu.estimate_gyro_bias']),
             accel_noise_density=v['imu.accel_noise_density'],
             gyro_noise_density=v['imu.gyro_noise_density'],
+            estimate_accel_scale=tuple(v['imu.estimate_accel_scale']),
+            estimate_gyro_scale=tuple(v['imu.estimate_gyro_scale']),
+            estimate_accel_misalignment=tuple(v['imu.estimate_accel_misalignment']),
+            estimate_gyro_misalignment=tuple(v['imu.estimate_gyro_misalignment']),
+            mode=v['imu.mode'],
             accel_bias_random_walk=v['imu.accel_bias_random_walk'],
             gyro_bias_random_walk=v['imu.gyro_bias_random_walk'],
         ),
@@ -491,12 +542,17 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
             zero_weight_windows=_pairs(v['pose.zero_weight_windows']),
             robust_position=v['pose.robust_position'],
             robust_attitude=v['pose.robust_attitude'],
+            estimate_delay=v['pose.estimate_delay'],
         ),
         air_data=AirDataOptions(
             sigma=tuple(v['air_data.sigma']),
             estimate_bias=tuple(v['air_data.estimate_bias']),
             zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
             robust=v['air_data.robust'],
+            estimate_delay=v['air_data.estimate_delay'],
+            encoding=v['air_data.encoding'],
+            estimate_scale=tuple(v['air_data.estimate_scale']),
+            estimate_wind=tuple(v['air_data.estimate_wind']),
         ),
         solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
         segments=SegmentOptions(length=v['segments.length'], auto_single=v['segments.auto_single'],
@@ -673,6 +729,7 @@ def _rule(entry: Entry) -> str:
         'float': f'a number{bound}',
         'vec3': f'3 numbers{bound}',
         'flags3': '3 booleans (true/false)',
+        'misalignment': '[], 3 or 6 booleans',
         'windows': 'a flat list of start, end pairs in s (0 <= start < end)',
         'names': 'a list of parameter names',
         'source_names': 'a list of source names (lower-case identifiers)',
@@ -746,6 +803,13 @@ def _check_flags3(entry: Entry, value: Any) -> tuple[str | None, Any]:
     return _fail(entry, value)
 
 
+def _check_misalignment(entry: Entry, value: Any) -> tuple[str | None, Any]:
+    flags = isinstance(value, (list, tuple)) and all(isinstance(x, bool) for x in value)
+    if flags and len(value) in (0, 3, 6):
+        return None, list(value)
+    return _fail(entry, value)
+
+
 def _check_windows(entry: Entry, value: Any) -> tuple[str | None, Any]:
     if not (isinstance(value, (list, tuple)) and len(value) % 2 == 0 and all(_is_number(x) for x in value)):
         return _fail(entry, value)
@@ -797,7 +861,8 @@ _CHECKS = {
     'str': _check_string, 'path': _check_string, 'report': _check_report, 'topic': _check_topic,
     'frame': _check_frame,
     'choice': _check_choice, 'bool': _check_bool, 'int': _check_int, 'float': _check_float,
-    'vec3': _check_vec3, 'flags3': _check_flags3, 'windows': _check_windows, 'names': _check_names,
+    'vec3': _check_vec3, 'flags3': _check_flags3, 'misalignment': _check_misalignment,
+    'windows': _check_windows, 'names': _check_names,
     'source_names': _check_source_names, 'geodetic': _check_geodetic,
 }
 
@@ -965,8 +1030,9 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
     if min_window > window:
         out.append((('live.min_window', 'live.window'),
                     f"'live.min_window' ({min_window:g} s) must not exceed 'live.window' ({window:g} s)"))
-    model = values['pose.attitude_model']
+    model, mode = values['pose.attitude_model'], values['imu.mode']
     wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
+    wrong_mode = _STRAPDOWN_ONLY if mode == 'platform' else _PLATFORM_ONLY
     source_parameters = _source_parameter_names(values)
     for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:
         names = values[key] if key == 'parameters.fixed' else [key.split('.', 1)[1]]
@@ -978,6 +1044,19 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
                 known = ', '.join(source_parameters) or 'none: sources.names is empty'
                 out.append(((key, 'sources.names'), f"'{key}': parameter '{name}' is no bias of a configured "
                             f'source{_did_you_mean(name, source_parameters)} (source parameters: {known})'))
+            encoding = values['air_data.encoding']
+            for other, names_only in _AIR_DATA_ONLY.items():
+                if name in names_only and encoding != other:
+                    out.append(((key, 'air_data.encoding'), f"'{key}': parameter '{name}' does not exist "
+                                f"with air_data.encoding '{encoding}'"))
+            if name in wrong_mode:
+                out.append(((key, 'imu.mode'), f"'{key}': parameter '{name}' does not exist with imu.mode "
+                            f"'{mode}'"))
+    if mode == 'platform':
+        for key in ('imu.estimate_gyro_scale', 'imu.estimate_gyro_misalignment'):
+            if any(values[key]):
+                out.append(((key, 'imu.mode'), f"'{key}' needs measured rates: imu.mode 'platform' has "
+                            'none (set it to false / [])'))
     return out
 
 

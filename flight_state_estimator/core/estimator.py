@@ -38,8 +38,8 @@ from .coloured import coloured_covariance
 from .frames import exp_so3
 from .kinematics import (
     KIN_ATTITUDE0,
-    N_KINEMATIC,
     Trajectory,
+    imu_calibration,
     imu_noise_gradients,
     noise_covariance,
     propagate,
@@ -52,7 +52,8 @@ from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
 from .weighting import Reweighting
 
-__all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'estimate', 'evaluate', 'solve']
+__all__ = ['PROGRESS_RECORD', 'Evaluation', 'IterationReport', 'Solution', 'conditioning', 'estimate',
+           'evaluate', 'solve']
 
 log = logging.getLogger('flight_state_estimator')
 
@@ -102,12 +103,21 @@ class Evaluation:
 
 
 def _kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi, dv, dp) -> np.ndarray:
-    """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities."""
+    """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities: every
+    kinematic-side column (initial conditions, IMU biases, IMU calibration terms)."""
     S = np.concatenate([dphi, dv, dp], axis=1)
     S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(values.R0)
     full = np.zeros(S.shape[:2] + (layout.n_full,))
-    full[:, :, :N_KINEMATIC] = S
+    full[:, :, :layout.n_kinematic] = S
     return full
+
+
+def trajectory(problem: Problem, values: ParameterValues, sensitivities: bool = True) -> Trajectory:
+    """The kinematics integrated from ``values`` (initial conditions, IMU biases and calibration)."""
+    return propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
+                     accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
+                     gravity=problem.options.gravity, sensitivities=sensitivities,
+                     calibration=imu_calibration(values.blocks, problem.layout.imu_keys))
 
 
 def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True,
@@ -116,14 +126,13 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True,
 
     weights: (M, d) per measurement replacing the configured ``m.weight`` (``core.weighting``).
     """
-    traj = propagate(problem.t, problem.gyro, problem.accel, p0=values.p0, u0=values.u0, R0=values.R0,
-                     accel_bias=values.accel_bias, gyro_bias=values.gyro_bias,
-                     gravity=problem.options.gravity, sensitivities=jacobian)
+    traj = trajectory(problem, values, jacobian)
     layout = problem.layout
     terms = []
     for i, m in enumerate(problem.measurements):
-        st = states_at(traj, m.t)
-        r, H, Hb = m.residuals(st, layout.theta(values, m.block_keys))
+        theta = layout.theta(values, m.block_keys)
+        st = states_at(traj, np.clip(m.sample_times(theta), problem.t[0], problem.t[-1]))
+        r, H, Hb = m.residuals(st, theta)
         J = None
         if jacobian:
             J_full = np.einsum('mij,mjk->mik', H, _kinematic_jacobian(layout, values, st.dphi, st.dv, st.dp))
@@ -160,6 +169,20 @@ def with_weights(ev: Evaluation, weights: list[np.ndarray]) -> Evaluation:
     return _assemble(ev.values, ev.traj, terms, ev.r[n:], J_prior)
 
 
+def conditioning(info: np.ndarray, names: list[str], limit: float) -> tuple[float, list[str]]:
+    """Condition number of the scaled information matrix (the correlation form D^-1/2 M D^-1/2, so
+    units do not matter) and the parameter groups along its eigenvectors weaker than 1/limit of the
+    strongest: 'a + b' = a combination the data cannot tell apart."""
+    d = np.diag(info)
+    scale = 1.0 / np.sqrt(d)
+    eigval, eigvec = np.linalg.eigh(info * scale[:, None] * scale[None, :])
+    groups = []
+    for j in np.flatnonzero(eigval < eigval[-1] / limit):
+        v = np.abs(eigvec[:, j])
+        groups.append(' + '.join(names[i] for i in np.flatnonzero(v > 0.25 * v.max())))
+    return float(eigval[-1] / max(eigval[0], 1e-300)), groups
+
+
 def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     """Raise EstimationError naming the free parameters the information matrix cannot determine."""
     names = problem.layout.free_names
@@ -170,19 +193,10 @@ def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     if zero:
         raise EstimationError(f'no measurement depends on {", ".join(zero)}: fix them (parameters.fixed) or '
                               'give a prior (prior.<name>: [value, sigma])')
-    scale = 1.0 / np.sqrt(d)
-    corr = info * scale[:, None] * scale[None, :]
-    eigval, eigvec = np.linalg.eigh(corr)
-    limit = eigval[-1] / problem.options.solver.condition_limit
-    weak = eigval < limit
-    if weak.any():
-        groups = []
-        for j in np.flatnonzero(weak):
-            v = np.abs(eigvec[:, j])
-            groups.append(' + '.join(names[i] for i in np.flatnonzero(v > 0.25 * v.max())))
+    cond, groups = conditioning(info, names, problem.options.solver.condition_limit)
+    if groups:
         raise EstimationError(
-            'parameters cannot be identified from this data (condition number '
-            f'{eigval[-1] / max(eigval[0], 1e-300):.1e});'
+            f'parameters cannot be identified from this data (condition number {cond:.1e});'
             f' linearly dependent: {"; ".join(groups)}. Fix one of each group (parameters.fixed) or give a '
             'prior (prior.<name>: [value, sigma]) - e.g. initial position with no position measured')
 
@@ -438,6 +452,44 @@ def _search_heading(problem: Problem, values: ParameterValues) -> ParameterValue
     return best
 
 
+#: Blocks held at their initial guess for a first, short solve (``_warm_start``).
+_CALIBRATION_BLOCKS = ('accel_scale', 'gyro_scale', 'accel_misalignment', 'gyro_misalignment',
+                       'air_data_scale')
+_WARM_START_ITERATIONS = 10
+
+
+def _warm_start(problem: Problem, values: ParameterValues,
+                progress: Callable[[IterationReport], None] | None) -> ParameterValues:
+    """With scale factors or cross-coupling free, first solve for the rest with them held: from a poor
+    start the full Gauss-Newton step lets these weakly determined terms absorb the initial errors of
+    attitude and heading and walk off (measured on the calibration flight with 6 gyro cross-coupling
+    terms: no convergence in 30 iterations from the data-derived guess, 9 iterations after this)."""
+    layout = problem.layout
+    held = {s.name for s in layout.free_specs if s.block in _CALIBRATION_BLOCKS}
+    if not held:
+        return values
+    fixed = {s.name for s in layout.specs} - set(layout.free_names) | held
+    reduced = ParameterLayout(layout.blocks, fixed)
+    short = replace(problem.options.solver, max_iterations=_WARM_START_ITERATIONS)
+    opts = replace(problem.options, solver=short)
+    try:
+        first = solve(replace(problem, layout=reduced, options=opts), values, progress)
+    except EstimationError:
+        return values  # the reduced problem is not identifiable on its own: start from the guess
+    log.info('warm start with %s held: %s', ', '.join(sorted(held)), first.message)
+    return first.evaluation.values
+
+
+def _warn_weak(ident: dict) -> None:
+    """One warning per weakly identified term, naming it and the paper's remedy."""
+    for w in ident['weak_parameters']:
+        log.warning('%s is weakly identified: %s', w['name'], w['reason'])
+    if ident['dependent_parameters']:
+        log.warning('nearly dependent parameters (scaled condition number %.1e): %s; a prior on one of each '
+                    'group (prior.<name>: [value, sigma]) or fixing it (parameters.fixed) settles them',
+                    ident['condition_number'], '; '.join(ident['dependent_parameters']))
+
+
 def estimate(record: FlightRecord, options: EstimatorOptions,
              progress: Callable[[IterationReport], None] | None = None):
     """Estimate states, biases and wind from one recorded flight.
@@ -463,11 +515,16 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
         solution, unc = solve_segmented(problem, plan, progress)
         log.info(solution.message)
     else:
-        values = _search_heading(problem, initial_values(problem))
+        values = _warm_start(problem, _search_heading(problem, initial_values(problem)), progress)
         solution = solve(problem, values, progress)
         log.info(solution.message)
+        # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
+        # until it cancels the gyro noise): refuse that solution the same way as a singular start.
+        J = solution.evaluation.J
+        check_identifiable(problem, J.T @ J)
         unc = uncertainty(problem, solution.evaluation)
     result = Estimate(problem, solution, unc)
+    _warn_weak(result.identifiability())
     pairs = sorted(result.high_correlations(), key=lambda p: -abs(p[2]))
     if pairs:
         shown = ', '.join(f'{a}~{b} ({r:+.3f})' for a, b, r in pairs[:4])

@@ -19,9 +19,11 @@ __all__ = [
     'SourceKind',
     'SourceOptions',
     'SolverOptions',
+    'MISALIGNMENT_ELEMENTS',
     'PARAMETER_NAMES',
     'PARAMETER_UNITS',
     'parameter_names_help',
+    'plausible_magnitude',
     'source_parameter_units',
 ]
 
@@ -30,21 +32,50 @@ Flags3 = tuple[bool, bool, bool]
 Windows = tuple[tuple[float, float], ...]
 
 
+#: The misalignment flags of a triad: 3 = the lower triangle (yx, zx, zy: non-orthogonality of an
+#: axis set whose x axis and x-y plane define the body), 6 = every off-diagonal element.
+MISALIGNMENT_ELEMENTS = {3: ('yx', 'zx', 'zy'), 6: ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')}
+
+
 @dataclass(frozen=True)
 class ImuOptions:
-    """The IMU: which input biases are estimated and how noisy it is (for honest error bars).
+    """The IMU: which input errors are estimated and how noisy it is (for honest error bars).
 
+    Error model per triad (body FLU): measured = (I + S) true + bias, S = diag(scale) + cross-coupling
+    (``<triad>_misalignment_<i><j>``: measured axis i reading true axis j). Misalignment flags: 3
+    (yx, zx, zy) or 6 (xy, xz, yx, yz, zx, zy), ``MISALIGNMENT_ELEMENTS``; () = none.
     Noise densities are of the white noise on each sample: accel in m/s^2/sqrt(Hz), gyro in
     rad/s/sqrt(Hz) (datasheet 'velocity / angle random walk'). Zero means: assume a perfect IMU and
     report the paper's Cramer-Rao bound only.
+    mode: 'strapdown' (body rate gyros drive the attitude) or 'platform' (the paper's inertial
+    platform: accelerations in platform axes, rates not measured; the gyro-bias coordinates are the
+    platform drift rates ``platform_drift_x/y/z``, estimated per ``estimate_gyro_bias``).
     """
 
     estimate_accel_bias: Flags3 = (True, True, True)
     estimate_gyro_bias: Flags3 = (True, True, True)
     accel_noise_density: float = 0.0
     gyro_noise_density: float = 0.0
+    estimate_accel_scale: Flags3 = (False, False, False)
+    estimate_gyro_scale: Flags3 = (False, False, False)
+    estimate_accel_misalignment: tuple[bool, ...] = ()
+    estimate_gyro_misalignment: tuple[bool, ...] = ()
+    mode: str = 'strapdown'
     accel_bias_random_walk: float = 0.0  # m/s^2/sqrt(s): bias drift between segments (random_walk model)
     gyro_bias_random_walk: float = 0.0  # rad/s/sqrt(s)
+
+    def calibration_flags(self) -> dict[str, tuple[bool, ...]]:
+        """IMU calibration block key -> exists flags in the block's element order (any True only)."""
+        out = {}
+        for triad in ('accel', 'gyro'):
+            scale = tuple(getattr(self, f'estimate_{triad}_scale'))
+            if any(scale):
+                out[f'{triad}_scale'] = scale
+            mis = tuple(getattr(self, f'estimate_{triad}_misalignment'))
+            if any(mis):
+                chosen = dict(zip(MISALIGNMENT_ELEMENTS[len(mis)], mis, strict=True))
+                out[f'{triad}_misalignment'] = tuple(chosen.get(e, False) for e in MISALIGNMENT_ELEMENTS[6])
+        return out
 
 
 @dataclass(frozen=True)
@@ -65,19 +96,28 @@ class PoseOptions:
     zero_weight_windows: Windows = ()
     robust_position: bool = True  # take part in solver.robust weighting
     robust_attitude: bool = True
+    estimate_delay: bool = False  # a constant time shift of /pose (s, stamp minus true time)
 
 
 @dataclass(frozen=True)
 class AirDataOptions:
-    """The air-data source (body FLU velocity relative to the air mass).
+    """The air-data source: a Vector3Stamped in one of three encodings (``core.measurements``):
+    velocity (body FLU velocity relative to the air mass, the contract), airspeed_angles (x = true
+    airspeed m/s, y = angle of attack rad, z = sideslip rad) or airspeed (x = true airspeed m/s).
 
-    sigma 0 = the component is not used in the fit (it still gives the wind output).
+    sigma, estimate_bias and estimate_scale are per component of the encoding (measured = (1 + scale)
+    true + bias); sigma 0 = the component is not used in the fit (it still gives the wind output).
+    estimate_wind: a constant wind, ENU x, y, z (air-relative velocity = R^T (v - wind)).
     """
 
     sigma: Vec3 = (0.0, 0.0, 0.0)
     estimate_bias: Flags3 = (False, False, False)
+    encoding: str = 'velocity'
+    estimate_scale: Flags3 = (False, False, False)
+    estimate_wind: Flags3 = (False, False, False)
     zero_weight_windows: Windows = ()
     robust: bool = True  # take part in solver.robust weighting
+    estimate_delay: bool = False  # a constant time shift of the air data (s, stamp minus true time)
 
 
 @dataclass(frozen=True)
@@ -250,12 +290,40 @@ PARAMETER_UNITS: dict[str, str] = {
     'roll0': 'rad', 'pitch0': 'rad', 'yaw0': 'rad',  # ROS roll, pitch, yaw (Z-Y-X of FLU in ENU)
     'accel_bias_x': 'm/s^2', 'accel_bias_y': 'm/s^2', 'accel_bias_z': 'm/s^2',  # body FLU
     'gyro_bias_x': 'rad/s', 'gyro_bias_y': 'rad/s', 'gyro_bias_z': 'rad/s',  # body FLU
+    **{f'{triad}_scale_{a}': '-' for triad in ('accel', 'gyro') for a in 'xyz'},  # measured = (1 + s) true
+    **{f'{triad}_misalignment_{e}': '-' for triad in ('accel', 'gyro')
+       for e in ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')},  # measured axis i reads S_ij of true axis j, FLU
+    'platform_drift_x': 'rad/s', 'platform_drift_y': 'rad/s', 'platform_drift_z': 'rad/s',  # platform mode
     'pose_position_bias_x': 'm', 'pose_position_bias_y': 'm', 'pose_position_bias_z': 'm',  # ENU
     'pose_roll_bias': 'rad', 'pose_pitch_bias': 'rad', 'pose_yaw_bias': 'rad',  # euler model
     'pose_misalignment_x': 'rad', 'pose_misalignment_y': 'rad', 'pose_misalignment_z': 'rad',  # FLU rotvec
     'air_data_bias_x': 'm/s', 'air_data_bias_y': 'm/s', 'air_data_bias_z': 'm/s',  # body FLU
+    'air_data_scale_x': '-', 'air_data_scale_y': '-', 'air_data_scale_z': '-',  # velocity encoding
+    'air_data_airspeed_bias': 'm/s', 'air_data_alpha_bias': 'rad', 'air_data_beta_bias': 'rad',  # vanes
+    'air_data_airspeed_scale': '-', 'air_data_alpha_scale': '-', 'air_data_beta_scale': '-',  # upwash ...
+    'wind_x': 'm/s', 'wind_y': 'm/s', 'wind_z': 'm/s',  # constant wind, ENU (air-mass velocity)
+    'pose_delay': 's', 'air_data_delay': 's',  # stamp minus true time (> 0: the source lags)
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETER_UNITS)
+
+
+#: Largest standard error at which a calibration term still means something (public units): beyond it
+#: the flight did not excite the term and the estimate is reported as weakly identified.
+_PLAUSIBLE = (
+    (('accel_scale_', 'gyro_scale_', 'accel_misalignment_', 'gyro_misalignment_'), 0.02),
+    (('air_data_scale_', 'air_data_airspeed_scale', 'air_data_alpha_scale', 'air_data_beta_scale'), 0.1),
+    (('air_data_alpha_bias', 'air_data_beta_bias'), 0.035),  # 2 deg
+    (('wind_',), 2.0),  # m/s
+    (('_delay',), 0.1),  # s
+)
+
+
+def plausible_magnitude(name: str) -> float | None:
+    """The standard error beyond which a calibration term is weakly identified, or None (no limit)."""
+    for patterns, limit in _PLAUSIBLE:
+        if any(name.startswith(pat) or (pat.startswith('_') and name.endswith(pat)) for pat in patterns):
+            return limit
+    return None
 
 
 def parameter_names_help() -> str:

@@ -20,9 +20,10 @@ from .measurements import (
     air_data_measurement,
     attitude_measurement,
     position_measurement,
+    with_delay,
 )
 from .options import EstimatorOptions
-from .parameters import ParameterLayout, ParameterValues
+from .parameters import ParameterLayout, ParameterValues, imu_calibration_block, platform_drift_block
 from .records import FlightRecord, SourceSeries
 from .sources import ImuOrientationMeasurement, source_measurement
 
@@ -93,6 +94,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
     t = t_abs - t_origin
     shift = t_origin - t_rec0  # user times are from the first IMU sample of the record
     gyro = imu.angular_velocity[keep] @ FLU_FROM_FRD.T
+    if options.imu.mode == 'platform':
+        gyro = np.zeros_like(gyro)  # the paper's platform: rates not measured, only its drift
     accel = imu.linear_acceleration[keep] @ FLU_FROM_FRD.T
 
     def rel_windows(windows):
@@ -132,6 +135,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                                 'model; use pose.attitude_model: misalignment for such flights', steep)
             m.robust = po.robust_attitude
             measurements.append(m)
+        if po.estimate_delay:
+            measurements = [with_delay(m, 'pose', t[-1]) for m in measurements]
     air = None
     if record.air_data is not None and record.air_data.t.size:
         ad = record.air_data
@@ -139,7 +144,11 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         sel = inside(ad.t - t_origin)
         if sel.any():
             air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
-                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias)
+                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias,
+                                       encoding=ao.encoding, estimate_scale=ao.estimate_scale,
+                                       estimate_wind=ao.estimate_wind)
+            if ao.estimate_delay:
+                air = with_delay(air, 'air_data', t[-1])
     if any(s > 0 for s in ao.sigma):
         if air is None:
             raise InputError('the config measures air data (air_data.sigma > 0) but the record has no '
@@ -185,12 +194,17 @@ def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_orig
 
 
 def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:
-    """The kinematic blocks and every weighted source's own blocks; IMU biases fixed where asked."""
+    """The kinematic blocks, the IMU calibration blocks asked for and every weighted source's own
+    blocks; IMU biases fixed where asked."""
     io = options.imu
     fixed = set(options.fixed)
+    gyro = 'platform_drift' if io.mode == 'platform' else 'gyro_bias'
     fixed |= {f'accel_bias_{a}' for a, e in zip('xyz', io.estimate_accel_bias) if not e}
-    fixed |= {f'gyro_bias_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
-    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed)
+    fixed |= {f'{gyro}_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
+    kinematic = [imu_calibration_block(key, flags) for key, flags in io.calibration_flags().items()]
+    if io.mode == 'platform':
+        kinematic.insert(0, platform_drift_block())
+    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed, tuple(kinematic))
     for name in set(options.prior) | set(options.initial_guess):
         if name not in layout.by_name:
             log.warning('parameter %s is not part of this estimate (its component is not measured or its '
@@ -260,6 +274,8 @@ def initial_values(problem: Problem) -> ParameterValues:
     if v_n is not None:
         u0 = R0.T @ v_n
     elif problem.air_data is not None:
-        u0 = problem.air_data.value[0].copy()  # calm air assumed for the first guess
+        air = problem.air_data
+        theta = np.zeros(sum(b.size for b in air.blocks))
+        u0 = air.air_velocity(None, theta)[0]  # calm air assumed for the first guess
     values = problem.layout.initial(p0, u0, R0)
     return problem.layout.apply_public(values, problem.options.initial_guess)

@@ -11,9 +11,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .estimator import Solution, Uncertainty, state_covariance
+from .estimator import Solution, Uncertainty, conditioning, state_covariance
 from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
 from .kinematics import states_at
+from .options import plausible_magnitude
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
 
@@ -187,12 +188,18 @@ class Estimate:
         return cov + noise * np.eye(3)
 
     def wind(self) -> WindSeries | None:
-        """Air-mass velocity over ground (ENU) at the air-data times: v - R (air data - bias)."""
+        """Air-mass velocity over ground (ENU) at the air-data times: v - R u_air, with u_air the measured
+        air-relative velocity corrected by the estimated air-data scale and bias (``air_velocity``).
+
+        With wind parameters this is the estimated constant wind plus what the air data say beyond it
+        (turbulence, the fit's residual); without, the air data minus the inertial velocity."""
         air = self.problem.air_data
         if air is None:
             return None
-        st = states_at(self.trajectory, air.t)
-        va = air.value - self.values.blocks.get('air_data_bias', np.zeros(3))
+        theta = np.concatenate([self.values.blocks.get(b.key, np.zeros(b.size)) for b in air.blocks])
+        t_s = np.clip(air.sample_times(theta), self.problem.t[0], self.problem.t[-1])
+        st = states_at(self.trajectory, t_s)
+        va = air.air_velocity(st, theta)
         w = st.v - np.einsum('mij,mj->mi', st.R, va)
         return WindSeries(t=air.t + self.problem.t_origin, velocity=w @ ENU_FROM_NED.T)
 
@@ -238,6 +245,7 @@ class Estimate:
             'residuals': self.residual_statistics(),
             'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
             'high_correlations': self.high_correlations(),
+            **self.identifiability(),
             'segments': getattr(self.uncertainty, 'segment_rows', []),
             **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
         }
@@ -247,6 +255,30 @@ class Estimate:
         for the coloured standard errors (0 = white)."""
         ms = self.problem.measurements
         return {ms[k].labels[j]: int(lag) for k, j, lag in self.uncertainty.coloured_lags}
+    def identifiability(self) -> dict:
+        """How well the flight determines the parameters: ``condition_number`` of the scaled information
+        matrix; ``weak_parameters`` (name, std_error, limit, reason): calibration terms whose standard
+        error exceeds ``options.plausible_magnitude`` (the flight does not excite them);
+        ``dependent_parameters``:
+        groups along directions weaker than 1/100 of the refusal limit (solver.condition_limit)."""
+        J = self.solution.evaluation.J
+        names = self.problem.layout.free_names
+        limit = self.problem.options.solver.condition_limit
+        # Multiple shooting keeps no dense Jacobian: its marginal information on these coordinates.
+        info = J.T @ J if J is not None else np.linalg.pinv(self.uncertainty.cramer_rao)
+        cond, dependent = conditioning(info, names, limit / 100.0)
+        se = self.standard_errors()
+        weak = []
+        for name in names:
+            size = plausible_magnitude(name)
+            if size is not None and se[name] > size:
+                unit = self.problem.layout.by_name[name].unit
+                unit = '' if unit in ('', '-') else f' {unit}'
+                reason = (f'standard error {se[name]:.3g}{unit} exceeds {size:g}{unit}, the flight '
+                          f'does not excite it; give a prior (prior.{name}: [value, sigma], the paper\'s '
+                          'gamma_0 and Q = 1/sigma^2) or fix it (parameters.fixed)')
+                weak.append({'name': name, 'std_error': se[name], 'limit': size, 'reason': reason})
+        return {'condition_number': cond, 'weak_parameters': weak, 'dependent_parameters': dependent}
 
     def high_correlations(self, limit: float = 0.95) -> list[tuple[str, str, float]]:
         """Pairs of free parameters whose estimates correlate beyond ``limit`` (weakly separable)."""
@@ -286,7 +318,9 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
 
     parameters: name, value, std_error, std_error_cramer_rao, std_error_coloured, unit, free, true_value
     (None unless known); residuals: per fitted component rms, mean, sigma, samples (and sigma_estimated,
-    down_weighted, rejected, robust_scale where they apply); high_correlations: pairs beyond 0.95.
+    down_weighted, rejected, robust_scale where they apply); high_correlations: pairs beyond 0.95;
+    condition_number of the scaled information matrix, weak_parameters (name, std_error, limit,
+    reason), dependent_parameters (nearly dependent groups), correlation (names, matrix).
     """
     def true_value(row: ParameterRow) -> float | None:
         return row.true_value if row.true_value is not None else (truth or {}).get(row.name)
@@ -303,6 +337,10 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'residuals': dict(summary.get('residuals', {})),
         'high_correlations': [{'a': a, 'b': b, 'correlation': c}
                               for a, b, c in summary.get('high_correlations', [])],
+        'condition_number': summary.get('condition_number'),
+        'weak_parameters': list(summary.get('weak_parameters', [])),
+        'dependent_parameters': list(summary.get('dependent_parameters', [])),
+        'correlation': summary.get('correlation'),
     }
 
 

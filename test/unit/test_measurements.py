@@ -78,3 +78,124 @@ def test_parameter_count_and_names_follow_the_config():
     assert 'pose_position_bias_x' in names and 'pose_position_bias_y' not in names
     assert {'pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'} <= set(names)
     assert len(names) == 15 + 2 + 3 + 3
+
+
+def fd_check(problem, values, tol=1e-6):
+    """Every free column of evaluate()'s Jacobian against central differences of the residuals."""
+    ev = evaluate(problem, values)
+    free = problem.layout.free
+    for c in range(free.size):
+        h = 1e-6
+        e = np.zeros(free.size)
+        e[c] = h
+        rp = evaluate(problem, problem.layout.stepped(values, e), jacobian=False).r
+        rm = evaluate(problem, problem.layout.stepped(values, -e), jacobian=False).r
+        fd = (rp - rm) / (2 * h)
+        scale = np.abs(fd).max()
+        assert np.abs(fd - ev.J[:, c]).max() <= tol * scale + 1e-9, problem.layout.free_names[c]
+    return ev
+
+
+def test_imu_calibration_columns_through_evaluate():
+    imu = ImuOptions(estimate_accel_scale=(True, True, True), estimate_gyro_scale=(True, False, True),
+                     estimate_accel_misalignment=(True, True, True),
+                     estimate_gyro_misalignment=(True,) * 6)
+    opts = options('misalignment')
+    opts = EstimatorOptions(imu=imu, pose=opts.pose, air_data=opts.air_data)
+    problem = build_problem(synthetic_record(), opts)
+    names = problem.layout.free_names
+    assert problem.layout.imu_keys == ('accel_scale', 'accel_misalignment', 'gyro_scale', 'gyro_misalignment')
+    assert 'gyro_scale_y' not in names and {'accel_misalignment_yx', 'gyro_misalignment_xz'} <= set(names)
+    assert 'accel_misalignment_xy' not in names  # 3 flags: the lower triangle only
+    values = initial_values(problem)
+    values.gyro_scale[:] = [0.01, 0.0, -0.02]
+    values.accel_misalignment[:] = [0.0, 0.0, 0.003, 0.0, -0.002, 0.004]
+    values.gyro_misalignment[:] = [0.002, -0.001, 0.003, 0.001, -0.002, 0.004]
+    fd_check(problem, values)
+
+
+def test_imu_calibration_public_signs_follow_flu():
+    # A public FLU cross-coupling term S_flu[i, j] is the FRD element times the signs of axes i and j.
+    from flight_state_estimator.core.kinematics import OFF_DIAGONAL, imu_calibration
+    from flight_state_estimator.core.parameters import ParameterLayout, imu_calibration_block
+
+    layout = ParameterLayout.build([], set(), (imu_calibration_block('gyro_misalignment'),))
+    values = layout.initial(np.zeros(3), np.zeros(3), np.eye(3))
+    values.gyro_misalignment[:] = np.arange(1.0, 7.0)
+    S_frd = imu_calibration(values.blocks, layout.imu_keys).gyro
+    S_flu = FLU_FROM_FRD @ S_frd @ FLU_FROM_FRD.T
+    public = layout.public_values(values)
+    for i, j in OFF_DIAGONAL:
+        assert public[f'gyro_misalignment_{"xyz"[i]}{"xyz"[j]}'] == pytest.approx(S_flu[i, j])
+
+
+def test_delay_columns_through_evaluate():
+    opts = options('euler')
+    opts = EstimatorOptions(imu=opts.imu, pose=PoseOptions(**{**opts.pose.__dict__, 'estimate_delay': True}),
+                            air_data=AirDataOptions(**{**opts.air_data.__dict__, 'estimate_delay': True}))
+    problem = build_problem(synthetic_record(), opts)
+    names = problem.layout.free_names
+    assert names.count('pose_delay') == 1 and 'air_data_delay' in names
+    values = initial_values(problem)
+    values.pose_delay[:] = 0.03
+    values.air_data_delay[:] = -0.02
+    fd_check(problem, values, tol=2e-6)
+
+
+def angles_from_flu(v_flu):
+    """(V, alpha, beta) of body FLU air-relative velocities: alpha = atan2(w, u), beta = asin(v / V), FRD."""
+    u, v, w = v_flu[:, 0], -v_flu[:, 1], -v_flu[:, 2]
+    V = np.linalg.norm(v_flu, axis=1)
+    return np.column_stack([V, np.arctan2(w, u), np.arcsin(v / V)])
+
+
+@pytest.mark.parametrize('encoding', ['velocity', 'airspeed_angles', 'airspeed'])
+def test_air_data_models_through_evaluate(encoding):
+    rec = synthetic_record()
+    if encoding != 'velocity':
+        rec.air_data = AirDataSeries(rec.air_data.t, angles_from_flu(rec.air_data.velocity))
+    sigma = {'velocity': (0.3, 0.3, 0.4), 'airspeed_angles': (0.3, 0.01, 0.01), 'airspeed': (0.3, 0.0, 0.0)}
+    air = AirDataOptions(sigma=sigma[encoding], encoding=encoding, estimate_bias=(True, True, True),
+                         estimate_scale=(True, True, True), estimate_wind=(True, True, True),
+                         estimate_delay=True)
+    opts = EstimatorOptions(pose=options('euler').pose, air_data=air)
+    problem = build_problem(rec, opts)
+    names = problem.layout.free_names
+    assert {'wind_x', 'wind_y', 'wind_z', 'air_data_delay'} <= set(names)
+    if encoding == 'airspeed_angles':
+        assert {'air_data_alpha_bias', 'air_data_beta_scale', 'air_data_airspeed_scale'} <= set(names)
+    if encoding == 'airspeed':
+        assert 'air_data_alpha_bias' not in names and 'air_data_airspeed_bias' in names
+    values = initial_values(problem)
+    values.wind[:] = [2.0, -3.0, 0.5]
+    values.air_data_scale[:] = 0.02
+    values.air_data_bias[:] = 0.01
+    values.air_data_delay[:] = 0.05
+    fd_check(problem, values, tol=2e-6)
+
+
+def test_airspeed_angles_convention_and_wind_output():
+    # Air data in the angles encoding built from the truth with a known wind: the model reproduces
+    # them exactly, and the wind output is that wind.
+    from flight_state_estimator.core.results import Estimate
+
+    rec = synthetic_record()
+    air = AirDataOptions(sigma=(0.3, 0.01, 0.01), encoding='airspeed_angles',
+                         estimate_wind=(True, True, True))
+    problem = build_problem(rec, EstimatorOptions(pose=options('euler').pose, air_data=air))
+    values = initial_values(problem)
+    wind_ned = np.array([3.0, -4.0, 0.5])
+    st = K.states_at(evaluate(problem, values).traj, problem.air_data.t)
+    u = np.einsum('mji,mj->mi', st.R, st.v - wind_ned)
+    V = np.linalg.norm(u, axis=1)
+    problem.air_data.value[:] = np.column_stack([V, np.arctan2(u[:, 2], u[:, 0]), np.arcsin(u[:, 1] / V)])
+    values.wind[:] = wind_ned
+    ev = evaluate(problem, values)
+    air_term = ev.terms[[m.kind for m in problem.measurements].index('airspeed_angles')]
+    assert np.abs(air_term.r).max() < 1e-9
+    assert np.allclose(problem.air_data.air_velocity(st, problem.layout.theta(values, ('air_data_bias',
+                       'air_data_scale', 'wind'))), u)
+    est = Estimate.__new__(Estimate)
+    est.problem, est.values, est.trajectory = problem, values, ev.traj
+    assert np.allclose(est.wind().velocity, wind_ned @ ENU_FROM_NED.T, atol=1e-9)
+    assert np.allclose(problem.layout.public_values(values)['wind_x'], wind_ned[1])  # east
