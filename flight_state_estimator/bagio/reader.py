@@ -5,8 +5,10 @@ Any bag ``rosbags.highlevel.AnyReader`` opens: a rosbag2 directory (sqlite3 or m
 ROS 2 Jazzy typestore. Time is the header stamp, never the record time.
 
 Each input topic is read in three steps: select its connections (presence, type and count checks),
-collect its raw payloads, decode them (``TopicKind.decode_messages`` per message today; a bulk numpy
-``decode_cdr`` can be set per topic later), then ``messages.check_series`` applies the input rules.
+collect its raw payloads, decode them (in bulk with numpy over the CDR bytes, ``bulk.decode_*``, where
+the bag is rosbag2, the type's definition in the bag is Jazzy's and every payload fits the layout; else
+``TopicKind.decode_messages`` per deserialized message), then ``messages.check_series`` applies the
+input rules.
 Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
 """
 
@@ -35,6 +37,7 @@ from flight_state_estimator.core.records import (
 )
 from flight_state_estimator.errors import BagError, InputError
 
+from . import bulk as bulk_codec
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 
@@ -71,9 +74,9 @@ class TopicKind:
     decode_cdr: Callable[[Sequence[bytes]], m.Decoded | None] | None = None
 
 
-IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu)
-POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose)
-AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3)
+IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu, bulk_codec.decode_imu)
+POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose, bulk_codec.decode_pose)
+AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
 
 
 def _one_line(err: BaseException) -> str:
@@ -176,8 +179,27 @@ class _Counter:
         self.hook(self.done, max(self.total, self.done))
 
 
+def _same_definition(reader: AnyReader, msgtype: str) -> bool:
+    """The bag defines msgtype (and every type in it) exactly as ROS 2 Jazzy: the bulk layout holds."""
+    try:
+        return reader.typestore.generate_msgdef(msgtype) == m.TYPESTORE.generate_msgdef(msgtype)
+    except ROSBAGS_ERRORS + (KeyError,):
+        return False
+
+
+def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: list[bytes],
+            bulk_ok: bool = True) -> m.Decoded:
+    """One topic's payloads decoded: in bulk where it applies, else per message (see module docstring)."""
+    if bulk_ok and kind.decode_cdr is not None and reader.is2 and _same_definition(reader, msgtype):
+        result = kind.decode_cdr(payloads)
+        if result is not None:
+            return result
+        _log.debug('%s: payloads do not fit the fixed %s layout: decoding per message', kind.key, msgtype)
+    return kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
+
+
 def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                 progress: ProgressHook | None = None) -> dict[str, m.Decoded]:
+                 progress: ProgressHook | None = None, *, bulk_ok: bool = True) -> dict[str, m.Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic."""
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
     key_of = {c.id: key for key, (_, _, conns) in selected.items() for c in conns}  # one bag: ids unique
@@ -189,12 +211,8 @@ def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, li
     counter.finish()
     decoded: dict[str, m.Decoded] = {}
     for key, (_, kind, conns) in selected.items():
-        payloads = raws[key]
-        result = kind.decode_cdr(payloads) if kind.decode_cdr is not None and reader.is2 else None
-        if result is None:
-            msgtype = conns[0].msgtype
-            result = kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
-        decoded[key] = result
+        decoded[key] = _decode(reader, kind, conns[0].msgtype, raws[key], bulk_ok)
+        raws[key] = []  # free the payloads as soon as they are decoded
     return decoded
 
 
@@ -205,6 +223,7 @@ def read_flight(
     need_pose: bool,
     need_air_data: bool,
     progress: ProgressHook | None = None,
+    bulk: bool = True,
 ) -> FlightRecord:
     """Read the input topics of a recorded flight into a FlightRecord (float seconds of header stamps).
 
@@ -213,6 +232,7 @@ def read_flight(
     None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
     type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
     ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
+    ``bulk=False`` decodes every message through rosbags (the fallback path; the same arrays).
     """
     path = Path(path)
     wanted = [
@@ -227,7 +247,7 @@ def read_flight(
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
-        decoded = _read_topics(reader, selected, progress)
+        decoded = _read_topics(reader, selected, progress, bulk_ok=bulk)
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -256,16 +276,24 @@ def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
     return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
 
 
-def _read_all(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[Any]:
+def _read_raw(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[bytes]:
     connections = _connections(reader, topic, msgtype)
     if not connections:
         return []
     out = []
-    for c, _, raw in reader.messages(connections=connections):
-        out.append(reader.deserialize(raw, c.msgtype))
+    for _, _, raw in reader.messages(connections=connections):
+        out.append(raw)
         if counter is not None:
             counter.tick()
     return out
+
+
+def _read_all(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[Any]:
+    return [reader.deserialize(raw, msgtype) for raw in _read_raw(reader, topic, msgtype, counter)]
+
+
+_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, m.decode_odometry, bulk_codec.decode_odometry)
+_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
 
 
 def _vector(msg: Any) -> np.ndarray:
@@ -297,13 +325,15 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.parameters, m.DIAGNOSTIC_ARRAY)]
         listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
         counter = _Counter(listed, progress)
-        odometry_msgs = _read_all(reader, topics.odometry, m.ODOMETRY, counter)
-        wind_msgs = _read_all(reader, topics.wind, m.VECTOR3_STAMPED, counter)
+        odometry_raw = _read_raw(reader, topics.odometry, m.ODOMETRY, counter)
+        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw)
+        wind_raw = _read_raw(reader, topics.wind, m.VECTOR3_STAMPED, counter)
+        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw) if wind_raw else None
         bias_msgs = {key: _read_all(reader, topic, m.VECTOR3_STAMPED, counter)
                      for key, topic in bias_topics.items()}
         parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY, counter)
         counter.finish()
-    odometry = m.odometry_series(m.decode_odometry(odometry_msgs))
+    odometry = m.odometry_series(odometry)
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
     try:
@@ -312,9 +342,8 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         raise BagError(f'Reading {path}: topic {topics.parameters}: unparsable value ({err})') from err
 
     wind = None
-    if wind_msgs:
-        d = m.decode_vector3(wind_msgs)
-        wind = WindSeries(t=m.ns_to_seconds(d.stamps_ns), velocity=d.fields['vector'])
+    if wind_decoded is not None:
+        wind = WindSeries(t=m.ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'])
 
     std = {row.name: row.std_error for row in rows}
 

@@ -5,7 +5,10 @@ renamed into place only after the rosbags writer closed cleanly; on any failure,
 temporary directory is removed and the target is untouched. Everything is checked before the first
 message is written: shapes, and no NaN / Inf (an output bag never carries a non-finite value).
 
-Messages of all topics are interleaved in stamp order; record time = header stamp (ns).
+Messages of all topics are interleaved in stamp order; record time = header stamp (ns). The fixed-layout
+messages (Imu, PoseStamped, Vector3Stamped, Odometry, TFMessage) are encoded in bulk by numpy
+(``bulk.encode_*``, the same bytes as rosbags' serializer); ``bulk=False`` takes the per-message
+``messages.encode_*`` path instead (the reference, kept for comparison and benchmarks).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from flight_state_estimator.core.records import FlightRecord, OutputSeries
 from flight_state_estimator.errors import BagError, InputError
 from flight_state_estimator.files import replace_into
 
+from . import bulk as bulk_codec
 from . import messages as m
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
 
@@ -189,23 +193,27 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
 
 
 def output_streams(
-    outputs: OutputSeries, topics: TopicNames = DEFAULT_TOPICS, frames: FrameNames = DEFAULT_FRAMES
+    outputs: OutputSeries, topics: TopicNames = DEFAULT_TOPICS, frames: FrameNames = DEFAULT_FRAMES, *,
+    bulk: bool = True,
 ) -> list[tuple[str, str, Iterable[tuple[int, bytes | memoryview]]]]:
     """(topic, message type name, (stamp ns, CDR bytes) in stamp order) of every output topic.
 
     The one place that lays out the contract's outputs: the bag writer and the node (which publishes
     the same bytes) both use it. Checks the outputs first: InputError for a non-finite value.
+    ``bulk``: odometry, tf and wind encoded by numpy (else per message; the same bytes).
     """
     _check_outputs(outputs)
     o, b = outputs.odometry, outputs.biases
+    codec = bulk_codec if bulk else m
     t_bias = np.array([b.t], dtype=np.float64)
     streams = [
-        (topics.odometry, m.ODOMETRY, m.encode_odometry(o, frames)),
-        (topics.tf, m.TF_MESSAGE, m.encode_tf(o, frames)),
+        (topics.odometry, m.ODOMETRY, codec.encode_odometry(o, frames)),
+        (topics.tf, m.TF_MESSAGE, codec.encode_tf(o, frames)),
     ]
     if outputs.wind is not None:
         streams.append((topics.wind, m.VECTOR3_STAMPED,
-                        m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map, name='wind.t')))
+                        codec.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map,
+                                             name='wind.t')))
     for key in ('accel', 'gyro', 'attitude'):
         streams.append((getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED,
                         m.encode_vector3(t_bias, getattr(b, key), frames.base_link, name='biases.t')))
@@ -222,6 +230,7 @@ def write_output(
     frames: FrameNames = DEFAULT_FRAMES,
     storage: str = 'mcap',
     overwrite: bool = False,
+    bulk: bool = True,
 ) -> None:
     """Write one estimate as the contract's output bag (DESIGN.md: Outputs).
 
@@ -231,10 +240,10 @@ def write_output(
     outputs.biases.t) and parameters (DiagnosticArray once at outputs.biases.t, see
     ``messages.encode_parameters``). storage: 'mcap' or 'sqlite3'. Raises InputError for a non-finite
     or misshaped value (nothing written), BagError for an existing target without overwrite or any
-    write failure (target untouched).
+    write failure (target untouched). ``bulk=False``: per-message encoding (the same bytes, slower).
     """
     _plugin(storage)
-    streams = [_Stream(*stream) for stream in output_streams(outputs, topics, frames)]
+    streams = [_Stream(*stream) for stream in output_streams(outputs, topics, frames, bulk=bulk)]
     _write_bag(path, streams, storage=storage, overwrite=overwrite)
 
 
@@ -247,6 +256,7 @@ def write_input_bag(
     storage: str = 'mcap',
     overwrite: bool = False,
     validate: bool = True,
+    bulk: bool = True,
 ) -> None:
     """Write a FlightRecord as an input bag: Imu (base_link), PoseStamped (map), Vector3Stamped (base_link).
 
@@ -254,19 +264,20 @@ def write_input_bag(
     orientation_covariance[0] = -1). Missing pose / air data are simply not written. With validate
     (default) the record must pass the reader's input rules; validate=False writes it as given (NaN,
     repeated stamps; unordered stamps end up sorted, as record time = stamp), to make faulty bags for
-    tests. Atomic like write_output.
+    tests. Atomic like write_output. ``bulk=False``: per-message encoding (the same bytes, slower).
     """
     _plugin(storage)
     _check_record(record, topics, validate=validate)
-    streams = [_Stream(topics.imu, m.IMU, m.encode_imu(record.imu, frames.base_link))]
+    codec = bulk_codec if bulk else m
+    streams = [_Stream(topics.imu, m.IMU, codec.encode_imu(record.imu, frames.base_link))]
     if record.pose is not None:
-        streams.append(_Stream(topics.pose, m.POSE_STAMPED, m.encode_pose(record.pose, frames.map)))
+        streams.append(_Stream(topics.pose, m.POSE_STAMPED, codec.encode_pose(record.pose, frames.map)))
     if record.air_data is not None:
         streams.append(
             _Stream(
                 topics.air_data,
                 m.VECTOR3_STAMPED,
-                m.encode_vector3(
+                codec.encode_vector3(
                     record.air_data.t, record.air_data.velocity, frames.base_link, name='air_data.t'
                 ),
             )
