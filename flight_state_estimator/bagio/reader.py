@@ -276,20 +276,17 @@ def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
     return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
 
 
-def _read_raw(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[bytes]:
-    connections = _connections(reader, topic, msgtype)
-    if not connections:
-        return []
-    out = []
-    for _, _, raw in reader.messages(connections=connections):
-        out.append(raw)
-        if counter is not None:
+def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Counter) -> list[list[bytes]]:
+    """The payloads of each (topic, msgtype) in ``wanted``, in record order, read in one pass."""
+    slot = {c.id: i for i, (topic, msgtype) in enumerate(wanted)
+            for c in _connections(reader, topic, msgtype)}
+    out: list[list[bytes]] = [[] for _ in wanted]
+    connections = [c for c in reader.connections if c.id in slot]
+    if connections:
+        for connection, _, raw in reader.messages(connections=connections):
+            out[slot[connection.id]].append(raw)
             counter.tick()
     return out
-
-
-def _read_all(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[Any]:
-    return [reader.deserialize(raw, msgtype) for raw in _read_raw(reader, topic, msgtype, counter)]
 
 
 _ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, m.decode_odometry, bulk_codec.decode_odometry)
@@ -325,14 +322,13 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.parameters, m.DIAGNOSTIC_ARRAY)]
         listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
         counter = _Counter(listed, progress)
-        odometry_raw = _read_raw(reader, topics.odometry, m.ODOMETRY, counter)
-        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw)
-        wind_raw = _read_raw(reader, topics.wind, m.VECTOR3_STAMPED, counter)
-        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw) if wind_raw else None
-        bias_msgs = {key: _read_all(reader, topic, m.VECTOR3_STAMPED, counter)
-                     for key, topic in bias_topics.items()}
-        parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY, counter)
+        odometry_raw, wind_raw, *bias_raw, parameter_raw = _read_raw(reader, wanted, counter)
         counter.finish()
+        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw)
+        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw) if wind_raw else None
+        bias_msgs = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
+                     for key, raws in zip(bias_topics, bias_raw, strict=True)}
+        parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
     odometry = m.odometry_series(odometry)
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')

@@ -14,6 +14,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from flight_state_estimator.bagio import (
     TopicNames,
+    bulk,
     describe_bag,
     format_bag_info,
     read_flight,
@@ -355,8 +356,10 @@ def test_nan_in_outputs_writes_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_failure_mid_write_leaves_no_target_and_no_temporary(tmp_path, monkeypatch):
-    real = m.encode_odometry
+@pytest.mark.parametrize('use_bulk', [True, False])
+def test_failure_mid_write_leaves_no_target_and_no_temporary(tmp_path, monkeypatch, use_bulk):
+    codec = bulk if use_bulk else m
+    real = codec.encode_odometry
 
     def failing(odom, frames):
         for i, item in enumerate(real(odom, frames)):
@@ -364,9 +367,9 @@ def test_failure_mid_write_leaves_no_target_and_no_temporary(tmp_path, monkeypat
                 raise RuntimeError('disk on fire')
             yield item
 
-    monkeypatch.setattr(m, 'encode_odometry', failing)
+    monkeypatch.setattr(codec, 'encode_odometry', failing)
     with pytest.raises(RuntimeError, match='disk on fire'):
-        write_output(tmp_path / 'out', make_outputs())
+        write_output(tmp_path / 'out', make_outputs(), bulk=use_bulk)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -378,13 +381,13 @@ def test_existing_target_kept_without_overwrite_and_on_failed_overwrite(tmp_path
         write_output(target, make_outputs())
     assert read_output(target).wind is None
 
-    real = m.encode_odometry
+    real = bulk.encode_odometry
 
     def failing(odom, frames):
         yield from list(real(odom, frames))[:5]
         raise RuntimeError('killed')
 
-    monkeypatch.setattr(m, 'encode_odometry', failing)
+    monkeypatch.setattr(bulk, 'encode_odometry', failing)
     with pytest.raises(RuntimeError, match='killed'):
         write_output(target, make_outputs(), overwrite=True)
     monkeypatch.undo()
