@@ -94,9 +94,15 @@ def _add_config_args(p: argparse.ArgumentParser, required: bool) -> None:
 
 def _add_estimate(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser('estimate', parents=[common], help='estimate states, biases and wind from a bag',
-                       description='Estimate from IN, write the output bag, print the parameter table.')
+                       description='Estimate from IN, write the output bag, print the parameter table. '
+                                   'With several IN (or --workers): estimate each in a worker process, '
+                                   'write OUTDIR/<stem of IN>_estimate, print a summary table.')
     p.add_argument('input', metavar='IN', help='input bag (rosbag2 folder, .mcap, .db3, ROS 1 .bag)')
-    p.add_argument('-o', '--output', metavar='OUT', help='output bag (default: the config\'s output_bag)')
+    p.add_argument('more_inputs', metavar='IN', nargs='*', help='more input bags: a fleet, see --workers')
+    p.add_argument('-o', '--output', metavar='OUT',
+                   help='output bag (default: the config\'s output_bag); with several IN: the output folder')
+    p.add_argument('--workers', type=_positive_int, metavar='N',
+                   help='estimate several bags N at a time, one process each (default 1)')
     _add_config_args(p, required=True)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: mcap)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag and report')
@@ -207,8 +213,20 @@ def replay_parser() -> argparse.ArgumentParser:
 # Commands
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be an integer >= 1, got {text!r}')
+    return value
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
-    """`fse estimate IN -o OUT -c CONFIG`."""
+    """`fse estimate IN -o OUT -c CONFIG`; several IN (or --workers): `fleet`."""
+    if args.more_inputs or args.workers is not None:
+        return _estimate_fleet(args)
     from . import config, pipeline
 
     overrides: dict[str, object] = {'input_bag': args.input}
@@ -228,6 +246,23 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     else:
         print(pipeline.parameter_table(result, truth))
     return _status(result, to_log=args.json)
+
+
+def _estimate_fleet(args: argparse.Namespace) -> int:
+    """`fse estimate IN1 IN2 ... -o OUTDIR -c CONFIG [--workers N]`: status lines, summary table."""
+    from . import fleet
+    from .errors import ConfigError
+
+    refused = [flag for flag, given in (('--report', args.report), ('--pdf', args.pdf), ('--json', args.json))
+               if given]
+    if refused:
+        raise ConfigError(f'{", ".join(refused)}: only with a single input bag; run `fse report OUT '
+                          '--input IN -o REPORT` for each estimate instead')
+    plan = fleet.plan([args.input, *args.more_inputs], args.output, args.config, args.sets,
+                      storage=args.storage, overwrite=args.overwrite)
+    outcomes = fleet.run(plan, args.workers or 1, verbosity=args.verbose - args.quiet)
+    print(fleet.format_summary(outcomes))
+    return fleet.exit_code(outcomes)
 
 
 def _json(result: object, truth: dict[str, float] | None, input_bag: str) -> str:
