@@ -25,9 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
 from flight_state_estimator.core.frames import wrap_angle  # noqa: E402
-from flight_state_estimator.simulate import SCENARIOS, simulate  # noqa: E402
+from flight_state_estimator.simulate import simulate  # noqa: E402
 
 ANGLES = ('roll0', 'pitch0', 'yaw0')
+PAPER_CASES = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # the shipped configs' flights
 
 
 def one_run(scenario: str, seed: int) -> dict:
@@ -98,9 +99,9 @@ def report(scenario: str, runs: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=20)
-    parser.add_argument('--scenario', choices=SCENARIOS, action='append')
+    parser.add_argument('--scenario', choices=PAPER_CASES, action='append')
     args = parser.parse_args()
-    for scenario in args.scenario or SCENARIOS:
+    for scenario in args.scenario or PAPER_CASES:
         report(scenario, [one_run(scenario, seed) for seed in range(args.seeds)])
 
 

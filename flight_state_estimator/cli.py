@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 
 __all__ = ['main', 'replay_parser', 'split_ros_args']
 
-SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'long_flight')
 STORAGES = ('mcap', 'sqlite3')
 DEMO_DIR = 'demo_output'
 

@@ -31,6 +31,11 @@ check of the estimator. Scenarios (``_SENSORS`` holds every sensor number; sigma
 * ``gnss_ahrs``: a fixed-wing drone, 120 s of figure-of-eight at 15 m/s airspeed, 30 deg bank, climbs.
   MEMS IMU 200 Hz; /pose 10 Hz: GNSS (1.5 m horizontal, 2.5 m vertical) + AHRS misaligned by the body
   rotation vector ~(0.5, -0.8, 1.5) deg (noise 0.3, 0.3, 1.0 deg about body x, y, z); air data 20 Hz.
+* ``long_flight``: the same drone and figure-of-eight for long records (20 min nominal, up to 4 h): IMU
+  100 Hz with gyro biases that drift (a random walk, 2e-6 rad/s/sqrt(s)); /pose 5 Hz (GNSS + AHRS as in
+  ``gnss_ahrs``); air data 50 Hz; turbulence on a 10 ms grid, so an hour simulates in seconds and a few
+  hundred MB. Its true ``gyro_bias_*`` parameters are the flight's mean bias; ``Truth.gyro_bias`` holds
+  the bias at every IMU sample.
 
 ``simulate`` returns what the sensors recorded (``core.records.FlightRecord``, ROS frames) with the
 truth beside it; ``write_simulation`` writes the bag and ``<bag>.truth.npz``; ``load_truth`` reads it.
@@ -67,7 +72,7 @@ __all__ = [
     'write_simulation',
 ]
 
-SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'long_flight')
 
 GRAVITY = 9.80665  # m/s^2, g_n = (0, 0, -GRAVITY) in ENU
 EPOCH = 1_700_000_004.0  # s, header stamp of the first IMU sample
@@ -102,6 +107,7 @@ class Truth:
     the ``euler`` model, body FLU rotation-vector axes for ``misalignment``), air_data_sigma_x/y/z (m/s).
     wake_windows: (start, end) s from the first IMU sample while inside the vortex wake.
     attitude_model: 'euler' (vertical gyro) or 'misalignment' (AHRS), as in ``core.options.PoseOptions``.
+    gyro_bias: the true gyro bias at every IMU sample where it drifts (``long_flight``), else None.
     """
 
     t: np.ndarray
@@ -118,6 +124,7 @@ class Truth:
     wake_windows: list[tuple[float, float]]
     specific_force: np.ndarray
     attitude_model: str = 'euler'
+    gyro_bias: np.ndarray | None = None  # (N, 3) rad/s FLU true gyro bias per IMU sample, where it drifts
 
 
 @dataclass
@@ -392,15 +399,16 @@ def _rotate_plane(along: _Jet, cross: _Jet, angle: float) -> tuple[_Jet, _Jet]:
 # ----------------------------------------------------------------------------------------------
 
 def _turbulence(rng: np.random.Generator, duration: float, sigma: tuple[float, float, float],
-                correlation_time: tuple[float, float, float]) -> Callable[[np.ndarray], np.ndarray]:
+                correlation_time: tuple[float, float, float],
+                dt: float = _TURBULENCE_DT) -> Callable[[np.ndarray], np.ndarray]:
     """First-order Gauss-Markov (Dryden-like) turbulence, stationary, per ENU axis.
 
-    sigma m/s and correlation_time s per axis. Generated exactly on a 1 ms grid, linearly interpolated.
-    Returns tau (N,) -> (N, 3) m/s ENU.
+    sigma m/s and correlation_time s per axis. Generated exactly on a grid of dt s (1 ms), linearly
+    interpolated. Returns tau (N,) -> (N, 3) m/s ENU.
     """
-    grid = np.arange(-0.1, duration + 0.1, _TURBULENCE_DT)
+    grid = np.arange(-0.1, duration + 0.1, dt)
     sigma_a, tc = np.asarray(sigma, dtype=float), np.asarray(correlation_time, dtype=float)
-    decay = np.exp(-_TURBULENCE_DT / tc)
+    decay = np.exp(-dt / tc)
     series = np.empty((grid.size, 3))
     for i in range(3):
         drive = rng.standard_normal(grid.size) * sigma_a[i] * math.sqrt(1.0 - decay[i] ** 2)
@@ -588,7 +596,7 @@ def _gnss_eight(t: _Jet) -> tuple[_Jet, _Jet]:
     return _rotate_plane(along, cross, _GNSS_AXIS)
 
 
-def _gnss_world(duration: float, rng: np.random.Generator) -> _World:
+def _gnss_world(duration: float, rng: np.random.Generator, turbulence_dt: float = _TURBULENCE_DT) -> _World:
     """Fixed-wing drone: a figure-of-eight (225 m across the mean heading of 20 deg, 85 m along it,
     40 s per eight, bank up to ~31 deg) at 15 m/s airspeed in a 5 m/s south-westerly (so the eight
     drifts north-east over the ground; ground speed 10-20 m/s), with climbs between ~57 m and ~93 m."""
@@ -599,8 +607,13 @@ def _gnss_world(duration: float, rng: np.random.Generator) -> _World:
         position = (east + _GNSS_WIND[0] * t - 150.0, north + _GNSS_WIND[1] * t - 120.0, up)
         return _fixed_wing_motion(position, _GNSS_WIND, 4.0 * _DEG)
 
-    turbulence = _turbulence(rng, duration, (0.5, 0.5, 0.3), (3.0, 3.0, 1.5))
+    turbulence = _turbulence(rng, duration, (0.5, 0.5, 0.3), (3.0, 3.0, 1.5), turbulence_dt)
     return _World(motion, _steady_wind(_GNSS_WIND, turbulence), [])
+
+
+def _long_flight_world(duration: float, rng: np.random.Generator) -> _World:
+    """The drone's figure-of-eight for a long record; turbulence on a 10 ms grid (air data at 50 Hz)."""
+    return _gnss_world(duration, rng, turbulence_dt=0.01)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -629,6 +642,7 @@ class _Sensors:
     air_sigma: tuple[float, float, float]  # m/s FLU
     pose_offset: float = 0.003
     air_offset: float = 0.007
+    gyro_bias_drift: float = 0.0  # rad/s/sqrt(s), random walk of the gyro bias; 0 = constant
 
 
 def _deg3(x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -655,14 +669,23 @@ _SENSORS: dict[str, _Sensors] = {
         pose_rate=10.0, position_sigma=(1.5, 1.5, 2.5), attitude_model='misalignment',
         attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
         air_rate=20.0, air_sigma=(0.3, 0.3, 0.3)),
+    'long_flight': _Sensors(
+        imu_rate=100.0, accel_bias=(0.12, -0.07, 0.18), gyro_bias=_deg3(0.30, -0.45, 0.25),
+        accel_noise_density=0.002, gyro_noise_density=0.0003,
+        pose_rate=5.0, position_sigma=(1.5, 1.5, 2.5), attitude_model='misalignment',
+        attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
+        air_rate=50.0, air_sigma=(0.3, 0.3, 0.3), gyro_bias_drift=2e-6),
 }
 
 _WORLDS: dict[str, Callable[[float, np.random.Generator], _World]] = {
     'xv5_transition': _xv5_world, 'wake_vortex': _wake_world, 'gnss_ahrs': _gnss_world,
+    'long_flight': _long_flight_world,
 }
 _DURATIONS: dict[str, tuple[float, float]] = {  # (nominal, minimum) s
     'xv5_transition': (40.0, 20.0), 'wake_vortex': (30.0, 20.0), 'gnss_ahrs': (120.0, 20.0),
+    'long_flight': (1200.0, 20.0),
 }
+_MAX_DURATIONS: dict[str, float] = {'long_flight': 4 * 3600.0}  # s; others: _MAX_DURATION
 
 
 @dataclass
@@ -691,12 +714,25 @@ def _stream_times(rate: float, offset: float, duration: float) -> np.ndarray:
     return offset + np.arange(n) / rate
 
 
-def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator) -> ImuSeries:
+def _gyro_bias_drift(tau: np.ndarray, sensors: _Sensors, rng: np.random.Generator) -> np.ndarray | None:
+    """(N, 3) rad/s random walk of the gyro bias from 0 at the first sample, or None if it is constant."""
+    if sensors.gyro_bias_drift == 0.0:
+        return None
+    steps = rng.standard_normal((tau.size, 3)) * sensors.gyro_bias_drift
+    steps[0] = 0.0
+    steps[1:] *= np.sqrt(np.diff(tau))[:, None]
+    return np.cumsum(steps, axis=0)
+
+
+def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator,
+                drift: np.ndarray | None = None) -> ImuSeries:
     n = state.tau.size
     root_rate = math.sqrt(sensors.imu_rate)
     accel = (state.specific_force_b + biases.accel
              + sensors.accel_noise_density * root_rate * rng.standard_normal((n, 3)))
     gyro = state.omega_b + biases.gyro + sensors.gyro_noise_density * root_rate * rng.standard_normal((n, 3))
+    if drift is not None:
+        gyro += drift
     return ImuSeries(t=EPOCH + state.tau, angular_velocity=gyro, linear_acceleration=accel)
 
 
@@ -766,14 +802,19 @@ def _noise_levels(sensors: _Sensors) -> dict[str, float]:
 
 
 def _truth(state: _State, air: _State, world: _World, sensors: _Sensors, biases: _Biases,
-           air_wind: np.ndarray) -> Truth:
+           air_wind: np.ndarray, drift: np.ndarray | None = None) -> Truth:
+    parameters = _true_parameters(state, sensors, biases)
+    gyro_bias = None
+    if drift is not None:  # a drifting bias: the constant that fits it best is its mean
+        gyro_bias = biases.gyro + drift
+        parameters.update(_xyz('gyro_bias', gyro_bias.mean(axis=0)))
     return Truth(
         t=EPOCH + state.tau, position=state.position, orientation=state.rotation.as_quat(),
         velocity=state.velocity_b, velocity_enu=state.velocity_enu, angular_velocity=state.omega_b,
         wind=world.wind(state.tau, state.position), wind_t=EPOCH + air.tau, wind_at_air_data=air_wind,
-        parameters=_true_parameters(state, sensors, biases), noise=_noise_levels(sensors),
+        parameters=parameters, noise=_noise_levels(sensors),
         wake_windows=[(float(a), float(b)) for a, b in world.wake_windows],
-        specific_force=state.specific_force_b, attitude_model=sensors.attitude_model,
+        specific_force=state.specific_force_b, attitude_model=sensors.attitude_model, gyro_bias=gyro_bias,
     )
 
 
@@ -788,11 +829,12 @@ def _check_arguments(scenario: object, seed: object, duration: object) -> float:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f'seed: must be a non-negative integer, got {seed!r}')
     nominal, minimum = _DURATIONS[scenario]
+    maximum = _MAX_DURATIONS.get(scenario, _MAX_DURATION)
     if duration is None:
         return nominal
     if isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating)) \
-            or not minimum <= float(duration) <= _MAX_DURATION:
-        raise ConfigError(f'duration: must be a number of seconds in [{minimum:g}, {_MAX_DURATION:g}] '
+            or not minimum <= float(duration) <= maximum:
+        raise ConfigError(f'duration: must be a number of seconds in [{minimum:g}, {maximum:g}] '
                           f'for scenario {scenario}, got {duration!r}')
     return float(duration)
 
@@ -805,22 +847,23 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> 
     bad seed or duration.
     """
     duration_s = _check_arguments(scenario, seed, duration)
-    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(5)
-    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams)
+    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(6)  # first 5: as ever
+    rng_bias, rng_imu, rng_pose, rng_air, rng_wind, rng_drift = (np.random.default_rng(s) for s in streams)
     sensors = _SENSORS[scenario]
     world = _WORLDS[scenario](duration_s, rng_wind)
     biases = _draw_biases(sensors, rng_bias)
     imu = _evaluate(world.motion, _stream_times(sensors.imu_rate, 0.0, duration_s))
+    drift = _gyro_bias_drift(imu.tau, sensors, rng_drift)
     pose = _evaluate(world.motion, _stream_times(sensors.pose_rate, sensors.pose_offset, duration_s))
     air = _evaluate(world.motion, _stream_times(sensors.air_rate, sensors.air_offset, duration_s))
     air_wind = world.wind(air.tau, air.position)
     record = FlightRecord(
-        imu=_imu_series(imu, sensors, biases, rng_imu),
+        imu=_imu_series(imu, sensors, biases, rng_imu, drift),
         pose=_pose_series(pose, sensors, biases, rng_pose),
         air_data=_air_series(air, air_wind, sensors, biases, rng_air),
         source=f'simulated {scenario} seed {seed}',
     )
-    truth = _truth(imu, air, world, sensors, biases, air_wind)
+    truth = _truth(imu, air, world, sensors, biases, air_wind, drift)
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
 
 
@@ -847,6 +890,8 @@ def save_truth(bag_path: str | os.PathLike[str], flight: SimulatedFlight, *, ove
             'parameters': truth.parameters, 'noise': truth.noise, 'wake_windows': truth.wake_windows,
             'attitude_model': truth.attitude_model}
     arrays = {name: np.asarray(getattr(truth, name)) for name in _TRUTH_ARRAYS}
+    if truth.gyro_bias is not None:
+        arrays['gyro_bias'] = np.asarray(truth.gyro_bias)
     temporary = None
     try:
         with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix='.tmp',
@@ -874,9 +919,10 @@ def load_truth(bag_path: str | os.PathLike[str]) -> Truth | None:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data['meta']))
             arrays = {name: data[name] for name in _TRUTH_ARRAYS}
+            gyro_bias = data['gyro_bias'] if 'gyro_bias' in data.files else None
         windows = [(float(a), float(b)) for a, b in meta['wake_windows']]
         return Truth(**arrays, parameters=dict(meta['parameters']), noise=dict(meta['noise']),
-                     wake_windows=windows, attitude_model=str(meta['attitude_model']))
+                     wake_windows=windows, attitude_model=str(meta['attitude_model']), gyro_bias=gyro_bias)
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
         raise BagError(f'Reading {path}: {err}') from err
 

@@ -28,12 +28,15 @@ RATES = {  # scenario: (imu, pose, air data) Hz
     'xv5_transition': (100.0, 20.0, 20.0),
     'wake_vortex': (100.0, 50.0, 50.0),
     'gnss_ahrs': (200.0, 10.0, 20.0),
+    'long_flight': (100.0, 5.0, 50.0),
 }
 
 
 @pytest.fixture(scope='module')
 def flights() -> dict[str, sim.SimulatedFlight]:
-    return {name: sim.simulate(name, seed=0) for name in sim.SCENARIOS}
+    # long_flight: 2 min of it here (the IMU integration check below is second order at 100 Hz)
+    return {name: sim.simulate(name, seed=0, duration=120.0 if name == 'long_flight' else None)
+            for name in sim.SCENARIOS}
 
 
 def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
@@ -60,7 +63,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'long_flight')
 
 
 def test_unknown_scenario_names_the_choices() -> None:
@@ -107,6 +110,7 @@ def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
         'xv5_transition': common | position | {'pose_roll_bias', 'pose_pitch_bias'},
         'wake_vortex': common | {'pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'},
         'gnss_ahrs': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
+        'long_flight': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
     }
     for name, flight in flights.items():
         assert set(flight.truth.parameters) == expected[name], name
@@ -197,7 +201,8 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
     assert 1.7e9 < rec.imu.t[0] < 1.7e9 + 60
-    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0}[scenario]
+    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0,
+                'long_flight': 120.0}[scenario]
     assert rec.imu.t.size == round(duration * imu_rate) + 1
     for t, rate in ((rec.imu.t, imu_rate), (rec.pose.t, pose_rate), (rec.air_data.t, air_rate)):
         np.testing.assert_allclose(np.diff(t), 1.0 / rate, atol=1e-6)
@@ -439,3 +444,28 @@ def test_write_simulation_bag_round_trip(tmp_path) -> None:
         for name in fields:
             np.testing.assert_allclose(getattr(theirs, name), getattr(mine, name), atol=1e-12, err_msg=name)
     _assert_same_truth(sim.load_truth(bag), flight.truth)
+
+
+def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean(
+        flights: dict[str, sim.SimulatedFlight], tmp_path) -> None:
+    flight = flights['long_flight']
+    rec, truth = flight.record, flight.truth
+    assert all(flights[name].truth.gyro_bias is None for name in sim.SCENARIOS if name != 'long_flight')
+    bias = truth.gyro_bias
+    assert bias.shape == (len(rec.imu.t), 3)
+    steps = np.diff(bias, axis=0) / np.sqrt(np.diff(rec.imu.t))[:, None]
+    np.testing.assert_allclose(steps.std(axis=0), 2e-6, rtol=0.05)  # the stated random-walk density
+    np.testing.assert_allclose([truth.parameters[f'gyro_bias_{a}'] for a in 'xyz'], bias.mean(axis=0))
+    white = rec.imu.angular_velocity - truth.angular_velocity - bias  # only the white noise is left
+    sigma = truth.noise['gyro_noise_density'] * 10.0
+    np.testing.assert_allclose(white.mean(axis=0), 0.0, atol=4 * sigma / math.sqrt(len(white)))
+    path = tmp_path / 'long'
+    sim.save_truth(path, flight)
+    np.testing.assert_array_equal(sim.load_truth(path).gyro_bias, bias)
+
+
+def test_long_flight_runs_for_hours_other_scenarios_up_to_one() -> None:
+    with pytest.raises(ConfigError, match=r'\[20, 14400\] for scenario long_flight'):
+        sim.simulate('long_flight', duration=14401.0)
+    with pytest.raises(ConfigError, match=r'\[20, 3600\] for scenario gnss_ahrs'):
+        sim.simulate('gnss_ahrs', duration=3601.0)
