@@ -130,7 +130,7 @@ def baseline(bag: str, config: str, sets: list[str], max_iterations: int) -> dic
     n_free = problem.layout.free.size
     r = evaluate(problem, values, jacobian=False).r
     cost = 0.5 * float(r @ r)
-    converged, iterations = False, 0
+    stop, iterations = 'iteration limit', 0
     for iterations in range(1, max_iterations + 1):
         J = finite_difference_jacobian(problem, values, r, evaluate)
         step = np.linalg.lstsq(J, -r, rcond=None)[0]
@@ -141,16 +141,16 @@ def baseline(bag: str, config: str, sets: list[str], max_iterations: int) -> dic
             if np.isfinite(new_cost) and new_cost < cost:
                 break
         else:
-            converged = True  # no step lowers the cost
+            stop = 'stalled'  # no step along the finite-difference direction lowers the cost
             break
         relative = (cost - new_cost) / max(cost, 1e-300)
         values, r, cost = candidate, r_new, new_cost
         print(f'baseline iteration {iterations}: cost {cost:.6g}', file=sys.stderr, flush=True)
         if relative < settings.estimator.solver.cost_tolerance:
-            converged = True
+            stop = 'converged'
             break
     timings['total_s'] = time.perf_counter() - started
-    return {'iterations': iterations, 'converged': converged, 'cost': cost, 'n_free': n_free, **timings}
+    return {'iterations': iterations, 'stop': stop, 'cost': cost, 'n_free': n_free, **timings}
 
 
 def finite_difference_jacobian(problem, values, r: np.ndarray, evaluate, h: float = 1e-6) -> np.ndarray:
@@ -272,8 +272,7 @@ def print_row(row: dict) -> None:
         print('   ' + '\n   '.join(tail), flush=True)
     if 'baseline' in row:
         b, result = row['baseline'], row['baseline_result']
-        what = (f'{result["iterations"]} iterations, converged {result["converged"]}'
-                if result else status_of(b))
+        what = f'{result["iterations"]} iterations, {result["stop"]}' if result else status_of(b)
         print(f'   baseline: {what} in {b["wall"]:.1f} s, peak {b["peak_mib"]:.0f} MiB', flush=True)
 
 
@@ -290,10 +289,10 @@ def print_table(rows: list[dict]) -> None:
                  f'{fse["wall"] / row["minutes"]:.2f}', f'{fse["peak_mib"]:.0f}', position, attitude]
         if 'baseline' in row:
             b, result = row['baseline'], row['baseline_result']
-            what = (f'{result["iterations"]} it., {"converged" if result["converged"] else "not converged"}'
-                    if result else status_of(b))
+            what = f'{result["iterations"]} it., {result["stop"]}' if result else status_of(b)
             bound = '>' if b['timed_out'] else ''
-            speed_up = f'{bound}{b["wall"] / fse["wall"]:.1f}x'
+            ratio = '?' if b['timed_out'] and fse['timed_out'] else '<' if fse['timed_out'] else bound
+            speed_up = f'{ratio}{b["wall"] / fse["wall"]:.1f}x'
             cells += [what, f'{bound}{b["wall"]:.1f}', f'{b["peak_mib"]:.0f}', speed_up]
         else:
             cells += ['-', '-', '-', '-']
