@@ -99,6 +99,7 @@ def report(scenario: str, runs: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=20)
+    # multi_source: benchmarks/multi_source.py; long_flight: benchmarks/long_flight.py
     parser.add_argument('--scenario', choices=PAPER_CASES, action='append')
     args = parser.parse_args()
     for scenario in args.scenario or PAPER_CASES:

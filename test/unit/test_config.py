@@ -45,7 +45,7 @@ def test_schema_covers_every_estimator_option():
             assert f'{prefix}.{f.name}' in covered, f'{cls.__name__}.{f.name} has no config key'
     top = {f.name for f in dataclasses.fields(EstimatorOptions)} - {'imu', 'pose', 'air_data', 'solver',
                                                                      'segments'}
-    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
+    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity', 'sources', 'map_origin'}  # by hand
 
 
 def test_defaults_give_the_core_defaults():
@@ -330,11 +330,13 @@ def test_shipped_configs_match_the_scenarios():
     assert gnss.air_data.sigma == (0.0, 0.0, 0.0)  # wind output only: fitting needs wind parameters
 
 
-@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
+@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source'])
 def test_shipped_configs_set_and_comment_every_key(name):
     path = ROOT / 'config' / f'{name}.yaml'
     keys = set(config.read_params_file(path))
-    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))}
+    schema = {e.key for e in config.SCHEMA}
+    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))
+              and (k in schema or not k.startswith('sources.'))}  # sources.<name>.*: test_config_sources
     assert static == {e.key for e in config.SCHEMA if not e.ros_own}  # use_sim_time: rclpy's, commented
     assert '# use_sim_time: false' in path.read_text()
     for line in path.read_text().splitlines():

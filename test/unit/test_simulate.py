@@ -36,7 +36,11 @@ RATES = {  # scenario: (imu, pose, air data) Hz
 def flights() -> dict[str, sim.SimulatedFlight]:
     # long_flight: 2 min of it here (the IMU integration check below is second order at 100 Hz)
     return {name: sim.simulate(name, seed=0, duration=120.0 if name == 'long_flight' else None)
-            for name in sim.SCENARIOS}
+            for name in WITH_POSE}
+
+
+PAPER_SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # with /pose
+WITH_POSE = (*PAPER_SCENARIOS, 'long_flight')  # the same sensor layout, checked by the same tests
 
 
 def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
@@ -63,7 +67,8 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'long_flight')
+    # multi_source: test_simulate_sources.py
+    assert sim.SCENARIOS == (*PAPER_SCENARIOS, 'multi_source', 'long_flight')
 
 
 def test_unknown_scenario_names_the_choices() -> None:
@@ -171,7 +176,7 @@ def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
     return sol.y[:3].T, Rotation.from_quat(sol.y[6:].T)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     position, attitude = _integrate_imu(truth)
@@ -183,7 +188,7 @@ def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], s
     np.testing.assert_allclose(rotation.apply(truth.velocity), truth.velocity_enu, atol=1e-9)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     p = truth.parameters
@@ -196,7 +201,7 @@ def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFli
 
 # ---------------------------------------------------------------------------------------------- sensors
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
@@ -213,7 +218,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
         assert np.all(np.minimum(phase, 1.0 - phase) > 0.2)  # >= 1 ms off every IMU sample
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -283,7 +288,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
     assert np.sign(bias).tolist() == [1.0, -1.0, 1.0]
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
@@ -450,7 +455,7 @@ def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean
         flights: dict[str, sim.SimulatedFlight], tmp_path) -> None:
     flight = flights['long_flight']
     rec, truth = flight.record, flight.truth
-    assert all(flights[name].truth.gyro_bias is None for name in sim.SCENARIOS if name != 'long_flight')
+    assert all(flights[name].truth.gyro_bias is None for name in PAPER_SCENARIOS)
     bias = truth.gyro_bias
     assert bias.shape == (len(rec.imu.t), 3)
     steps = np.diff(bias, axis=0) / np.sqrt(np.diff(rec.imu.t))[:, None]
