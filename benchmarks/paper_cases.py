@@ -25,9 +25,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
 from flight_state_estimator.core.frames import wrap_angle  # noqa: E402
-from flight_state_estimator.simulate import SCENARIOS, simulate  # noqa: E402
+from flight_state_estimator.simulate import simulate  # noqa: E402
 
 ANGLES = ('roll0', 'pitch0', 'yaw0')
+PAPER_CASES = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # the shipped configs' flights
 
 
 def one_run(scenario: str, seed: int) -> dict:
@@ -108,10 +109,10 @@ def report(scenario: str, runs: list[dict]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=20)
-    paper = [s for s in SCENARIOS if s != 'multi_source']  # that one: benchmarks/multi_source.py
-    parser.add_argument('--scenario', choices=paper, action='append')
+    # multi_source: benchmarks/multi_source.py; long_flight: benchmarks/long_flight.py
+    parser.add_argument('--scenario', choices=PAPER_CASES, action='append')
     args = parser.parse_args()
-    for scenario in args.scenario or paper:
+    for scenario in args.scenario or PAPER_CASES:
         report(scenario, [one_run(scenario, seed) for seed in range(args.seeds)])
 
 

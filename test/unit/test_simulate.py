@@ -30,16 +30,21 @@ RATES = {  # scenario: (imu, pose, air data) Hz
     'gnss_ahrs': (200.0, 10.0, 20.0),
     'calibration': (200.0, 10.0, 20.0),
     'platform': (100.0, 20.0, 20.0),
+    'long_flight': (100.0, 5.0, 50.0),
 }
 
 
 @pytest.fixture(scope='module')
 def flights() -> dict[str, sim.SimulatedFlight]:
-    return {name: sim.simulate(name, seed=0) for name in PAPER_SCENARIOS + CALIBRATION_SCENARIOS}
+    # long_flight: 2 min of it here (the IMU integration check below is second order at 100 Hz)
+    return {name: sim.simulate(name, seed=0, duration=120.0 if name == 'long_flight' else None)
+            for name in WITH_POSE}
 
 
 PAPER_SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # with /pose
 CALIBRATION_SCENARIOS = ('calibration', 'platform')  # with /pose, and sensor errors beyond biases
+WITH_POSE = (*PAPER_SCENARIOS, *CALIBRATION_SCENARIOS, 'long_flight')  # checked by the same tests
+PLAIN_SENSORS = (*PAPER_SCENARIOS, 'long_flight')  # biases and noise only: no scale factors, delays
 
 
 def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
@@ -66,8 +71,8 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == PAPER_SCENARIOS + ('multi_source', 'calibration', 'platform')  # multi_source:
-    # test_simulate_sources.py
+    # multi_source: test_simulate_sources.py
+    assert sim.SCENARIOS == (*PAPER_SCENARIOS, 'multi_source', *CALIBRATION_SCENARIOS, 'long_flight')
 
 
 def test_unknown_scenario_names_the_choices() -> None:
@@ -124,6 +129,7 @@ def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
         'calibration': base | gyro | angles | position | {f'pose_misalignment_{a}' for a in 'xyz'},
         'platform': (base | position | {f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'}
                      | {f'platform_drift_{a}' for a in 'xyz'}),
+        'long_flight': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
     }
     for name, flight in flights.items():
         assert set(flight.truth.parameters) == expected[name], name
@@ -184,7 +190,7 @@ def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
     return sol.y[:3].T, Rotation.from_quat(sol.y[6:].T)
 
 
-@pytest.mark.parametrize('scenario', PAPER_SCENARIOS + CALIBRATION_SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     position, attitude = _integrate_imu(truth)
@@ -196,7 +202,7 @@ def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], s
     np.testing.assert_allclose(rotation.apply(truth.velocity), truth.velocity_enu, atol=1e-9)
 
 
-@pytest.mark.parametrize('scenario', PAPER_SCENARIOS + CALIBRATION_SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     p = truth.parameters
@@ -209,13 +215,13 @@ def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFli
 
 # ---------------------------------------------------------------------------------------------- sensors
 
-@pytest.mark.parametrize('scenario', PAPER_SCENARIOS + CALIBRATION_SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
     assert 1.7e9 < rec.imu.t[0] < 1.7e9 + 60
     duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0, 'calibration': 120.0,
-                'platform': 40.0}[scenario]
+                'platform': 40.0, 'long_flight': 120.0}[scenario]
     assert rec.imu.t.size == round(duration * imu_rate) + 1
     for t, rate in ((rec.imu.t, imu_rate), (rec.pose.t, pose_rate), (rec.air_data.t, air_rate)):
         np.testing.assert_allclose(np.diff(t), 1.0 / rate, atol=1e-6)
@@ -226,7 +232,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
         assert np.all(np.minimum(phase, 1.0 - phase) > 0.2)  # >= 1 ms off every IMU sample
 
 
-@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
+@pytest.mark.parametrize('scenario', PLAIN_SENSORS)
 def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -296,7 +302,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
     assert np.sign(bias).tolist() == [1.0, -1.0, 1.0]
 
 
-@pytest.mark.parametrize('scenario', PAPER_SCENARIOS)
+@pytest.mark.parametrize('scenario', PLAIN_SENSORS)
 def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
@@ -511,3 +517,28 @@ def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.Si
     drift = np.array([p[f'platform_drift_{a}'] for a in 'xyz'])
     np.testing.assert_allclose(truth.angular_velocity, np.broadcast_to(drift, truth.angular_velocity.shape))
     assert 'gyro_bias_x' not in p and np.abs(_rpy(truth.orientation)[:, :2]).max() < 2 * DEG  # near level
+
+
+def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean(
+        flights: dict[str, sim.SimulatedFlight], tmp_path) -> None:
+    flight = flights['long_flight']
+    rec, truth = flight.record, flight.truth
+    assert all(flights[name].truth.gyro_bias is None for name in PAPER_SCENARIOS)
+    bias = truth.gyro_bias
+    assert bias.shape == (len(rec.imu.t), 3)
+    steps = np.diff(bias, axis=0) / np.sqrt(np.diff(rec.imu.t))[:, None]
+    np.testing.assert_allclose(steps.std(axis=0), 2e-6, rtol=0.05)  # the stated random-walk density
+    np.testing.assert_allclose([truth.parameters[f'gyro_bias_{a}'] for a in 'xyz'], bias.mean(axis=0))
+    white = rec.imu.angular_velocity - truth.angular_velocity - bias  # only the white noise is left
+    sigma = truth.noise['gyro_noise_density'] * 10.0
+    np.testing.assert_allclose(white.mean(axis=0), 0.0, atol=4 * sigma / math.sqrt(len(white)))
+    path = tmp_path / 'long'
+    sim.save_truth(path, flight)
+    np.testing.assert_array_equal(sim.load_truth(path).gyro_bias, bias)
+
+
+def test_long_flight_runs_for_hours_other_scenarios_up_to_one() -> None:
+    with pytest.raises(ConfigError, match=r'\[20, 14400\] for scenario long_flight'):
+        sim.simulate('long_flight', duration=14401.0)
+    with pytest.raises(ConfigError, match=r'\[20, 3600\] for scenario gnss_ahrs'):
+        sim.simulate('gnss_ahrs', duration=3601.0)
