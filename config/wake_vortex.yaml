@@ -67,6 +67,15 @@ estimator:
       gap_factor: 5.0              # an interval this many times the local one is a gap; default 5.0
       gap_policy: bridge           # bridge (interpolate, up to max_bridge) | error | split (longest part); default bridge
       max_bridge: 0.5              # s, longest gap bridged; longer is an error; default 0.5
+      estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
+                                                   # measured = (1 + scale) true + bias; default all false
+      estimate_gyro_scale: [false, false, false]   # rate-gyro scale factors x, y, z; default all false
+      estimate_accel_misalignment: []  # accel cross-coupling: 3 flags (yx, zx, zy) or 6 (xy, xz, yx, yz,
+                                       # zx, zy); ij = share of true axis j read by axis i; default []
+      estimate_gyro_misalignment: []   # rate-gyro cross-coupling, as above; default []
+      mode: strapdown      # strapdown (rate gyros drive the attitude) | platform (paper's inertial platform:
+                           # accelerations in platform axes, rates not measured; gyro-bias flags estimate
+                           # the drift rates platform_drift_x/y/z); default strapdown
       accel_bias_random_walk: 0.0  # m/s^2/sqrt(s), bias drift linking segments (random_walk); default 0.0
       gyro_bias_random_walk: 0.0   # rad/s/sqrt(s), rate-gyro bias drift (random_walk); default 0.0
 
@@ -81,12 +90,27 @@ estimator:
                                                   # yaw bias needs the prior below; default all true
       zero_weight_windows: []              # s from first IMU sample: [start, end, start, end, ...] where /pose
                                            # is ignored; [] = none; default []
+      robust_position: true                # positions take part in solver.robust weighting; default true
+      robust_attitude: true                # attitudes take part in solver.robust weighting; default true
+      estimate_delay: false                # estimate pose_delay, s (stamp - true time; latency); default false
 
     air_data:
       sigma: [0.3, 0.3, 0.3]               # m/s, FLU x, y, z; 0 = not fitted (still gives the wind); default 0
       estimate_bias: [false, false, false] # constant air-data bias x, y, z (fitted components); default all false
       zero_weight_windows: [9.0, 21.0]     # s, [start, end, ...] where air data are not fitted (within or
                                          # near the wake); default []
+                                         # (without a hand-set window: [] with solver.robust: tukey,
+                                         # robust_window: 1.0, robust_scale: sigma; README "Accuracy")
+      robust: true                         # air data take part in solver.robust weighting; default true
+      encoding: velocity                   # /air_data holds: velocity (FLU m/s) | airspeed_angles (x = TAS m/s,
+                                           # y = alpha rad, z = beta rad) | airspeed (x = TAS); default velocity
+      estimate_scale: [false, false, false]  # scale per component (airspeed, upwash, sidewash); default false
+      estimate_wind: [false, false, false]   # constant wind ENU x, y, z (m/s), fitted air data; default false
+      estimate_delay: false                # estimate air_data_delay, s (> 0 = lags); default false
+
+    sources:               # additional sources (radars, GNSS, altimeters): see config/multi_source.yaml
+      names: []            # source names, each configured under sources.<name>.*; default [] (none)
+      map_origin: []       # WGS-84 [lat deg, lon deg, height m] of the map origin; [] = first GNSS fix; default []
 
     parameters:
       fixed: [x0, y0, z0]  # parameter names held at their initial guess (positions: not observable); default []
@@ -101,7 +125,18 @@ estimator:
       step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
       initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
       condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
-      uncertainty: process_noise # process_noise (honest) | cramer_rao (paper's bound); default process_noise
+      uncertainty: process_noise # standard errors: process_noise (honest) | cramer_rao (paper's bound) |
+                                 # coloured (bound corrected for residual autocorrelation) |
+                                 # process_noise_coloured; default process_noise
+      robust: none               # robust weighting of outliers / disturbed samples: none | huber | tukey;
+                                 # default none
+      robust_tuning: 0.0         # c in robust scales, 0 = 1.345 (huber) / 4.685 (tukey); default 0.0
+      robust_window: 0.0         # s: also judge the mean residual over this window (sustained
+                                 # disturbances); 0 = per sample only; default 0.0
+      robust_scale: mad          # robust scale per component: mad (of the residuals) | sigma (in use);
+                                 # default mad
+      noise: config              # sigmas: config (as given) | estimated (maximum likelihood); default config
+      weight_tolerance: 1.0e-3   # robust / estimated weights converged below this change; default 1e-3
 
     input:                 # repairs of recorded data (README: Bad input)
       max_bad_fraction: 0.01   # most samples of a topic dropped / re-sorted before refusing it; default 0.01

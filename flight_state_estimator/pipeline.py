@@ -64,10 +64,13 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
     pose, air = settings.estimator.pose, settings.estimator.air_data
     record = read_record(settings.input_bag, settings.topics, progress,
                          need_pose=any(pose.position_sigma) or any(pose.attitude_sigma),
-                         need_air_data=any(air.sigma), settings=settings)
-    repaired = repair(record, settings)
-    record = repaired.record
-    est = _estimate(record, repaired.options, settings, progress)
+                         need_air_data=any(air.sigma), sources=settings.estimator.sources,
+                         settings=settings)
+    from .geodesy import localize
+
+    repaired = repair(record, settings)  # the one place that cleans the recorded data
+    record, options = localize(repaired.record, repaired.options)  # GNSS fixes, geodetic sites -> map ENU
+    est = _estimate(record, settings, progress, options)
     outputs = est.outputs()
     outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
     outputs.summary['diverged'] = bool(est.solution.diverged)
@@ -90,11 +93,12 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
 
 
 def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, need_air_data: bool,
-                settings: Settings | None = None) -> Any:
+                sources: Any = (), settings: Settings | None = None) -> Any:
     """``bagio.read_flight`` with its progress shown as the task 'reading <path>' (messages).
 
-    With ``settings`` the input rules are left to ``repair`` (call it next), and the record times are
-    handled as ``input.use_record_times`` / ``input.stamp_offset_limit`` say.
+    With ``settings`` the input rules of the IMU, pose and air data are left to ``repair`` (call it
+    next), and the record times are handled as ``input.use_record_times`` / ``input.stamp_offset_limit``
+    say.
     """
     from . import bagio
 
@@ -102,7 +106,7 @@ def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, 
     extra = {} if settings is None else {'check': False, 'use_record_times': settings.use_record_times,
                                          'stamp_offset_limit': settings.stamp_offset_limit}
     record = bagio.read_flight(path, topics, need_pose=need_pose, need_air_data=need_air_data,
-                               progress=task.update, **extra)
+                               sources=sources, progress=task.update, **extra)
     task.close()
     return record
 
@@ -115,8 +119,11 @@ def repair(record: Any, settings: Settings) -> Any:
     return repair_record(record, settings.estimator, names)
 
 
-def _estimate(record: Any, options: Any, settings: Settings, progress: Progress) -> Any:
-    """The estimate, its iterations shown as a task (silent as plain lines: the core logs each)."""
+def _estimate(record: Any, settings: Settings, progress: Progress, options: Any = None) -> Any:
+    """The estimate, its iterations shown as a task (silent as plain lines: the core logs each).
+
+    options: the estimator options after ``repair`` and ``geodesy.localize`` (default
+    ``settings.estimator``)."""
     from .core import estimator
 
     task = progress.task('iterating', 'iterations', plain=False)
@@ -128,7 +135,7 @@ def _estimate(record: Any, options: Any, settings: Settings, progress: Progress)
     import numpy as np
 
     with np.errstate(all='ignore'):  # overflow in a rejected step: the estimator checks finiteness itself
-        est = estimator.estimate(record, options, progress=on_iteration)
+        est = estimator.estimate(record, options or settings.estimator, progress=on_iteration)
     task.close()
     return est
 

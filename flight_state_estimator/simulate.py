@@ -31,6 +31,29 @@ check of the estimator. Scenarios (``_SENSORS`` holds every sensor number; sigma
 * ``gnss_ahrs``: a fixed-wing drone, 120 s of figure-of-eight at 15 m/s airspeed, 30 deg bank, climbs.
   MEMS IMU 200 Hz; /pose 10 Hz: GNSS (1.5 m horizontal, 2.5 m vertical) + AHRS misaligned by the body
   rotation vector ~(0.5, -0.8, 1.5) deg (noise 0.3, 0.3, 1.0 deg about body x, y, z); air data 20 Hz.
+* ``long_flight``: the same drone and figure-of-eight for long records (20 min nominal, up to 4 h): IMU
+  100 Hz with gyro biases that drift (a random walk, 2e-6 rad/s/sqrt(s)); /pose 5 Hz (GNSS + AHRS as in
+  ``gnss_ahrs``); air data 50 Hz; turbulence on a 10 ms grid, so an hour simulates in seconds and a few
+  hundred MB. Its true ``gyro_bias_*`` parameters are the flight's mean bias; ``Truth.gyro_bias`` holds
+  the bias at every IMU sample.
+
+* ``calibration``: the ``gnss_ahrs`` eight with roll doublets (+/-25 deg), angle-of-attack and sideslip
+  oscillations, in a steady 6 m/s wind without turbulence: an IMU with scale factors and cross-coupling,
+  GNSS (0.5 m, 0.8 m vertical) 0.1 s late, AHRS (0.2 deg), and air data as true airspeed + vane angles
+  with airspeed scale, upwash / sidewash factors and vane offsets, 0.15 s late (``SensorErrors``).
+* ``platform``: the paper's inertial platform on the XV-5 path: a local-level platform that starts
+  0.3 deg off level and drifts at constant rates (gamma_p, q, r ~ 0.01-0.02 deg/s); its accelerometers
+  measure in platform axes, rates are not measured (zero in /imu); radar x, y, z (0.6 m). The truth
+  attitude and body velocity are the platform's (the paper's interpretation of the states).
+
+Every scenario's truth lists the calibration parameters too (zero unless simulated; the wind is the
+mean wind), and ``simulate(..., errors=SensorErrors(...))`` adds such errors to any scenario.
+* ``multi_source``: the drone's figure-of-eight for 90 s, with no /pose but every source of
+  ``config/multi_source.yaml`` (``_MULTI_SOURCES``): two tracking radars at different sites with their own
+  range, azimuth and elevation biases, a barometric altimeter (FluidPressure, QNH 1018 hPa, an altitude
+  bias), a radio altimeter (Range, a small bias, lever arm), GNSS as NavSatFix about the WGS-84 map
+  origin (``MULTI_SOURCE_ORIGIN``) with an antenna lever arm, and the IMU's own orientation (AHRS,
+  misaligned). Instrumentation-grade IMU at 100 Hz.
 
 ``simulate`` returns what the sensors recorded (``core.records.FlightRecord``, ROS frames) with the
 truth beside it; ``write_simulation`` writes the bag and ``<bag>.truth.npz``; ``load_truth`` reads it.
@@ -44,7 +67,7 @@ import os
 import tempfile
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,11 +76,20 @@ from scipy.signal import lfilter
 from scipy.spatial.transform import Rotation
 from scipy.special import jv
 
-from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
+from flight_state_estimator.core.atmosphere import pressure_at
+from flight_state_estimator.core.options import SOURCE_KINDS
+from flight_state_estimator.core.records import (
+    AirDataSeries,
+    FlightRecord,
+    ImuSeries,
+    PoseSeries,
+    SourceSeries,
+)
 from flight_state_estimator.errors import BagError, ConfigError
 
 __all__ = [
     'SCENARIOS',
+    'SensorErrors',
     'SimulatedFlight',
     'Truth',
     'load_truth',
@@ -67,7 +99,8 @@ __all__ = [
     'write_simulation',
 ]
 
-SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+SCENARIOS: tuple[str, ...] = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source', 'calibration',
+                               'platform', 'long_flight')
 
 GRAVITY = 9.80665  # m/s^2, g_n = (0, 0, -GRAVITY) in ENU
 EPOCH = 1_700_000_004.0  # s, header stamp of the first IMU sample
@@ -101,7 +134,10 @@ class Truth:
     component pose_position_sigma_x/y/z (m, ENU), pose_attitude_sigma_x/y/z (rad: roll, pitch, yaw for
     the ``euler`` model, body FLU rotation-vector axes for ``misalignment``), air_data_sigma_x/y/z (m/s).
     wake_windows: (start, end) s from the first IMU sample while inside the vortex wake.
+    position_outliers: indices of the pose samples made position outliers (``simulate(outlier_fraction=)``;
+    not kept in the truth file).
     attitude_model: 'euler' (vertical gyro) or 'misalignment' (AHRS), as in ``core.options.PoseOptions``.
+    gyro_bias: the true gyro bias at every IMU sample where it drifts (``long_flight``), else None.
     """
 
     t: np.ndarray
@@ -118,6 +154,40 @@ class Truth:
     wake_windows: list[tuple[float, float]]
     specific_force: np.ndarray
     attitude_model: str = 'euler'
+    position_outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    gyro_bias: np.ndarray | None = None  # (N, 3) rad/s FLU true gyro bias per IMU sample, where it drifts
+
+
+_OFF_DIAGONAL = ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')
+
+
+@dataclass(frozen=True)
+class SensorErrors:
+    """Sensor errors beyond biases and noise (ROS frames; zero = none), as the estimator models them.
+
+    IMU triads: measured = (I + S) true + bias + noise, S = diag(scale) + off-diagonal misalignment
+    (order xy, xz, yx, yz, zx, zy: measured axis i reading true axis j, body FLU). Air data in
+    ``air_data_encoding`` (velocity | airspeed_angles | airspeed), per component measured = (1 + scale)
+    true + bias + noise. Delays: a stream stamped t measured the truth at t - delay (s).
+    """
+
+    accel_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_misalignment: tuple[float, ...] = (0.0,) * 6
+    gyro_misalignment: tuple[float, ...] = (0.0,) * 6
+    air_data_encoding: str = 'velocity'
+    air_data_scale: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    air_data_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pose_delay: float = 0.0
+    air_data_delay: float = 0.0
+
+    def imu_matrix(self, triad: str) -> np.ndarray:
+        """I + S of the 'accel' or 'gyro' triad, body FLU."""
+        S = np.diag(getattr(self, f'{triad}_scale'))
+        for (i, j), value in zip(((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
+                                 getattr(self, f'{triad}_misalignment'), strict=True):
+            S[i, j] = value
+        return np.eye(3) + S
 
 
 @dataclass
@@ -392,15 +462,16 @@ def _rotate_plane(along: _Jet, cross: _Jet, angle: float) -> tuple[_Jet, _Jet]:
 # ----------------------------------------------------------------------------------------------
 
 def _turbulence(rng: np.random.Generator, duration: float, sigma: tuple[float, float, float],
-                correlation_time: tuple[float, float, float]) -> Callable[[np.ndarray], np.ndarray]:
+                correlation_time: tuple[float, float, float],
+                dt: float = _TURBULENCE_DT) -> Callable[[np.ndarray], np.ndarray]:
     """First-order Gauss-Markov (Dryden-like) turbulence, stationary, per ENU axis.
 
-    sigma m/s and correlation_time s per axis. Generated exactly on a 1 ms grid, linearly interpolated.
-    Returns tau (N,) -> (N, 3) m/s ENU.
+    sigma m/s and correlation_time s per axis. Generated exactly on a grid of dt s (1 ms), linearly
+    interpolated. Returns tau (N,) -> (N, 3) m/s ENU.
     """
-    grid = np.arange(-0.1, duration + 0.1, _TURBULENCE_DT)
+    grid = np.arange(-0.1, duration + 0.1, dt)
     sigma_a, tc = np.asarray(sigma, dtype=float), np.asarray(correlation_time, dtype=float)
-    decay = np.exp(-_TURBULENCE_DT / tc)
+    decay = np.exp(-dt / tc)
     series = np.empty((grid.size, 3))
     for i in range(3):
         drive = rng.standard_normal(grid.size) * sigma_a[i] * math.sqrt(1.0 - decay[i] ** 2)
@@ -449,6 +520,7 @@ class _World:
     motion: MotionFn
     wind: WindFn
     wake_windows: list[tuple[float, float]]
+    mean_wind: np.ndarray = field(default_factory=lambda: np.zeros(3))  # m/s ENU, the constant part
 
 
 def _steady_wind(mean: np.ndarray, turbulence: Callable[[np.ndarray], np.ndarray]) -> WindFn:
@@ -490,7 +562,7 @@ def _xv5_world(duration: float, rng: np.random.Generator) -> _World:
         return _Motion((east, north, up), roll, pitch, yaw)
 
     turbulence = _turbulence(rng, duration, (1.0, 1.0, 0.6), (2.0, 2.0, 1.0))
-    return _World(motion, _steady_wind(_XV5_WIND, turbulence), [])
+    return _World(motion, _steady_wind(_XV5_WIND, turbulence), [], _XV5_WIND)
 
 
 _WAKE_SPEED = 120.0  # m/s
@@ -588,7 +660,7 @@ def _gnss_eight(t: _Jet) -> tuple[_Jet, _Jet]:
     return _rotate_plane(along, cross, _GNSS_AXIS)
 
 
-def _gnss_world(duration: float, rng: np.random.Generator) -> _World:
+def _gnss_world(duration: float, rng: np.random.Generator, turbulence_dt: float = _TURBULENCE_DT) -> _World:
     """Fixed-wing drone: a figure-of-eight (225 m across the mean heading of 20 deg, 85 m along it,
     40 s per eight, bank up to ~31 deg) at 15 m/s airspeed in a 5 m/s south-westerly (so the eight
     drifts north-east over the ground; ground speed 10-20 m/s), with climbs between ~57 m and ~93 m."""
@@ -599,8 +671,35 @@ def _gnss_world(duration: float, rng: np.random.Generator) -> _World:
         position = (east + _GNSS_WIND[0] * t - 150.0, north + _GNSS_WIND[1] * t - 120.0, up)
         return _fixed_wing_motion(position, _GNSS_WIND, 4.0 * _DEG)
 
-    turbulence = _turbulence(rng, duration, (0.5, 0.5, 0.3), (3.0, 3.0, 1.5))
-    return _World(motion, _steady_wind(_GNSS_WIND, turbulence), [])
+    turbulence = _turbulence(rng, duration, (0.5, 0.5, 0.3), (3.0, 3.0, 1.5), turbulence_dt)
+    return _World(motion, _steady_wind(_GNSS_WIND, turbulence), [], _GNSS_WIND)
+
+
+_CAL_WIND = 6.0 * np.array([-math.sqrt(0.5), math.sqrt(0.5), 0.0])  # from the south-east
+
+
+def _calibration_world(duration: float, rng: np.random.Generator) -> _World:
+    """The ``gnss_ahrs`` eight flown with roll doublets (+/-25 deg, 6 s), angle of attack 4 +/- 3 deg
+    (5 s) and sideslip +/- 3 deg (7 s), climbing between ~65 m and ~85 m, in a steady 6 m/s wind
+    from the south-east: every axis of the IMU and both vanes excited."""
+
+    def motion(t: _Jet) -> _Motion:
+        east, north = _gnss_eight(t)
+        up = 75.0 + 10.0 * _sin(2.0 * math.pi * t / 30.0)
+        position = (east + _CAL_WIND[0] * t - 150.0, north + _CAL_WIND[1] * t - 120.0, up)
+        alpha = 4.0 * _DEG + 3.0 * _DEG * _sin(2.0 * math.pi * t / 5.0)
+        m = _fixed_wing_motion(position, _CAL_WIND, alpha, 25.0 * _DEG * _sin(2.0 * math.pi * t / 6.0))
+        return _Motion(m.position, m.roll, m.pitch, m.yaw + 3.0 * _DEG * _sin(2.0 * math.pi * t / 7.0 + 1.0))
+
+    def wind(tau: np.ndarray, position: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(_CAL_WIND, (np.asarray(tau).size, 3)).copy()
+
+    return _World(motion, wind, [], _CAL_WIND)
+
+
+def _long_flight_world(duration: float, rng: np.random.Generator) -> _World:
+    """The drone's figure-of-eight for a long record; turbulence on a 10 ms grid (air data at 50 Hz)."""
+    return _gnss_world(duration, rng, turbulence_dt=0.01)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -629,6 +728,9 @@ class _Sensors:
     air_sigma: tuple[float, float, float]  # m/s FLU
     pose_offset: float = 0.003
     air_offset: float = 0.007
+    platform_tilt: tuple[float, float, float] | None = None  # rad ROS rpy of the platform at tau = 0
+    platform_drift: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad/s, platform FLU axes
+    gyro_bias_drift: float = 0.0  # rad/s/sqrt(s), random walk of the gyro bias; 0 = constant
 
 
 def _deg3(x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -655,14 +757,90 @@ _SENSORS: dict[str, _Sensors] = {
         pose_rate=10.0, position_sigma=(1.5, 1.5, 2.5), attitude_model='misalignment',
         attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
         air_rate=20.0, air_sigma=(0.3, 0.3, 0.3)),
+    'calibration': _Sensors(
+        imu_rate=200.0, accel_bias=(0.12, -0.07, 0.18), gyro_bias=_deg3(0.30, -0.45, 0.25),
+        accel_noise_density=0.002, gyro_noise_density=0.0003,
+        pose_rate=10.0, position_sigma=(0.5, 0.5, 0.8), attitude_model='misalignment',
+        attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.2, 0.2, 0.5),
+        air_rate=20.0, air_sigma=(0.3, 0.3 * _DEG, 0.3 * _DEG)),
+    'platform': _Sensors(
+        imu_rate=100.0, accel_bias=(0.0, 0.0, 0.10), gyro_bias=(0.0, 0.0, 0.0),
+        accel_noise_density=0.002, gyro_noise_density=0.0,
+        pose_rate=20.0, position_sigma=(0.6, 0.6, 0.6), attitude_model='euler',
+        attitude_bias=(0.0, 0.0, 0.0), attitude_sigma=(0.0, 0.0, 0.0),
+        air_rate=20.0, air_sigma=(0.3, 0.3, 0.3),
+        platform_tilt=_deg3(0.3, -0.2, 0.0), platform_drift=_deg3(0.010, -0.015, 0.020)),
+    'long_flight': _Sensors(
+        imu_rate=100.0, accel_bias=(0.12, -0.07, 0.18), gyro_bias=_deg3(0.30, -0.45, 0.25),
+        accel_noise_density=0.002, gyro_noise_density=0.0003,
+        pose_rate=5.0, position_sigma=(1.5, 1.5, 2.5), attitude_model='misalignment',
+        attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
+        air_rate=50.0, air_sigma=(0.3, 0.3, 0.3), gyro_bias_drift=2e-6),
 }
+
+#: Sensor errors each scenario simulates by default (``simulate(errors=...)`` replaces them).
+_ERRORS: dict[str, SensorErrors] = {
+    'calibration': SensorErrors(
+        gyro_scale=(0.02, -0.01, 0.015), air_data_encoding='airspeed_angles',
+        air_data_scale=(0.03, 0.10, 0.0), air_data_bias=(0.0, 1.0 * _DEG, -0.5 * _DEG),
+        pose_delay=0.1, air_data_delay=0.15),
+}
+
+_SENSORS['multi_source'] = _Sensors(
+    imu_rate=100.0, accel_bias=(0.06, -0.09, 0.08), gyro_bias=_deg3(0.12, -0.18, 0.15),
+    accel_noise_density=0.002, gyro_noise_density=0.0001,
+    # no /pose; the attitude_* numbers are the AHRS in the Imu messages
+    pose_rate=10.0, position_sigma=(0.0, 0.0, 0.0), attitude_model='misalignment',
+    attitude_bias=_deg3(0.5, -0.8, 1.5), attitude_sigma=_deg3(0.3, 0.3, 1.0),
+    air_rate=20.0, air_sigma=(0.3, 0.3, 0.3))
 
 _WORLDS: dict[str, Callable[[float, np.random.Generator], _World]] = {
     'xv5_transition': _xv5_world, 'wake_vortex': _wake_world, 'gnss_ahrs': _gnss_world,
+    'multi_source': _gnss_world, 'calibration': _calibration_world, 'platform': _xv5_world,
+    'long_flight': _long_flight_world,
 }
 _DURATIONS: dict[str, tuple[float, float]] = {  # (nominal, minimum) s
     'xv5_transition': (40.0, 20.0), 'wake_vortex': (30.0, 20.0), 'gnss_ahrs': (120.0, 20.0),
+    'multi_source': (90.0, 30.0), 'calibration': (120.0, 20.0), 'platform': (40.0, 20.0),
+    'long_flight': (1200.0, 20.0),
 }
+_MAX_DURATIONS: dict[str, float] = {'long_flight': 4 * 3600.0}  # s; others: _MAX_DURATION
+
+#: WGS-84 (lat deg, lon deg, ellipsoidal height m) of the map origin of ``multi_source``; the airfield is
+#: at 400 m above mean sea level there, QNH 1018 hPa.
+MULTI_SOURCE_ORIGIN = (47.2, 8.5, 450.0)
+MULTI_SOURCE_QNH = 101800.0  # Pa
+MULTI_SOURCE_ORIGIN_ALTITUDE = 400.0  # m above mean sea level
+
+
+@dataclass(frozen=True)
+class _SourceSensor:
+    """One additional source of ``multi_source`` (as configured in config/multi_source.yaml).
+
+    sigma and nominal bias per component (``core.options.SOURCE_KINDS``); biases are drawn around the
+    nominal values (zero stays zero); lever_arm m body FLU; site m map ENU (radar).
+    """
+
+    name: str
+    kind: str
+    rate: float
+    offset: float
+    sigma: tuple[float, ...]
+    bias: tuple[float, ...]
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    site: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+_MULTI_SOURCES = (
+    _SourceSensor('radar_a', 'radar', 20.0, 0.004, (3.0, 0.5e-3, 0.5e-3), (8.0, 2.0e-3, -1.5e-3),
+                  site=(-1200.0, -900.0, 15.0)),
+    _SourceSensor('radar_b', 'radar', 10.0, 0.006, (2.0, 0.8e-3, 0.8e-3), (-6.0, -3.0e-3, 1.0e-3),
+                  site=(1500.0, 600.0, 40.0)),
+    _SourceSensor('baro', 'baro', 25.0, 0.002, (0.5,), (12.0,)),
+    _SourceSensor('radalt', 'altitude', 20.0, 0.008, (0.3,), (0.4,), lever_arm=(0.2, 0.0, -0.4)),
+    _SourceSensor('gnss', 'navsatfix', 5.0, 0.009, (1.5, 1.5, 2.5), (0.0, 0.0, 0.0),
+                  lever_arm=(0.3, 0.0, 0.25)),
+)
 
 
 @dataclass
@@ -691,13 +869,42 @@ def _stream_times(rate: float, offset: float, duration: float) -> np.ndarray:
     return offset + np.arange(n) / rate
 
 
-def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator) -> ImuSeries:
+def _gyro_bias_drift(tau: np.ndarray, sensors: _Sensors, rng: np.random.Generator) -> np.ndarray | None:
+    """(N, 3) rad/s random walk of the gyro bias from 0 at the first sample, or None if it is constant."""
+    if sensors.gyro_bias_drift == 0.0:
+        return None
+    steps = rng.standard_normal((tau.size, 3)) * sensors.gyro_bias_drift
+    steps[0] = 0.0
+    steps[1:] *= np.sqrt(np.diff(tau))[:, None]
+    return np.cumsum(steps, axis=0)
+
+
+def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, errors: SensorErrors,
+                rng: np.random.Generator, drift: np.ndarray | None = None) -> ImuSeries:
     n = state.tau.size
     root_rate = math.sqrt(sensors.imu_rate)
-    accel = (state.specific_force_b + biases.accel
+    accel = (state.specific_force_b @ errors.imu_matrix('accel').T + biases.accel
              + sensors.accel_noise_density * root_rate * rng.standard_normal((n, 3)))
-    gyro = state.omega_b + biases.gyro + sensors.gyro_noise_density * root_rate * rng.standard_normal((n, 3))
+    gyro = (state.omega_b @ errors.imu_matrix('gyro').T + biases.gyro
+            + sensors.gyro_noise_density * root_rate * rng.standard_normal((n, 3)))
+    if drift is not None:
+        gyro += drift
+    if sensors.platform_tilt is not None:
+        gyro = np.zeros((n, 3))  # the platform's rates are not measured
     return ImuSeries(t=EPOCH + state.tau, angular_velocity=gyro, linear_acceleration=accel)
+
+
+def _on_platform(state: _State, sensors: _Sensors) -> _State:
+    """The platform's motion instead of the aircraft's: R_p(tau) = R_p0 Exp(gamma tau) (constant rates
+    gamma in platform FLU axes), same path; its accelerometers read R_p^T (a_n - g_n)."""
+    r0 = Rotation.from_euler('ZYX', np.asarray(sensors.platform_tilt)[::-1])
+    gamma = np.asarray(sensors.platform_drift)
+    rotation = r0 * Rotation.from_rotvec(state.tau[:, None] * gamma)
+    return _State(tau=state.tau, position=state.position, velocity_enu=state.velocity_enu,
+                  acceleration_enu=state.acceleration_enu, rpy=rotation.as_euler('ZYX')[:, ::-1],
+                  rotation=rotation, omega_b=np.broadcast_to(gamma, (state.tau.size, 3)).copy(),
+                  specific_force_b=_specific_force(rotation, state.acceleration_enu),
+                  velocity_b=rotation.inv().apply(state.velocity_enu))
 
 
 def _measured_orientation(state: _State, sensors: _Sensors, biases: _Biases,
@@ -712,19 +919,34 @@ def _measured_orientation(state: _State, sensors: _Sensors, biases: _Biases,
     return Rotation.from_euler('ZYX', rpy[:, ::-1]).as_quat()
 
 
-def _pose_series(state: _State, sensors: _Sensors, biases: _Biases, rng: np.random.Generator) -> PoseSeries:
+def _pose_series(state: _State, stamps: np.ndarray, sensors: _Sensors, biases: _Biases,
+                 rng: np.random.Generator) -> PoseSeries:
     sigma = np.asarray(sensors.position_sigma)
     noise = sigma * rng.standard_normal((state.tau.size, 3))
     position = np.where(sigma > 0.0, state.position + biases.position + noise, 0.0)
     orientation = _measured_orientation(state, sensors, biases, rng)
-    return PoseSeries(t=EPOCH + state.tau, position=position, orientation=orientation)
+    return PoseSeries(t=EPOCH + stamps, position=position, orientation=orientation)
 
 
-def _air_series(state: _State, wind: np.ndarray, sensors: _Sensors, biases: _Biases,
-                rng: np.random.Generator) -> AirDataSeries:
+def _air_series(state: _State, stamps: np.ndarray, wind: np.ndarray, sensors: _Sensors, biases: _Biases,
+                errors: SensorErrors, rng: np.random.Generator) -> AirDataSeries:
+    """Air data in ``errors.air_data_encoding``: body FLU velocity relative to the air, or (true
+    airspeed, alpha = atan2(w, u), beta = asin(v / V)) of it in body FRD, or airspeed alone."""
     relative = state.rotation.inv().apply(state.velocity_enu - wind)
+    if errors.air_data_encoding == 'velocity':
+        true = relative
+    else:
+        u, v, w = relative[:, 0], -relative[:, 1], -relative[:, 2]
+        speed = np.linalg.norm(relative, axis=1)
+        true = np.column_stack([speed, np.arctan2(w, u), np.arcsin(v / speed)])
+        if errors.air_data_encoding == 'airspeed':
+            true[:, 1:] = 0.0
     noise = np.asarray(sensors.air_sigma) * rng.standard_normal((state.tau.size, 3))
-    return AirDataSeries(t=EPOCH + state.tau, velocity=relative + biases.air + noise)
+    bias = biases.air + np.asarray(errors.air_data_bias)
+    measured = (1.0 + np.asarray(errors.air_data_scale)) * true + bias + noise
+    if errors.air_data_encoding == 'airspeed':
+        measured[:, 1:] = 0.0
+    return AirDataSeries(t=EPOCH + stamps, velocity=measured)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -735,14 +957,26 @@ def _xyz(prefix: str, values: np.ndarray) -> dict[str, float]:
     return {f'{prefix}_{axis}': float(v) for axis, v in zip('xyz', values, strict=True)}
 
 
-def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases) -> dict[str, float]:
+def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases, errors: SensorErrors,
+                     mean_wind: np.ndarray) -> dict[str, float]:
     """Every applicable public parameter (``core.options.PARAMETER_UNITS``) at the first IMU sample."""
     roll0, pitch0, yaw0 = state.rpy[0]
     params = {'x0': state.position[0, 0], 'y0': state.position[0, 1], 'z0': state.position[0, 2],
               'vx0': state.velocity_b[0, 0], 'vy0': state.velocity_b[0, 1], 'vz0': state.velocity_b[0, 2],
               'roll0': roll0, 'pitch0': pitch0, 'yaw0': (yaw0 + math.pi) % (2.0 * math.pi) - math.pi}
     params.update(_xyz('accel_bias', biases.accel))
-    params.update(_xyz('gyro_bias', biases.gyro))
+    if sensors.platform_tilt is not None:
+        params.update(_xyz('platform_drift', np.asarray(sensors.platform_drift)))
+    else:
+        params.update(_xyz('gyro_bias', biases.gyro))
+        params.update(_xyz('gyro_scale', np.asarray(errors.gyro_scale)))
+        params.update({f'gyro_misalignment_{e}': v for e, v in zip(_OFF_DIAGONAL, errors.gyro_misalignment,
+                                                                   strict=True)})
+    params.update(_xyz('accel_scale', np.asarray(errors.accel_scale)))
+    params.update({f'accel_misalignment_{e}': v for e, v in zip(_OFF_DIAGONAL, errors.accel_misalignment,
+                                                                strict=True)})
+    params.update(_xyz('wind', mean_wind))
+    params.update(pose_delay=errors.pose_delay, air_data_delay=errors.air_data_delay)
     if any(s > 0.0 for s in sensors.position_sigma):
         params.update(_xyz('pose_position_bias', biases.position))
     if sensors.attitude_model == 'misalignment':
@@ -752,7 +986,15 @@ def _true_parameters(state: _State, sensors: _Sensors, biases: _Biases) -> dict[
                                      strict=True):
             if sigma > 0.0:
                 params[f'pose_{name}_bias'] = bias
-    params.update(_xyz('air_data_bias', biases.air))
+    air_bias = biases.air + np.asarray(errors.air_data_bias)
+    if errors.air_data_encoding == 'velocity':
+        params.update(_xyz('air_data_bias', air_bias))
+        params.update(_xyz('air_data_scale', np.asarray(errors.air_data_scale)))
+    else:
+        count = 3 if errors.air_data_encoding == 'airspeed_angles' else 1
+        for name, bias, scale in list(zip(('airspeed', 'alpha', 'beta'), air_bias, errors.air_data_scale,
+                                          strict=True))[:count]:
+            params[f'air_data_{name}_bias'], params[f'air_data_{name}_scale'] = bias, scale
     return {k: float(v) for k, v in params.items()}
 
 
@@ -765,15 +1007,21 @@ def _noise_levels(sensors: _Sensors) -> dict[str, float]:
     return {k: float(v) for k, v in noise.items()}
 
 
-def _truth(state: _State, air: _State, world: _World, sensors: _Sensors, biases: _Biases,
-           air_wind: np.ndarray) -> Truth:
+def _truth(state: _State, air: _State, air_stamps: np.ndarray, world: _World, sensors: _Sensors,
+           biases: _Biases, errors: SensorErrors, air_wind: np.ndarray,
+           drift: np.ndarray | None = None) -> Truth:
+    parameters = _true_parameters(state, sensors, biases, errors, world.mean_wind)
+    gyro_bias = None
+    if drift is not None:  # a drifting bias: the constant that fits it best is its mean
+        gyro_bias = biases.gyro + drift
+        parameters.update(_xyz('gyro_bias', gyro_bias.mean(axis=0)))
     return Truth(
         t=EPOCH + state.tau, position=state.position, orientation=state.rotation.as_quat(),
         velocity=state.velocity_b, velocity_enu=state.velocity_enu, angular_velocity=state.omega_b,
-        wind=world.wind(state.tau, state.position), wind_t=EPOCH + air.tau, wind_at_air_data=air_wind,
-        parameters=_true_parameters(state, sensors, biases), noise=_noise_levels(sensors),
+        wind=world.wind(state.tau, state.position), wind_t=EPOCH + air_stamps, wind_at_air_data=air_wind,
+        parameters=parameters, noise=_noise_levels(sensors),
         wake_windows=[(float(a), float(b)) for a, b in world.wake_windows],
-        specific_force=state.specific_force_b, attitude_model=sensors.attitude_model,
+        specific_force=state.specific_force_b, attitude_model=sensors.attitude_model, gyro_bias=gyro_bias,
     )
 
 
@@ -788,40 +1036,159 @@ def _check_arguments(scenario: object, seed: object, duration: object) -> float:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f'seed: must be a non-negative integer, got {seed!r}')
     nominal, minimum = _DURATIONS[scenario]
+    maximum = _MAX_DURATIONS.get(scenario, _MAX_DURATION)
     if duration is None:
         return nominal
     if isinstance(duration, bool) or not isinstance(duration, (int, float, np.integer, np.floating)) \
-            or not minimum <= float(duration) <= _MAX_DURATION:
-        raise ConfigError(f'duration: must be a number of seconds in [{minimum:g}, {_MAX_DURATION:g}] '
+            or not minimum <= float(duration) <= maximum:
+        raise ConfigError(f'duration: must be a number of seconds in [{minimum:g}, {maximum:g}] '
                           f'for scenario {scenario}, got {duration!r}')
     return float(duration)
 
 
-def simulate(scenario: str, seed: int = 0, *, duration: float | None = None) -> SimulatedFlight:
+def _check_outliers(fraction: object, magnitude: object, burst: object) -> tuple[float, float, float, int]:
+    """Validate the outlier arguments; returns (fraction, smallest, largest, burst) in (1, m, m, samples)."""
+    ok = isinstance(fraction, (int, float)) and not isinstance(fraction, bool) and 0.0 <= fraction <= 0.5
+    if not ok:
+        raise ConfigError(f'outlier_fraction: must be a number in [0, 0.5], got {fraction!r}')
+    if not (isinstance(magnitude, (tuple, list)) and len(magnitude) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in magnitude)
+            and 0.0 <= magnitude[0] <= magnitude[1]):
+        raise ConfigError(f'outlier_magnitude: must be (smallest, largest) m with 0 <= smallest <= largest, '
+                          f'got {magnitude!r}')
+    if isinstance(burst, bool) or not isinstance(burst, (int, np.integer)) or burst < 1:
+        raise ConfigError(f'outlier_burst: must be an integer >= 1 (samples), got {burst!r}')
+    return float(fraction), float(magnitude[0]), float(magnitude[1]), int(burst)
+
+
+def _add_position_outliers(pose: PoseSeries, sensors: _Sensors, fraction: float, smallest: float,
+                           largest: float, burst: int, rng: np.random.Generator) -> np.ndarray:
+    """Add wild points to a ``fraction`` of the measured positions (GNSS multipath, radar glint): in
+    episodes of ``burst`` consecutive samples at random (non-overlapping) places, each episode one error
+    of uniform magnitude in [smallest, largest] m in a uniformly random direction (measured axes only).
+    Returns the indices of the pose samples made outliers."""
+    total = int(round(fraction * pose.t.size))  # outlier samples; the last episode may be shorter
+    count = -(-total // burst)
+    start = np.sort(rng.choice(pose.t.size // burst, size=count, replace=False)) * burst
+    direction = rng.standard_normal((count, 3)) * (np.asarray(sensors.position_sigma) > 0.0)
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    error = direction * rng.uniform(smallest, largest, (count, 1))
+    index = (start[:, None] + np.arange(burst)).ravel()[:total]
+    pose.position[index] += np.repeat(error, burst, axis=0)[:total]
+    return index
+
+
+def simulate(scenario: str, seed: int = 0, *, duration: float | None = None,
+             errors: SensorErrors | None = None, outlier_fraction: float = 0.0,
+             outlier_magnitude: tuple[float, float] = (20.0, 50.0),
+             outlier_burst: int = 1) -> SimulatedFlight:
     """Simulate one flight of ``scenario`` (one of ``SCENARIOS``) for ``duration`` s (default nominal).
 
     Deterministic for a given seed; other seeds change the sensor noise, the turbulence and the
-    biases (drawn around the nominal values). Raises ``ConfigError`` for an unknown scenario or a
-    bad seed or duration.
+    biases (drawn around the nominal values). ``errors``: scale factors, misalignments, air-data
+    encoding and calibration, delays (default: the scenario's own, none but for ``calibration``).
+    ``outlier_fraction`` of the position samples (GNSS,
+    radar) are made outliers of ``outlier_magnitude`` (smallest, largest) m in random directions
+    (``truth.position_outliers``: their indices), in episodes of ``outlier_burst`` consecutive samples
+    with one error each (multipath lasts seconds); the flight is otherwise the same as without them.
+    Raises ``ConfigError`` for an unknown scenario or a bad seed, duration or outlier argument.
     """
     duration_s = _check_arguments(scenario, seed, duration)
-    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(5)
-    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams)
+    fraction, smallest, largest, burst = _check_outliers(outlier_fraction, outlier_magnitude, outlier_burst)
+    # One stream per random source ([5] sources, [6] outliers, [7] bias drift): adding one leaves the
+    # others' numbers as they were.
+    streams = np.random.SeedSequence([int(seed), SCENARIOS.index(scenario)]).spawn(8)
+    rng_bias, rng_imu, rng_pose, rng_air, rng_wind = (np.random.default_rng(s) for s in streams[:5])
+    rng_drift = np.random.default_rng(streams[7])  # gyro-bias drift (long_flight)
     sensors = _SENSORS[scenario]
+    errors = _ERRORS.get(scenario, SensorErrors()) if errors is None else errors
     world = _WORLDS[scenario](duration_s, rng_wind)
     biases = _draw_biases(sensors, rng_bias)
     imu = _evaluate(world.motion, _stream_times(sensors.imu_rate, 0.0, duration_s))
-    pose = _evaluate(world.motion, _stream_times(sensors.pose_rate, sensors.pose_offset, duration_s))
-    air = _evaluate(world.motion, _stream_times(sensors.air_rate, sensors.air_offset, duration_s))
+    drift = _gyro_bias_drift(imu.tau, sensors, rng_drift)
+    pose_stamps = _stream_times(sensors.pose_rate, sensors.pose_offset, duration_s)
+    air_stamps = _stream_times(sensors.air_rate, sensors.air_offset, duration_s)
+    pose = _evaluate(world.motion, pose_stamps - errors.pose_delay)  # stamped late by the delay
+    air = _evaluate(world.motion, air_stamps - errors.air_data_delay)
+    if sensors.platform_tilt is not None:
+        imu = _on_platform(imu, sensors)
     air_wind = world.wind(air.tau, air.position)
     record = FlightRecord(
-        imu=_imu_series(imu, sensors, biases, rng_imu),
-        pose=_pose_series(pose, sensors, biases, rng_pose),
-        air_data=_air_series(air, air_wind, sensors, biases, rng_air),
+        imu=_imu_series(imu, sensors, biases, errors, rng_imu, drift),
+        pose=_pose_series(pose, pose_stamps, sensors, biases, rng_pose),
+        air_data=_air_series(air, air_stamps, air_wind, sensors, biases, errors, rng_air),
         source=f'simulated {scenario} seed {seed}',
     )
-    truth = _truth(imu, air, world, sensors, biases, air_wind)
+    truth = _truth(imu, air, air_stamps, world, sensors, biases, errors, air_wind, drift)
+    if scenario == 'multi_source':
+        rng_sources = np.random.default_rng(streams[5])
+        _add_sources(record, truth, world, imu, sensors, biases, duration_s, rng_sources)
+    if fraction > 0.0 and any(sg > 0.0 for sg in sensors.position_sigma):
+        truth.position_outliers = _add_position_outliers(record.pose, sensors, fraction, smallest, largest,
+                                                         burst, np.random.default_rng(streams[6]))
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
+
+
+def _add_sources(record: FlightRecord, truth: Truth, world: _World, imu: _State, sensors: _Sensors,
+                 biases: _Biases, duration: float, rng: np.random.Generator) -> None:
+    """multi_source: no /pose; the AHRS in the Imu messages and the ``_MULTI_SOURCES`` streams."""
+    record.pose = None
+    record.imu.orientation = _measured_orientation(imu, sensors, biases, rng)
+    params = {k: v for k, v in truth.parameters.items() if not k.startswith('pose_')}
+    params.update({f'ahrs_misalignment_{a}': float(b) for a, b in zip('xyz', biases.attitude, strict=True)})
+    noise = {k: v for k, v in truth.noise.items() if not k.startswith('pose_')}
+    noise.update({f'ahrs_sigma_{a}': float(s) for a, s in zip('xyz', sensors.attitude_sigma, strict=True)})
+    sources = []
+    for sensor in _MULTI_SOURCES:
+        state = _evaluate(world.motion, _stream_times(sensor.rate, sensor.offset, duration))
+        bias = np.asarray(sensor.bias) * (1.0 + _BIAS_SPREAD * rng.standard_normal(len(sensor.bias)))
+        clean = _source_truth(sensor, state)
+        measured = clean + bias + np.asarray(sensor.sigma) * rng.standard_normal(clean.shape)
+        sources.append(_source_record(sensor, EPOCH + state.tau, measured))
+        for suffix, value in zip(SOURCE_KINDS[sensor.kind].biases, bias, strict=True):
+            params[f'{sensor.name}_{suffix}'] = float(value)
+        for component, sigma in zip(SOURCE_KINDS[sensor.kind].components, sensor.sigma, strict=True):
+            noise[f'{sensor.name}_sigma_{component}'] = float(sigma)
+    record.sources = tuple(sources)
+    truth.parameters, truth.noise = params, noise
+
+
+def _source_truth(sensor: _SourceSensor, state: _State) -> np.ndarray:
+    """(M, d) what a perfect sensor of this kind reads (radar azimuth unwrapped; altitudes in m)."""
+    antenna = state.position + state.rotation.apply(np.asarray(sensor.lever_arm))  # ENU
+    if sensor.kind == 'radar':
+        d = antenna - np.asarray(sensor.site)
+        horizontal = np.hypot(d[:, 0], d[:, 1])
+        return np.column_stack([np.linalg.norm(d, axis=1), np.arctan2(d[:, 0], d[:, 1]),
+                                np.arctan2(d[:, 2], horizontal)])
+    if sensor.kind == 'baro':
+        return (antenna[:, 2] + MULTI_SOURCE_ORIGIN_ALTITUDE)[:, None]
+    if sensor.kind == 'altitude':
+        return antenna[:, 2:3]  # above the runway plane at ENU z = 0
+    return antenna
+
+
+def _source_record(sensor: _SourceSensor, t: np.ndarray, measured: np.ndarray) -> SourceSeries:
+    """The recorded stream: radar azimuth in [0, 2 pi), baro as static pressure, GNSS as WGS-84."""
+    topic = f'/{sensor.name}'
+    if sensor.kind == 'radar':
+        data = {'range': measured[:, 0], 'azimuth': np.mod(measured[:, 1], 2.0 * math.pi),
+                'elevation': measured[:, 2]}
+    elif sensor.kind == 'baro':
+        data = {'fluid_pressure': pressure_at(measured[:, 0], MULTI_SOURCE_QNH)}
+    elif sensor.kind == 'altitude':
+        data = {'range': measured[:, 0], 'min_range': np.zeros(t.size), 'max_range': np.full(t.size, 1500.0)}
+    else:
+        import pymap3d
+
+        e, n, u = measured.T
+        lat, lon, h = pymap3d.enu2geodetic(e, n, u, *MULTI_SOURCE_ORIGIN)
+        covariance = np.tile(np.diag(np.square(sensor.sigma)), (t.size, 1, 1))
+        data = {'latitude': np.asarray(lat), 'longitude': np.asarray(lon), 'altitude': np.asarray(h),
+                'position_covariance': covariance, 'covariance_known': np.ones(t.size)}
+    arrays = {k: np.asarray(v, float) for k, v in data.items()}
+    return SourceSeries(sensor.name, sensor.kind, topic, t, arrays,
+                        frame_id=sensor.name if sensor.kind != 'navsatfix' else 'gnss_antenna')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -847,6 +1214,8 @@ def save_truth(bag_path: str | os.PathLike[str], flight: SimulatedFlight, *, ove
             'parameters': truth.parameters, 'noise': truth.noise, 'wake_windows': truth.wake_windows,
             'attitude_model': truth.attitude_model}
     arrays = {name: np.asarray(getattr(truth, name)) for name in _TRUTH_ARRAYS}
+    if truth.gyro_bias is not None:
+        arrays['gyro_bias'] = np.asarray(truth.gyro_bias)
     temporary = None
     try:
         with tempfile.NamedTemporaryFile(dir=path.parent, prefix=path.name, suffix='.tmp',
@@ -874,9 +1243,10 @@ def load_truth(bag_path: str | os.PathLike[str]) -> Truth | None:
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data['meta']))
             arrays = {name: data[name] for name in _TRUTH_ARRAYS}
+            gyro_bias = data['gyro_bias'] if 'gyro_bias' in data.files else None
         windows = [(float(a), float(b)) for a, b in meta['wake_windows']]
         return Truth(**arrays, parameters=dict(meta['parameters']), noise=dict(meta['noise']),
-                     wake_windows=windows, attitude_model=str(meta['attitude_model']))
+                     wake_windows=windows, attitude_model=str(meta['attitude_model']), gyro_bias=gyro_bias)
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
         raise BagError(f'Reading {path}: {err}') from err
 

@@ -5,8 +5,10 @@ Any bag ``rosbags.highlevel.AnyReader`` opens: a rosbag2 directory (sqlite3 or m
 ROS 2 Jazzy typestore. Time is the header stamp, never the record time.
 
 Each input topic is read in three steps: select its connections (presence, type and count checks),
-collect its raw payloads, decode them (``TopicKind.decode_messages`` per message today; a bulk numpy
-``decode_cdr`` can be set per topic later), then ``messages.check_series`` applies the input rules.
+collect its raw payloads, decode them (in bulk with numpy over the CDR bytes, ``bulk.decode_*``, where
+the bag is rosbag2, the type's definition in the bag is Jazzy's and every payload fits the layout; else
+``TopicKind.decode_messages`` per deserialized message), then ``messages.check_series`` applies the
+input rules.
 Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
 """
 
@@ -30,15 +32,18 @@ from rosbags.rosbag2 import ReaderError as Reader2Error
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
+from flight_state_estimator.core.options import SOURCE_KINDS, SourceOptions
 from flight_state_estimator.core.records import (
     BiasEstimate,
     FlightRecord,
     OutputSeries,
+    SourceSeries,
     WindSeries,
 )
 from flight_state_estimator.core.repair import Repair, stamp_offset_repair
 from flight_state_estimator.errors import BagError, InputError
 
+from . import bulk as bulk_codec
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 
@@ -92,9 +97,9 @@ class TopicKind:
     decode_cdr: Callable[[Sequence[bytes]], m.Decoded | None] | None = None
 
 
-IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu)
-POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose)
-AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3)
+IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu, bulk_codec.decode_imu)
+POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose, bulk_codec.decode_pose)
+AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
 
 
 def _one_line(err: BaseException) -> str:
@@ -312,34 +317,111 @@ class _Counter:
         self.hook(self.done, max(self.total, self.done))
 
 
+def _same_definition(reader: AnyReader, msgtype: str) -> bool:
+    """The bag defines msgtype (and every type in it) exactly as ROS 2 Jazzy: the bulk layout holds."""
+    try:
+        return reader.typestore.generate_msgdef(msgtype) == m.TYPESTORE.generate_msgdef(msgtype)
+    except ROSBAGS_ERRORS + (KeyError,):
+        return False
+
+
+def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: list[bytes],
+            bulk_ok: bool = True) -> m.Decoded:
+    """One topic's payloads decoded: in bulk where it applies, else per message (see module docstring)."""
+    if bulk_ok and kind.decode_cdr is not None and reader.is2 and _same_definition(reader, msgtype):
+        result = kind.decode_cdr(payloads)
+        if result is not None:
+            return result
+        _log.debug('%s: payloads do not fit the fixed %s layout: decoding per message', kind.key, msgtype)
+    return kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
+
+
 def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                 progress: ProgressHook | None = None,
+                 progress: ProgressHook | None = None, *, bulk_ok: bool = True,
                  record_ns: dict[str, list[int]] | None = None) -> dict[str, m.Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic.
 
-    ``record_ns``, when given, receives the record (log) time of every message per topic key.
-    """
+    Several keys may select the same topic (two sources on one topic): each gets the payloads.
+    ``record_ns``, when given, receives the record (log) time of every message per topic key."""
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
     times: dict[str, list[int]] = record_ns if record_ns is not None else {}
     times.update({key: [] for key in selected})
-    key_of = {(id(c.owner), c.id): key for key, (_, _, conns) in selected.items() for c in conns}
-    all_connections = [c for _, _, conns in selected.values() for c in conns]
+    keys_of: dict[tuple[int, int], list[str]] = {}  # (storage, id): unique also over several files
+    for key, (_, _, conns) in selected.items():
+        for c in conns:
+            keys_of.setdefault((id(c.owner), c.id), []).append(key)
+    unique = {(id(c.owner), c.id): c for _, _, conns in selected.values() for c in conns}
+    all_connections = list(unique.values())
     counter = _Counter(sum(c.msgcount for c in all_connections), progress)
     for connection, ns, raw in reader.messages(connections=all_connections):
-        key = key_of[id(connection.owner), connection.id]
-        raws[key].append(raw)
-        times[key].append(ns)
+        for key in keys_of[id(connection.owner), connection.id]:
+            raws[key].append(raw)
+            times[key].append(ns)
         counter.tick()
     counter.finish()
     decoded: dict[str, m.Decoded] = {}
     for key, (_, kind, conns) in selected.items():
-        payloads = raws[key]
-        result = kind.decode_cdr(payloads) if kind.decode_cdr is not None and reader.is2 else None
-        if result is None:
-            msgtype = conns[0].msgtype
-            result = kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
-        decoded[key] = result
+        decoded[key] = _decode(reader, kind, conns[0].msgtype, raws[key], bulk_ok)
+        raws[key] = []  # free the payloads as soon as they are decoded
     return decoded
+
+
+#: Decoder per additional source type (``core.options.SOURCE_KINDS``; imu_orientation reads an Imu).
+_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], m.Decoded]] = {
+    'pose': m.decode_pose,
+    'pose_covariance': m.decode_pose_with_covariance,
+    'point': m.decode_point,
+    'navsatfix': m.decode_navsatfix,
+    'radar': m.decode_triple,
+    'baro': m.decode_fluid_pressure,
+    'altitude': m.decode_range,
+    'imu_orientation': m.decode_imu,
+}
+#: Bulk decoders of the additional sources whose type has a fixed layout (``bulk.SCHEMAS``).
+_SOURCE_BULK: dict[tuple[str, str], Callable[[Sequence[bytes]], m.Decoded | None]] = {
+    ('pose', m.POSE_STAMPED): bulk_codec.decode_pose,
+    ('imu_orientation', m.IMU): bulk_codec.decode_imu,
+}
+
+
+def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list:
+    """The connections of a configured source's topic, after the presence and type checks."""
+    spec = SOURCE_KINDS[source.kind]
+    key = f'sources.{source.name}'
+    connections = [c for c in reader.connections if c.topic == source.topic]
+    if not connections:
+        raise InputError(
+            f'{path}: topic {source.topic} of source {source.name} ({" or ".join(spec.msgtypes)}) not in the '
+            f'bag; topics present: {_topics_present(reader)}; set {key}.topic or remove {source.name} from '
+            'sources.names'
+        )
+    wrong = sorted({c.msgtype for c in connections if c.msgtype not in spec.msgtypes})
+    if wrong:
+        raise InputError(
+            f'{path}: topic {source.topic} of source {source.name} has type {", ".join(wrong)}, but '
+            f'{key}.type {source.kind} reads {" or ".join(spec.msgtypes)}; fix {key}.type or {key}.topic'
+        )
+    return connections
+
+
+def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int) -> SourceSeries:
+    """Apply the source's validity rules (dropped samples are counted) and the input rules."""
+    if source.kind == 'imu_orientation' and 'orientation' not in decoded.fields and len(decoded.stamps_ns):
+        raise InputError(
+            f'{path}: source {source.name}: the Imu messages on {source.topic} carry no orientation '
+            '(orientation_covariance[0] = -1, or zero quaternions); remove the source or record the AHRS '
+            'orientation in the Imu messages'
+        )
+    decoded, dropped, why = m.usable_samples(source.kind, decoded)
+    if dropped:
+        _log.warning('%s: source %s (%s): %d of %d samples %s dropped', path, source.name, source.topic,
+                     dropped, dropped + len(decoded.stamps_ns), why)
+    if len(decoded.stamps_ns) == 0:
+        if dropped:
+            raise InputError(f'{path}: source {source.name} ({source.topic}): every sample is {why}')
+        raise InputError(_empty_text(path, source.topic, listed))
+    m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded), source=str(path))
+    return m.source_series(source.name, source.kind, source.topic, decoded)
 
 
 def read_flight(
@@ -348,7 +430,9 @@ def read_flight(
     *,
     need_pose: bool,
     need_air_data: bool,
+    sources: Sequence[SourceOptions] = (),
     progress: ProgressHook | None = None,
+    bulk: bool = True,
     check: bool = True,
     use_record_times: bool = False,
     stamp_offset_limit: float | None = None,
@@ -359,12 +443,15 @@ def read_flight(
     is still read when present; if it is unusable (wrong type, empty, failing the checks) it is left
     None and a warning is logged. Raises BagError (unreadable file) or InputError (missing topic, wrong
     type, 0 messages, non-finite value, stamps going back or repeated), each one line naming the topic.
+    ``sources``: the additional measurement sources (config ``sources.*``), each required, read into
+    ``FlightRecord.sources`` (samples their message marks invalid are dropped and counted in a warning).
     ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
+    ``bulk=False`` decodes every message through rosbags (the fallback path; the same arrays).
 
-    ``check=False`` leaves the input rules (finite values, increasing stamps) to ``core.repair``, which
-    repairs what it can. ``use_record_times``: the bag's record times replace the header stamps.
-    ``stamp_offset_limit`` (s): header stamps that far from the record times are a warning. Those and
-    the bag-level repairs of ``open_bag`` go into ``FlightRecord.repairs``.
+    ``check=False`` leaves the input rules (finite values, increasing stamps) of the IMU, pose and air
+    data to ``core.repair``, which repairs what it can. ``use_record_times``: the bag's record times
+    replace their header stamps. ``stamp_offset_limit`` (s): header stamps that far from the record
+    times are a warning. Those and the bag-level repairs of ``open_bag`` go into ``FlightRecord.repairs``.
     """
     path = Path(path)
     wanted = [
@@ -380,10 +467,19 @@ def read_flight(
             connections = _select(reader, path, topic, kind, required=required)
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
+        for source in sources:
+            connections = _select_source(reader, path, source)
+            msgtype = connections[0].msgtype
+            kind = TopicKind(f'sources.{source.name}', msgtype, _SOURCE_DECODERS[source.kind],
+                             _SOURCE_BULK.get((source.kind, msgtype)))
+            selected[kind.key] = (source.topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
-        decoded = _read_topics(reader, selected, progress, record_ns)
-    decoded = _stamps_against_record_times(decoded, record_ns, dict((k.key, t) for k, t, _ in wanted),
-                                           use_record_times, stamp_offset_limit, repairs)
+        decoded = _read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns)
+    extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'])
+                  for s in sources)
+    contract = {k.key: t for k, t, _ in wanted if k.key in decoded}
+    decoded.update(_stamps_against_record_times({k: decoded[k] for k in contract}, record_ns, contract,
+                                                use_record_times, stamp_offset_limit, repairs))
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -406,6 +502,7 @@ def read_flight(
         pose=m.pose_series(series['pose']) if 'pose' in series else None,
         air_data=m.air_data_series(series['air_data']) if 'air_data' in series else None,
         source=str(path),
+        sources=extra,
         repairs=repairs,
     )
 
@@ -433,16 +530,21 @@ def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
     return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
 
 
-def _read_all(reader: AnyReader, topic: str, msgtype: str, counter: _Counter | None = None) -> list[Any]:
-    connections = _connections(reader, topic, msgtype)
-    if not connections:
-        return []
-    out = []
-    for c, _, raw in reader.messages(connections=connections):
-        out.append(reader.deserialize(raw, c.msgtype))
-        if counter is not None:
+def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Counter) -> list[list[bytes]]:
+    """The payloads of each (topic, msgtype) in ``wanted``, in record order, read in one pass."""
+    slot = {c.id: i for i, (topic, msgtype) in enumerate(wanted)
+            for c in _connections(reader, topic, msgtype)}
+    out: list[list[bytes]] = [[] for _ in wanted]
+    connections = [c for c in reader.connections if c.id in slot]
+    if connections:
+        for connection, _, raw in reader.messages(connections=connections):
+            out[slot[connection.id]].append(raw)
             counter.tick()
     return out
+
+
+_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, m.decode_odometry, bulk_codec.decode_odometry)
+_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
 
 
 def _vector(msg: Any) -> np.ndarray:
@@ -474,13 +576,14 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.parameters, m.DIAGNOSTIC_ARRAY)]
         listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
         counter = _Counter(listed, progress)
-        odometry_msgs = _read_all(reader, topics.odometry, m.ODOMETRY, counter)
-        wind_msgs = _read_all(reader, topics.wind, m.VECTOR3_STAMPED, counter)
-        bias_msgs = {key: _read_all(reader, topic, m.VECTOR3_STAMPED, counter)
-                     for key, topic in bias_topics.items()}
-        parameter_msgs = _read_all(reader, topics.parameters, m.DIAGNOSTIC_ARRAY, counter)
+        odometry_raw, wind_raw, *bias_raw, parameter_raw = _read_raw(reader, wanted, counter)
         counter.finish()
-    odometry = m.odometry_series(m.decode_odometry(odometry_msgs))
+        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw)
+        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw) if wind_raw else None
+        bias_msgs = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
+                     for key, raws in zip(bias_topics, bias_raw, strict=True)}
+        parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
+    odometry = m.odometry_series(odometry)
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
     try:
@@ -489,9 +592,8 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         raise BagError(f'Reading {path}: topic {topics.parameters}: unparsable value ({err})') from err
 
     wind = None
-    if wind_msgs:
-        d = m.decode_vector3(wind_msgs)
-        wind = WindSeries(t=m.ns_to_seconds(d.stamps_ns), velocity=d.fields['vector'])
+    if wind_decoded is not None:
+        wind = WindSeries(t=m.ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'])
 
     std = {row.name: row.std_error for row in rows}
 

@@ -20,10 +20,12 @@ from .measurements import (
     air_data_measurement,
     attitude_measurement,
     position_measurement,
+    with_delay,
 )
 from .options import EstimatorOptions
-from .parameters import ParameterLayout, ParameterValues
-from .records import FlightRecord
+from .parameters import ParameterLayout, ParameterValues, imu_calibration_block, platform_drift_block
+from .records import FlightRecord, SourceSeries
+from .sources import ImuOrientationMeasurement, source_measurement
 
 __all__ = ['Problem', 'build_problem', 'initial_values']
 
@@ -47,6 +49,7 @@ class Problem:
     layout: ParameterLayout
     options: EstimatorOptions
     t_shift: float = 0.0  # s from the record's first IMU sample to this problem's first sample
+    map_origin: tuple[float, float, float] | None = None  # WGS-84 of the map frame, when geodetic sources
 
     @property
     def imu_rate(self) -> float:
@@ -91,6 +94,8 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
     t = t_abs - t_origin
     shift = t_origin - t_rec0  # user times are from the first IMU sample of the record
     gyro = imu.angular_velocity[keep] @ FLU_FROM_FRD.T
+    if options.imu.mode == 'platform':
+        gyro = np.zeros_like(gyro)  # the paper's platform: rates not measured, only its drift
     accel = imu.linear_acceleration[keep] @ FLU_FROM_FRD.T
 
     def rel_windows(windows):
@@ -116,9 +121,10 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                              f'{t_abs[-1] - t_rec0:.3f} s); check the window and the stamps')
         tp = pose.t[sel] - t_origin
         if wants_position:
-            measurements.append(position_measurement(tp, pose.position[sel], po.position_sigma,
-                                                     rel_windows(po.zero_weight_windows), 'pose',
-                                                     po.estimate_position_bias))
+            m = position_measurement(tp, pose.position[sel], po.position_sigma,
+                                     rel_windows(po.zero_weight_windows), 'pose', po.estimate_position_bias)
+            m.robust = po.robust_position
+            measurements.append(m)
         if wants_attitude:
             m = attitude_measurement(tp, pose.orientation[sel], po.attitude_sigma, po.attitude_model,
                                      rel_windows(po.zero_weight_windows), 'pose', po.estimate_attitude_bias)
@@ -127,7 +133,10 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                 if steep:
                     log.warning('pose: %d attitude samples beyond 85 deg pitch get no weight in the euler '
                                 'model; use pose.attitude_model: misalignment for such flights', steep)
+            m.robust = po.robust_attitude
             measurements.append(m)
+        if po.estimate_delay:
+            measurements = [with_delay(m, 'pose', t[-1]) for m in measurements]
     air = None
     if record.air_data is not None and record.air_data.t.size:
         ad = record.air_data
@@ -135,7 +144,11 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         sel = inside(ad.t - t_origin)
         if sel.any():
             air = air_data_measurement(ad.t[sel] - t_origin, ad.velocity[sel], ao.sigma,
-                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias)
+                                       rel_windows(ao.zero_weight_windows), 'air_data', ao.estimate_bias,
+                                       encoding=ao.encoding, estimate_scale=ao.estimate_scale,
+                                       estimate_wind=ao.estimate_wind)
+            if ao.estimate_delay:
+                air = with_delay(air, 'air_data', t[-1])
     if any(s > 0 for s in ao.sigma):
         if air is None:
             raise InputError('the config measures air data (air_data.sigma > 0) but the record has no '
@@ -143,22 +156,55 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
                              'remap the topic')
         if not air.weight.any():
             log.warning('air_data: every sample is inside a zero-weight window')
+        air.robust = ao.robust
         measurements.append(air)
+    measurements += _source_measurements(record, options, t_origin, t[-1], t_rec0, rel_windows)
     if not any(m.weight.any() for m in measurements):
         raise InputError('nothing is measured: every sigma is 0 (pose.position_sigma, pose.attitude_sigma, '
-                         'air_data.sigma); give at least one measured component')
+                         'air_data.sigma) and no source has weight; give at least one measured component')
     layout = _layout(options, measurements)
     return Problem(t=t, t_origin=t_origin, gyro=gyro, accel=accel, measurements=measurements,
-                   air_data=air, layout=layout, options=options, t_shift=shift)
+                   air_data=air, layout=layout, options=options, t_shift=shift, map_origin=record.map_origin)
+
+
+def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_origin: float, t_end: float,
+                         t_rec0: float, rel_windows) -> list[Measurement]:
+    """One Measurement per configured additional source (``options.sources``), in config order."""
+    out = []
+    for so in options.sources:
+        series = record.source_named(so.name)
+        if series is None and so.kind == 'imu_orientation' and record.imu.orientation is not None:
+            series = SourceSeries(so.name, so.kind, so.topic, record.imu.t,
+                                  {'orientation': record.imu.orientation})
+        if series is None or series.t.size == 0:
+            raise InputError(f'source {so.name}: no samples in the record (topic {so.topic}); check '
+                             f'sources.{so.name}.topic or remove {so.name} from sources.names')
+        _check_series(f'source {so.name}', series.t, series.data, t_rec0)
+        rel = series.t - t_origin
+        sel = (rel >= 0.0) & (rel <= t_end)
+        if not sel.any():
+            raise InputError(f'source {so.name}: no samples inside the estimated window '
+                             f'({t_origin - t_rec0:.3f} to {t_origin + t_end - t_rec0:.3f} s from the first '
+                             'IMU sample); check the window and the stamps')
+        m = source_measurement(series, so, rel[sel], sel, rel_windows(so.zero_weight_windows))
+        if not m.weight.any():
+            log.warning('source %s: every sample is inside a zero-weight window', so.name)
+        out.append(m)
+    return out
 
 
 def _layout(options: EstimatorOptions, measurements: list[Measurement]) -> ParameterLayout:
-    """The kinematic blocks and every weighted source's own blocks; IMU biases fixed where asked."""
+    """The kinematic blocks, the IMU calibration blocks asked for and every weighted source's own
+    blocks; IMU biases fixed where asked."""
     io = options.imu
     fixed = set(options.fixed)
+    gyro = 'platform_drift' if io.mode == 'platform' else 'gyro_bias'
     fixed |= {f'accel_bias_{a}' for a, e in zip('xyz', io.estimate_accel_bias) if not e}
-    fixed |= {f'gyro_bias_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
-    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed)
+    fixed |= {f'{gyro}_{a}' for a, e in zip('xyz', io.estimate_gyro_bias) if not e}
+    kinematic = [imu_calibration_block(key, flags) for key, flags in io.calibration_flags().items()]
+    if io.mode == 'platform':
+        kinematic.insert(0, platform_drift_block())
+    layout = ParameterLayout.build([b for m in measurements for b in m.blocks], fixed, tuple(kinematic))
     for name in set(options.prior) | set(options.initial_guess):
         if name not in layout.by_name:
             log.warning('parameter %s is not part of this estimate (its component is not measured or its '
@@ -179,35 +225,57 @@ def _line_fit(t: np.ndarray, y: np.ndarray, span: float) -> tuple[np.ndarray, np
     return coef[0], coef[1]
 
 
+def first_position_track(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(t, positions NED (M, 3), which axes are measured) of /pose, else of the first position or radar
+    source (GNSS, tracker, radar fixes converted to positions), else None."""
+    pose = next((m for m in problem.measurements if m.kind == 'position' and m.t.size), None)
+    if pose is not None:
+        return pose.t, pose.value, pose.weight[0] > 0
+    for m in problem.measurements:
+        if hasattr(m, 'approximate_positions') and m.t.size and m.weight.any():
+            used = m.weight.any(axis=1)
+            measured = np.ones(3, dtype=bool) if m.kind == 'radar' else m.weight[used][0] > 0
+            return m.t[used], m.approximate_positions()[used], measured
+    return None
+
+
 def initial_values(problem: Problem) -> ParameterValues:
     """First guess from the data: first pose, attitude from the measurement or from levelled
     accelerometers, heading from the measurement or the ground track, velocity from the position
     track or the air data; biases zero; then the user's initial_guess entries on top."""
     po = problem.options.pose
-    by_kind = {m.kind: m for m in problem.measurements}
+    by_kind = {m.kind: m for m in problem.measurements if m.t.size}  # a segment may hold none of some
     f0 = problem.accel[problem.t <= 0.2].mean(axis=0)
     theta = np.arctan2(f0[0], np.hypot(f0[1], f0[2]))
     phi = np.arctan2(-f0[1], -f0[2])
     psi = 0.0
     att = by_kind.get('euler') or by_kind.get('misalignment')
+    attitude_sigma = po.attitude_sigma
+    if att is None:  # the IMU's own orientation (AHRS source), if any
+        att = next((m for m in problem.measurements
+                    if isinstance(m, ImuOrientationMeasurement) and m.t.size), None)
+        attitude_sigma = tuple(att.sigma) if att is not None else attitude_sigma
     if att is not None:
-        e = euler_from_R(att.value[0]) if att.kind == 'misalignment' else att.value[0]
-        sr, sp, sy = po.attitude_sigma
+        e = euler_from_R(att.value[0]) if att.kind != 'euler' else att.value[0]
+        sr, sp, sy = attitude_sigma
         theta = e[0] if sp > 0 else theta
         phi = e[1] if sr > 0 else phi
         psi = e[2] if sy > 0 else psi
     p0, u0 = np.zeros(3), np.zeros(3)
-    pos = by_kind.get('position')
+    track = first_position_track(problem)
     v_n = None
-    if pos is not None:
-        p0, v_n = _line_fit(pos.t, pos.value, 1.0)
-        p0 = np.where(pos.weight[0] > 0, p0, 0.0)
-        if (att is None or po.attitude_sigma[2] == 0) and np.hypot(v_n[0], v_n[1]) > 1.0:
+    if track is not None:
+        t_pos, positions, measured = track
+        p0, v_n = _line_fit(t_pos, positions, 1.0)
+        p0 = np.where(measured, p0, 0.0)
+        if (att is None or attitude_sigma[2] == 0) and np.hypot(v_n[0], v_n[1]) > 1.0:
             psi = np.arctan2(v_n[1], v_n[0])  # ground track: small sideslip assumed
     R0 = R_from_euler(theta, phi, wrap_angle(psi))
     if v_n is not None:
         u0 = R0.T @ v_n
     elif problem.air_data is not None:
-        u0 = problem.air_data.value[0].copy()  # calm air assumed for the first guess
+        air = problem.air_data
+        theta = np.zeros(sum(b.size for b in air.blocks))
+        u0 = air.air_velocity(None, theta)[0]  # calm air assumed for the first guess
     values = problem.layout.initial(p0, u0, R0)
     return problem.layout.apply_public(values, problem.options.initial_guess)

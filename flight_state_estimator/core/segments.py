@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -46,13 +46,15 @@ from .estimator import (
     clip_psd,
     evaluate,
     noise_gram,
+    reweight,
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
 from .measurements import Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
-from .problem import Problem, initial_values
+from .problem import Problem, first_position_track, initial_values
+from .weighting import Reweighting, split_sources
 
 __all__ = ['SegmentPlan', 'plan_segments', 'solve_segmented']
 
@@ -131,10 +133,8 @@ def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0
 
 
 def _slice_measurement(m: Measurement, sel: np.ndarray, t0: float) -> Measurement:
-    """The samples ``sel`` of a measurement, times from ``t0``: every per-sample array field is cut."""
-    n = m.t.size
-    cut = {f.name: getattr(m, f.name)[sel] for f in fields(m)
-           if isinstance(getattr(m, f.name), np.ndarray) and getattr(m, f.name).shape[:1] == (n,)}
+    """The samples ``sel`` of a measurement (its ``per_sample`` fields), times from ``t0``."""
+    cut = {name: getattr(m, name)[sel] for name in m.per_sample}
     cut['t'] = m.t[sel] - t0
     return replace(m, **cut)
 
@@ -307,12 +307,14 @@ def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: Parame
     return r, J.reshape(k, 2 * k), cols
 
 
-def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool) -> _Stacked:
+def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool,
+              weights: list[list[np.ndarray]] | None = None) -> _Stacked:
+    """weights: [segment][measurement] (M, d) replacing the configured ones (``core.weighting``)."""
     evaluations, extra, defects = [], [], {}
     asm = _Assembler(n) if jacobian else None
     asm_defects = _Assembler(n) if jacobian else None
     for s, seg in enumerate(segs):
-        ev = evaluate(seg.problem, values[s], jacobian=jacobian)
+        ev = evaluate(seg.problem, values[s], jacobian, None if weights is None else weights[s])
         evaluations.append(ev)
         if jacobian:
             asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
@@ -327,12 +329,22 @@ def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacob
             extra.append(r)
             if jacobian:
                 asm.add(J, r, cols)
+            _drop_sensitivities(evaluations[s - 1])  # its defect is done: bounded memory over hours
+    if evaluations:
+        _drop_sensitivities(evaluations[-1])
     r_extra = np.concatenate(extra) if extra else np.zeros(0)
     if not jacobian:
         return _Stacked(values, evaluations, r_extra, None, None)
     own = asm.matrix()
     return _Stacked(values, evaluations, r_extra, own + asm_defects.matrix(),
                     asm.gradient + asm_defects.gradient, own, defects)
+
+
+def _drop_sensitivities(ev: Evaluation) -> None:
+    """Free a segment's state sensitivities (N, 9, 15) once its rows are assembled; the error bars
+    recompute them one segment at a time."""
+    ev.traj.dphi = ev.traj.dv = ev.traj.dp = None
+    ev.J = None
 
 
 def _stepped(segs: list[_Segment], values: list[ParameterValues], step: np.ndarray) -> list[ParameterValues]:
@@ -373,17 +385,37 @@ def _initial(segs: list[_Segment]) -> list[ParameterValues]:
         v = values[-1].copy()
         tr = evaluate(segs[s - 1].problem, values[-1], jacobian=False).traj
         v.R0, v.p0, v_n = tr.R[-1], tr.p[-1], tr.v[-1]
-        measured = {m.kind: m for m in seg.problem.measurements if m.weight.size and m.weight.any()}
-        if 'position' in measured:
-            w0 = measured['position'].weight[0] > 0
-            v.p0 = np.where(w0, guess.p0, v.p0)
-            v_n = np.where(w0, guess.R0 @ guess.u0, v_n)
-        att = measured.get('euler') or measured.get('misalignment')
-        if att is not None and (att.weight[0] > 0).all():
+        track = first_position_track(seg.problem)
+        if track is not None:
+            measured = np.asarray(track[2], dtype=bool)
+            v.p0 = np.where(measured, guess.p0, v.p0)
+            v_n = np.where(measured, guess.R0 @ guess.u0, v_n)
+        attitude = [m for m in seg.problem.measurements
+                    if m.kind in ('euler', 'misalignment', 'imu_orientation') and m.weight.size]
+        if attitude and (attitude[0].weight[0] > 0).all():
             v.R0 = guess.R0
         v.u0 = v.R0.T @ v_n
         values.append(v)
     return values
+
+
+def _reweighting(problem: Problem, segs: list[_Segment]) -> tuple[Reweighting, list[list[int]]]:
+    """The weights that follow the residuals over every segment's samples of each measurement, and
+    how many of them each segment holds ([measurement][segment])."""
+    parts = [[seg.problem.measurements[j] for seg in segs] for j in range(len(problem.measurements))]
+    t_lo = [seg.problem.t_origin - problem.t_origin for seg in segs]
+    bases = [np.concatenate([m.weight for m in ms]) for ms in parts]
+    times = [np.concatenate([m.t + t for m, t in zip(ms, t_lo)]) for ms in parts]
+    robust = [m.robust for m in problem.measurements]
+    rw = Reweighting.from_options(bases, problem.options.solver, robust, times)
+    return rw, [[m.t.size for m in ms] for ms in parts]
+
+
+def _reweighted(rw: Reweighting, counts, st: _Stacked) -> tuple[float, list[list[np.ndarray]]]:
+    """Update the weights from the residuals of every segment; returns (largest change, weights)."""
+    residuals = [np.concatenate([ev.terms[j].r for ev in st.evaluations]) for j in range(len(counts))]
+    change = reweight(rw, residuals)
+    return change, split_sources(rw.weights(), counts)
 
 
 def solve_segmented(problem: Problem, plan: SegmentPlan,
@@ -400,6 +432,8 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
                               'imu.gyro_bias_random_walk (> 0)')
     segs, n = _segments(problem, plan, shared)
     opts = problem.options.solver
+    rw, counts = _reweighting(problem, segs)
+    weights = None  # the configured weights until the fit with them converges (estimator.solve)
     values = _initial(segs)
     st = _evaluate(segs, n, values, True)
     damping, growth = 0.0, 2.0
@@ -410,7 +444,7 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         N, g = st.normal, st.gradient
         while True:
             step = _solve_normal(N, g, damping)
-            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False)
+            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False, weights)
             predicted = -(g @ step) - 0.5 * step @ (N @ step)
             actual = st.cost - cand.cost if np.isfinite(cand.cost) else -np.inf
             if actual >= 0.0 and predicted > 0.0:
@@ -423,10 +457,17 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
             if damping > 1e10:
                 message = f'diverged: no damped step lowers the cost {st.cost:.6g} at iteration {iteration}'
                 break
+        if converged and rw.active:
+            change, weights = _reweighted(rw, counts, st)
+            st, damping, growth = _evaluate(segs, n, st.values, True, weights), 0.0, 2.0
+            converged = change < opts.weight_tolerance
+            if not converged:
+                message = f'not converged after {opts.max_iterations} iterations (solver.max_iterations)'
+                continue
         if converged or message.startswith('diverged'):
             break
         old = st.cost
-        st = _evaluate(segs, n, cand.values, True)
+        st = _evaluate(segs, n, cand.values, True, weights)
         se = np.sqrt(np.maximum(1.0 / np.maximum(N.diagonal(), 1e-300), 1e-300))
         sigma_steps = np.abs(step) / se
         report = IterationReport(iteration, st.cost, float(sigma_steps.max()), _coord_name(segs, n,
@@ -440,10 +481,15 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
         damping = 0.0 if damping < opts.initial_damping else damping
         growth = 2.0
-        if (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance:
+        step_converged = (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance
+        if rw.active and (weights is not None or step_converged):
+            report.weight_change, weights = _reweighted(rw, counts, st)
+            st, damping, growth = _evaluate(segs, n, st.values, True, weights), 0.0, 2.0
+            step_converged = step_converged and report.weight_change < opts.weight_tolerance
+        if step_converged:
             converged, message = True, f'converged after {iteration} iterations'
             break
-    return _finish(problem, segs, n, st, converged, message, history)
+    return _finish(problem, segs, n, st, converged, message, history, rw if rw.active else None)
 
 
 def _coord_name(segs: list[_Segment], n: int, c: int) -> str:
@@ -483,7 +529,7 @@ class SegmentedUncertainty(Uncertainty):
 
 
 def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, converged: bool, message: str,
-            history: list[IterationReport]):
+            history: list[IterationReport], reweighting: Reweighting | None = None):
     traj, keep = _concatenate(segs, st.evaluations, problem)
     terms = []
     for j in range(len(problem.measurements)):
@@ -494,7 +540,7 @@ def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, conver
                                       np.concatenate([p.alpha for p in parts])))
     r = np.concatenate([ev.r for ev in st.evaluations] + [st.r_extra])
     whole = Evaluation(st.values[0], traj, r, None, terms, sum(ev.n_prior for ev in st.evaluations))
-    solution = Solution(whole, converged, message, history)
+    solution = Solution(whole, converged, message, history, reweighting)
     solution.segment_values = st.values
     unc = _uncertainty(problem, segs, st, keep, traj.t.size)
     return solution, unc
@@ -621,10 +667,11 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
-    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+    for s, seg in enumerate(segs):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
         C = _sym(n_inv[:, cols].T @ KN[:, cols])
+        ev = evaluate(seg.problem, st.values[s])  # the sensitivities again, one segment at a time
         tr = ev.traj
         k = keep[s] - seg.start
         S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
@@ -638,7 +685,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
     cr = _sym(n_inv[np.ix_(g, g)])
-    return SegmentedUncertainty(cr, cov_g, None, None, clip_psd(states), rows)
+    return SegmentedUncertainty(cr, cov_g, None, None, states=clip_psd(states), segment_rows=rows)
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
@@ -655,9 +702,10 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
     states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
-    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
+    for s, seg in enumerate(segs):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
+        ev = evaluate(seg.problem, st.values[s])
         if s == 0:
             C = cov_g[np.ix_(cols, cols)]
         else:
@@ -676,4 +724,4 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
         states[pos:pos + k.size] = SF @ np.swapaxes(SF, 1, 2)
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
-    return SegmentedUncertainty(cov_g, cov_g, None, None, states, rows)
+    return SegmentedUncertainty(cov_g, cov_g, None, None, states=states, segment_rows=rows)

@@ -52,7 +52,7 @@ def test_schema_covers_every_estimator_option():
     assert set(repair_keys.values()) <= covered
     grouped = {'imu', 'pose', 'air_data', 'solver', 'repair', 'segments'}
     top = {f.name for f in dataclasses.fields(EstimatorOptions)} - grouped
-    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity'}  # mapped by hand below
+    assert top == {'fixed', 'initial_guess', 'prior', 'window', 'gravity', 'sources', 'map_origin'}  # by hand
 
 
 def test_defaults_give_the_core_defaults():
@@ -321,7 +321,7 @@ def test_build_settings_uses_the_bagio_names():
 
 def test_shipped_configs_match_the_scenarios():
     shipped = config.shipped_configs()
-    assert {'xv5_transition', 'wake_vortex', 'gnss_ahrs'} <= set(shipped)
+    assert {'xv5_transition', 'wake_vortex', 'gnss_ahrs', 'calibration', 'platform'} <= set(shipped)
     xv5 = config.load_settings('xv5_transition').estimator
     assert xv5.pose.position_sigma == (0.6, 0.6, 0.6) and xv5.pose.attitude_sigma == (0.0035, 0.0035, 0.0)
     assert xv5.pose.estimate_attitude_bias == (True, True, False) and xv5.air_data.sigma == (0.0, 0.0, 0.0)
@@ -337,11 +337,14 @@ def test_shipped_configs_match_the_scenarios():
     assert gnss.air_data.sigma == (0.0, 0.0, 0.0)  # wind output only: fitting needs wind parameters
 
 
-@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
+@pytest.mark.parametrize('name', ['xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source',
+                                  'calibration', 'platform'])
 def test_shipped_configs_set_and_comment_every_key(name):
     path = ROOT / 'config' / f'{name}.yaml'
     keys = set(config.read_params_file(path))
-    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))}
+    schema = {e.key for e in config.SCHEMA}
+    static = {k for k in keys if not k.startswith(('prior.', 'initial_guess.'))
+              and (k in schema or not k.startswith('sources.'))}  # sources.<name>.*: test_config_sources
     assert static == {e.key for e in config.SCHEMA if not e.ros_own}  # use_sim_time: rclpy's, commented
     assert '# use_sim_time: false' in path.read_text()
     for line in path.read_text().splitlines():

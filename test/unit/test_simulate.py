@@ -28,12 +28,23 @@ RATES = {  # scenario: (imu, pose, air data) Hz
     'xv5_transition': (100.0, 20.0, 20.0),
     'wake_vortex': (100.0, 50.0, 50.0),
     'gnss_ahrs': (200.0, 10.0, 20.0),
+    'calibration': (200.0, 10.0, 20.0),
+    'platform': (100.0, 20.0, 20.0),
+    'long_flight': (100.0, 5.0, 50.0),
 }
 
 
 @pytest.fixture(scope='module')
 def flights() -> dict[str, sim.SimulatedFlight]:
-    return {name: sim.simulate(name, seed=0) for name in sim.SCENARIOS}
+    # long_flight: 2 min of it here (the IMU integration check below is second order at 100 Hz)
+    return {name: sim.simulate(name, seed=0, duration=120.0 if name == 'long_flight' else None)
+            for name in WITH_POSE}
+
+
+PAPER_SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # with /pose
+CALIBRATION_SCENARIOS = ('calibration', 'platform')  # with /pose, and sensor errors beyond biases
+WITH_POSE = (*PAPER_SCENARIOS, *CALIBRATION_SCENARIOS, 'long_flight')  # checked by the same tests
+PLAIN_SENSORS = (*PAPER_SCENARIOS, 'long_flight')  # biases and noise only: no scale factors, delays
 
 
 def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
@@ -60,11 +71,12 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------- API
 
 def test_scenarios() -> None:
-    assert sim.SCENARIOS == ('xv5_transition', 'wake_vortex', 'gnss_ahrs')
+    # multi_source: test_simulate_sources.py
+    assert sim.SCENARIOS == (*PAPER_SCENARIOS, 'multi_source', *CALIBRATION_SCENARIOS, 'long_flight')
 
 
 def test_unknown_scenario_names_the_choices() -> None:
-    with pytest.raises(ConfigError, match='xv5_transition, wake_vortex, gnss_ahrs'):
+    with pytest.raises(ConfigError, match='gnss_ahrs, multi_source, calibration, platform'):
         sim.simulate('learjet')
 
 
@@ -100,13 +112,24 @@ def test_record_shapes(flights: dict[str, sim.SimulatedFlight]) -> None:
 
 
 def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
-    common = {'x0', 'y0', 'z0', 'vx0', 'vy0', 'vz0', 'roll0', 'pitch0', 'yaw0',
-              *(f'{kind}_bias_{a}' for kind in ('accel', 'gyro', 'air_data') for a in 'xyz')}
+    off = ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')
+    accel = {*(f'accel_bias_{a}' for a in 'xyz'), *(f'accel_scale_{a}' for a in 'xyz'),
+             *(f'accel_misalignment_{e}' for e in off)}
+    gyro = {*(f'gyro_bias_{a}' for a in 'xyz'), *(f'gyro_scale_{a}' for a in 'xyz'),
+            *(f'gyro_misalignment_{e}' for e in off)}
+    base = {'x0', 'y0', 'z0', 'vx0', 'vy0', 'vz0', 'roll0', 'pitch0', 'yaw0', 'pose_delay', 'air_data_delay',
+            *(f'wind_{a}' for a in 'xyz')} | accel
+    common = base | gyro | {f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'}
     position = {f'pose_position_bias_{a}' for a in 'xyz'}
+    angles = {f'air_data_{c}_{k}' for c in ('airspeed', 'alpha', 'beta') for k in ('bias', 'scale')}
     expected = {
         'xv5_transition': common | position | {'pose_roll_bias', 'pose_pitch_bias'},
         'wake_vortex': common | {'pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'},
         'gnss_ahrs': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
+        'calibration': base | gyro | angles | position | {f'pose_misalignment_{a}' for a in 'xyz'},
+        'platform': (base | position | {f'air_data_{k}_{a}' for k in ('bias', 'scale') for a in 'xyz'}
+                     | {f'platform_drift_{a}' for a in 'xyz'}),
+        'long_flight': common | position | {f'pose_misalignment_{a}' for a in 'xyz'},
     }
     for name, flight in flights.items():
         assert set(flight.truth.parameters) == expected[name], name
@@ -167,7 +190,7 @@ def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
     return sol.y[:3].T, Rotation.from_quat(sol.y[6:].T)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     position, attitude = _integrate_imu(truth)
@@ -179,7 +202,7 @@ def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], s
     np.testing.assert_allclose(rotation.apply(truth.velocity), truth.velocity_enu, atol=1e-9)
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     p = truth.parameters
@@ -192,12 +215,13 @@ def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFli
 
 # ---------------------------------------------------------------------------------------------- sensors
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', WITH_POSE)
 def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
     assert 1.7e9 < rec.imu.t[0] < 1.7e9 + 60
-    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0}[scenario]
+    duration = {'xv5_transition': 40.0, 'wake_vortex': 30.0, 'gnss_ahrs': 120.0, 'calibration': 120.0,
+                'platform': 40.0, 'long_flight': 120.0}[scenario]
     assert rec.imu.t.size == round(duration * imu_rate) + 1
     for t, rate in ((rec.imu.t, imu_rate), (rec.pose.t, pose_rate), (rec.air_data.t, air_rate)):
         np.testing.assert_allclose(np.diff(t), 1.0 / rate, atol=1e-6)
@@ -208,7 +232,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
         assert np.all(np.minimum(phase, 1.0 - phase) > 0.2)  # >= 1 ms off every IMU sample
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PLAIN_SENSORS)
 def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -278,7 +302,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
     assert np.sign(bias).tolist() == [1.0, -1.0, 1.0]
 
 
-@pytest.mark.parametrize('scenario', sim.SCENARIOS)
+@pytest.mark.parametrize('scenario', PLAIN_SENSORS)
 def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
@@ -439,3 +463,82 @@ def test_write_simulation_bag_round_trip(tmp_path) -> None:
         for name in fields:
             np.testing.assert_allclose(getattr(theirs, name), getattr(mine, name), atol=1e-12, err_msg=name)
     _assert_same_truth(sim.load_truth(bag), flight.truth)
+
+
+# ---------------------------------------------------------------------------------------------- calibration
+
+def test_calibration_imu_reads_scaled_true_inputs(flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['calibration'].record, flights['calibration'].truth
+    p, noise = truth.parameters, truth.noise
+    S = np.diag([p[f'gyro_scale_{a}'] for a in 'xyz'])
+    pairs = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
+    for (i, j), e in zip(pairs, ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')):
+        S[i, j] = p[f'gyro_misalignment_{e}']
+    assert np.abs(np.diag(S)).min() > 0.005
+    residual = rec.imu.angular_velocity - truth.angular_velocity @ (np.eye(3) + S).T
+    sigma = noise['gyro_noise_density'] * math.sqrt(200.0)
+    bias = [p[f'gyro_bias_{a}'] for a in 'xyz']
+    np.testing.assert_allclose(residual.mean(axis=0), bias, atol=4 * sigma / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.05)
+
+
+def test_calibration_streams_are_late_and_air_data_are_airspeed_and_vane_angles(
+        flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['calibration'].record, flights['calibration'].truth
+    p = truth.parameters
+    assert p['pose_delay'] == 0.1 and p['air_data_delay'] == 0.15
+    late = rec.pose.t - p['pose_delay'] >= truth.t[0]
+    position, _, _ = _truth_at(truth, rec.pose.t[late] - p['pose_delay'])
+    residual = rec.pose.position[late] - position
+    np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=4 * 0.8 / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), [0.5, 0.5, 0.8], rtol=0.12)  # not 0.1 s x 15 m/s
+    late = rec.air_data.t - p['air_data_delay'] >= truth.t[0]
+    _, velocity, attitude = _truth_at(truth, rec.air_data.t[late] - p['air_data_delay'])
+    flu = attitude.inv().apply(velocity - truth.wind_at_air_data[late])
+    u, v, w = flu[:, 0], -flu[:, 1], -flu[:, 2]  # body FRD
+    speed = np.linalg.norm(flu, axis=1)
+    true = np.column_stack([speed, np.arctan2(w, u), np.arcsin(v / speed)])
+    names = ('airspeed', 'alpha', 'beta')
+    scale = np.array([p[f'air_data_{n}_scale'] for n in names])
+    bias = np.array([p[f'air_data_{n}_bias'] for n in names])
+    residual = rec.air_data.velocity[late] - ((1.0 + scale) * true + bias)
+    sigma = np.array([truth.noise[f'air_data_sigma_{a}'] for a in 'xyz'])
+    np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=4 * sigma.max() / math.sqrt(len(residual)))
+    np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.12)
+    assert np.ptp(true[:, 1]) > 4 * DEG and np.ptp(true[:, 2]) > 2 * DEG  # the vanes are excited
+    mean_wind = np.array([p['wind_x'], p['wind_y'], p['wind_z']])
+    np.testing.assert_allclose(truth.wind_at_air_data - mean_wind, 0.0, atol=1e-12)
+
+
+def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.SimulatedFlight]) -> None:
+    rec, truth = flights['platform'].record, flights['platform'].truth
+    p = truth.parameters
+    np.testing.assert_array_equal(rec.imu.angular_velocity, 0.0)
+    drift = np.array([p[f'platform_drift_{a}'] for a in 'xyz'])
+    np.testing.assert_allclose(truth.angular_velocity, np.broadcast_to(drift, truth.angular_velocity.shape))
+    assert 'gyro_bias_x' not in p and np.abs(_rpy(truth.orientation)[:, :2]).max() < 2 * DEG  # near level
+
+
+def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean(
+        flights: dict[str, sim.SimulatedFlight], tmp_path) -> None:
+    flight = flights['long_flight']
+    rec, truth = flight.record, flight.truth
+    assert all(flights[name].truth.gyro_bias is None for name in PAPER_SCENARIOS)
+    bias = truth.gyro_bias
+    assert bias.shape == (len(rec.imu.t), 3)
+    steps = np.diff(bias, axis=0) / np.sqrt(np.diff(rec.imu.t))[:, None]
+    np.testing.assert_allclose(steps.std(axis=0), 2e-6, rtol=0.05)  # the stated random-walk density
+    np.testing.assert_allclose([truth.parameters[f'gyro_bias_{a}'] for a in 'xyz'], bias.mean(axis=0))
+    white = rec.imu.angular_velocity - truth.angular_velocity - bias  # only the white noise is left
+    sigma = truth.noise['gyro_noise_density'] * 10.0
+    np.testing.assert_allclose(white.mean(axis=0), 0.0, atol=4 * sigma / math.sqrt(len(white)))
+    path = tmp_path / 'long'
+    sim.save_truth(path, flight)
+    np.testing.assert_array_equal(sim.load_truth(path).gyro_bias, bias)
+
+
+def test_long_flight_runs_for_hours_other_scenarios_up_to_one() -> None:
+    with pytest.raises(ConfigError, match=r'\[20, 14400\] for scenario long_flight'):
+        sim.simulate('long_flight', duration=14401.0)
+    with pytest.raises(ConfigError, match=r'\[20, 3600\] for scenario gnss_ahrs'):
+        sim.simulate('gnss_ahrs', duration=3601.0)
