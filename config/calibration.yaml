@@ -61,6 +61,11 @@ estimator:
       estimate_gyro_bias: [true, true, true]   # estimate rate-gyro bias x, y, z (FLU); default all true
       accel_noise_density: 0.002   # m/s^2/sqrt(Hz), accelerometer white noise (honest error bars); default 0.0
       gyro_noise_density: 0.0003   # rad/s/sqrt(Hz), rate-gyro white noise; default 0.0
+      accel_range: 0.0             # m/s^2 full scale: samples at or beyond it are saturated, dropped; 0 = off; default 0.0
+      gyro_range: 0.0              # rad/s full scale, as accel_range; 0 = off; default 0.0
+      gap_factor: 5.0              # an interval this many times the local one is a gap; default 5.0
+      gap_policy: bridge           # bridge (interpolate, up to max_bridge) | error | split (longest part); default bridge
+      max_bridge: 0.5              # s, longest gap bridged; longer is an error; default 0.5
       estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
                                                    # measured = (1 + scale) true + bias; default all false
       estimate_gyro_scale: [true, true, true]  # rate-gyro scale factors x, y, z (FLU); default all false
@@ -132,5 +137,11 @@ estimator:
       auto_length: 20.0    # s per segment for longer records; default 20.0
       bias_model: shared   # IMU biases: shared (constant) | random_walk (linked per segment); default shared
       windows: []          # manoeuvres estimated jointly, [start, end, ...] s; [] = whole record; default []
+
+    input:                 # repairs of recorded data (README: Bad input)
+      max_bad_fraction: 0.01   # most samples of a topic dropped / re-sorted before refusing it; default 0.01
+      clock_jump: 1.0          # s, a stamp this far back is a clock jump, not a reordering; default 1.0
+      stamp_offset_limit: 1.0  # s, warn when header stamps are this far from record times; default 1.0
+      use_record_times: false  # use the bag's record times instead of header stamps; default false
 
     gravity: 9.80665       # m/s^2; default 9.80665

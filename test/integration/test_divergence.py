@@ -47,8 +47,8 @@ def poisoned_step(monkeypatch):
     real = estimator.evaluate
     calls = {'full': 0}
 
-    def evaluate(problem, values, jacobian=True):
-        ev = real(problem, values, jacobian)
+    def evaluate(problem, values, jacobian=True, weights=None):
+        ev = real(problem, values, jacobian, weights)
         if jacobian:
             calls['full'] += 1
             if calls['full'] >= 3:
@@ -86,8 +86,8 @@ def test_non_finite_candidates_are_rejected_not_propagated(flight, monkeypatch):
     real = estimator.evaluate
     trials = {'n': 0}
 
-    def evaluate(problem, values, jacobian=True):
-        ev = real(problem, values, jacobian)
+    def evaluate(problem, values, jacobian=True, weights=None):
+        ev = real(problem, values, jacobian, weights)
         if not jacobian:
             trials['n'] += 1
             if trials['n'] % 2:
