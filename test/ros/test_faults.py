@@ -173,13 +173,16 @@ def test_a_publisher_that_disappears_and_comes_back(flight, rig, spawn, finish, 
     assert '/imu: gap_bridged: 1 IMU gaps (0.320000 s in all)' in log, log
 
 
-def test_sigterm_in_the_middle_of_an_estimate_ends_cleanly(flight, rig, spawn, finish, tmp_path):
+def test_sigterm_in_the_middle_of_an_estimate_ends_cleanly(rig, spawn, finish, tmp_path):
     from std_srvs.srv import Trigger
 
+    from flight_state_estimator import simulate
+
+    flight = simulate.simulate('xv5_transition', 1, duration=60.0).record  # an estimate of seconds
     out = tmp_path / 'out'
-    node = start_node(spawn, '-p', f'output_bag:={out}')
+    node = start_node(spawn, '-p', f'output_bag:={out}', '-p', 'live.window:=70.0')
     rig.open()
-    rig.publish(serialized(flight), rate=10 * NOMINAL_RATE)
+    rig.publish(serialized(flight), rate=30 * NOMINAL_RATE)
     rig.all_received()
     client = rig.node.create_client(Trigger, '/estimator/estimate')
     assert client.wait_for_service(timeout_sec=10)
