@@ -50,7 +50,7 @@ from .estimator import (
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
-from .measurements import Measurement
+from .measurements import DELAY_GUARD, Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, first_position_track, initial_values
@@ -170,7 +170,11 @@ def _segments(problem: Problem, plan: SegmentPlan, shared_bias: bool) -> tuple[l
         ms = []
         for m in problem.measurements:
             sel = (m.t >= t_lo) & ((m.t <= t_hi) if last else (m.t < t_hi))
-            ms.append(_slice_measurement(m, sel, t_lo))
+            cut = _slice_measurement(m, sel, t_lo)
+            if getattr(m, 'delay', False):  # a shifted sample must stay inside its own segment
+                near = ((cut.t < DELAY_GUARD) & (s > 0)) | ((cut.t > t_hi - t_lo - DELAY_GUARD) & (not last))
+                cut = replace(cut, weight=np.where(near[:, None], 0.0, cut.weight))
+            ms.append(cut)
         air = None
         if problem.air_data is not None:
             sel = (problem.air_data.t >= t_lo) & (problem.air_data.t <= t_hi)

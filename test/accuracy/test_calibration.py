@@ -99,7 +99,8 @@ def test_gyro_cross_coupling_recovered():
     errors = replace(_ERRORS['calibration'], gyro_misalignment=misalignment)
     flight = simulate('calibration', 0, errors=errors)
     flags = 'imu.estimate_gyro_misalignment=[true,true,true,true,true,true]'
-    settings = load_settings('calibration', sets=[flags])
+    # Six weakly excited cross-coupling terms: the damped iteration needs about 33 iterations.
+    settings = load_settings('calibration', sets=[flags, 'solver.max_iterations=60'])
     est = estimate(flight.record, settings.estimator)
     names = {f'gyro_misalignment_{e}' for e in ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')}
     assert_within_three_se(flight, est, names | {'gyro_scale_x', 'gyro_scale_y', 'gyro_scale_z'})
