@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from ..errors import EstimationError
@@ -595,11 +596,12 @@ def selected_covariance(N: sp.spmatrix, n_global: int, local: list[np.ndarray]):
 def _inv_spd(M: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive definite block (pseudo-inverse when singular)."""
     M = 0.5 * (M + M.T)
-    try:
-        Li = np.linalg.solve(np.linalg.cholesky(M), np.eye(M.shape[0]))
-        return Li.T @ Li
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(M, hermitian=True)
+    factor, info = lapack.dpotrf(M, lower=True)
+    if info == 0:
+        inv, info = lapack.dpotri(factor, lower=True)  # from the factor: n^3 / 3, not a solve with I
+        if info == 0:
+            return np.tril(inv) + np.tril(inv, -1).T
+    return np.linalg.pinv(M, hermitian=True)
 
 
 def _psd_factor(C: np.ndarray) -> np.ndarray:
