@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from ..errors import EstimationError
@@ -50,7 +51,7 @@ from .estimator import (
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
-from .measurements import Measurement
+from .measurements import DELAY_GUARD, Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, first_position_track, initial_values
@@ -170,7 +171,11 @@ def _segments(problem: Problem, plan: SegmentPlan, shared_bias: bool) -> tuple[l
         ms = []
         for m in problem.measurements:
             sel = (m.t >= t_lo) & ((m.t <= t_hi) if last else (m.t < t_hi))
-            ms.append(_slice_measurement(m, sel, t_lo))
+            cut = _slice_measurement(m, sel, t_lo)
+            if getattr(m, 'delay', False):  # a shifted sample must stay inside its own segment
+                near = ((cut.t < DELAY_GUARD) & (s > 0)) | ((cut.t > t_hi - t_lo - DELAY_GUARD) & (not last))
+                cut = replace(cut, weight=np.where(near[:, None], 0.0, cut.weight))
+            ms.append(cut)
         air = None
         if problem.air_data is not None:
             sel = (problem.air_data.t >= t_lo) & (problem.air_data.t <= t_hi)
@@ -591,11 +596,12 @@ def selected_covariance(N: sp.spmatrix, n_global: int, local: list[np.ndarray]):
 def _inv_spd(M: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive definite block (pseudo-inverse when singular)."""
     M = 0.5 * (M + M.T)
-    try:
-        Li = np.linalg.solve(np.linalg.cholesky(M), np.eye(M.shape[0]))
-        return Li.T @ Li
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(M, hermitian=True)
+    factor, info = lapack.dpotrf(M, lower=True)
+    if info == 0:
+        inv, info = lapack.dpotri(factor, lower=True)  # from the factor: n^3 / 3, not a solve with I
+        if info == 0:
+            return np.tril(inv) + np.tril(inv, -1).T
+    return np.linalg.pinv(M, hermitian=True)
 
 
 def _psd_factor(C: np.ndarray) -> np.ndarray:
