@@ -302,7 +302,7 @@ class LiveResult:
 class LiveEstimator:
     """Runs the batch estimate on snapshots, warm-started from the previous converged one."""
 
-    def __init__(self, options: EstimatorOptions) -> None:
+    def __init__(self, options: EstimatorOptions, topics: Any = None) -> None:
         if options.sources:  # live mode buffers the contract's three input topics only
             names = ', '.join(s.name for s in options.sources)
             logging.getLogger('flight_state_estimator').warning(
@@ -311,6 +311,7 @@ class LiveEstimator:
                 names)
             options = replace(options, sources=())
         self.options = options
+        self.topics = topics  # bagio.TopicNames, for the names in repair messages
         self.previous: LiveResult | None = None
 
     def options_for(self, snapshot: Snapshot) -> tuple[EstimatorOptions, tuple[str, ...]]:
@@ -333,7 +334,7 @@ class LiveEstimator:
     def estimate(self, snapshot: Snapshot) -> LiveResult:
         """Estimate one window here (the node's worker hands ``run_estimate`` to a process instead)."""
         options, warm = self.options_for(snapshot)
-        result, _ = run_estimate(snapshot.record, options, warm)
+        result, _ = run_estimate(snapshot.record, options, warm, names=_names(self.topics))
         self.accept(result)
         return result
 
@@ -341,8 +342,13 @@ class LiveEstimator:
 Batches = list[tuple[str, list[bytes]]]  # (topic, serialized messages) in publishing order
 
 
+def _names(topics: Any) -> dict[str, str] | None:
+    return {key: getattr(topics, key) for key in TOPIC_KEYS} if topics is not None else None
+
+
 def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[str, ...],
-                 encode: tuple[Any, Any, frozenset[str]] | None = None) -> tuple[LiveResult, Batches]:
+                 encode: tuple[Any, Any, frozenset[str]] | None = None,
+                 names: dict[str, str] | None = None) -> tuple[LiveResult, Batches]:
     """One window's batch estimate (paper Eq. 17 iterations, ``core.estimator.estimate``).
 
     With ``encode`` = (``bagio.TopicNames``, ``bagio.FrameNames``, topics wanted) the output messages of
@@ -354,14 +360,22 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
     """
     from .bagio import output_streams
     from .core import estimator
+    from .core.repair import repair_record
+    from .pipeline import check_finite_outputs
 
     catch = _WarningCatcher()
     logger = logging.getLogger('flight_state_estimator')
     logger.addHandler(catch)
     try:
         started = time.perf_counter()
-        est = estimator.estimate(record, options)
-        outputs = est.outputs()
+        names = names or _names(encode[0] if encode else None)
+        repaired = repair_record(record, options, names)  # the buffers hold sorted, unique, finite samples
+        with np.errstate(all='ignore'):  # the estimator checks finiteness itself (see pipeline)
+            est = estimator.estimate(repaired.record, repaired.options)
+            outputs = est.outputs()
+        outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
+        outputs.summary['diverged'] = bool(est.solution.diverged)
+        check_finite_outputs(outputs)
         topics, frames, wanted = encode or (None, None, frozenset())
         streams = output_streams(outputs, *(topics, frames) if encode else ())  # checks finiteness first
         batches = [(topic, [bytes(raw) for _, raw in items])

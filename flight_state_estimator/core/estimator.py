@@ -188,7 +188,8 @@ def check_identifiable(problem: Problem, info: np.ndarray) -> None:
     names = problem.layout.free_names
     d = np.diag(info)
     if not np.isfinite(info).all():
-        raise EstimationError('the information matrix is not finite; check the data for extreme values')
+        raise EstimationError('the information matrix is not finite; check initial_guess.<name> and the '
+                              'data for extreme values')
     zero = [names[i] for i in np.flatnonzero(d <= 0.0)]
     if zero:
         raise EstimationError(f'no measurement depends on {", ".join(zero)}: fix them (parameters.fixed) or '
@@ -210,6 +211,12 @@ class Solution:
     message: str
     history: list[IterationReport] = field(default_factory=list)
     reweighting: Reweighting | None = None  # the weights that followed the residuals, if any
+    diverged: bool = False  # stopped at the last good estimate: no step could be taken from it
+
+
+def _finite(ev: Evaluation) -> bool:
+    """Residuals and influence functions finite: a candidate that is not is rejected, never propagated."""
+    return bool(np.isfinite(ev.r).all() and (ev.J is None or np.isfinite(ev.J).all()))
 
 
 def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
@@ -269,13 +276,17 @@ def solve(problem: Problem, values: ParameterValues,
     reweighting = reweighting_for(problem)
     weights: list[np.ndarray] | None = None  # None: the configured weights
     ev = evaluate(problem, values)
+    if not _finite(ev):
+        raise EstimationError('the initial guess gives non-finite residuals or influence functions: check '
+                              'initial_guess.<name> and the data for extreme values')
     info = ev.J.T @ ev.J
     check_identifiable(problem, info)
     damping, growth = 0.0, 2.0
     history: list[IterationReport] = []
 
-    def done(message: str, converged: bool = True) -> Solution:
-        return Solution(ev, converged, message, history, reweighting if reweighting.active else None)
+    def done(message: str, converged: bool = True, diverged: bool = False) -> Solution:
+        return Solution(ev, converged, message, history, reweighting if reweighting.active else None,
+                        diverged)
 
     for iteration in range(1, opts.max_iterations + 1):
         info = ev.J.T @ ev.J
@@ -295,7 +306,7 @@ def solve(problem: Problem, values: ParameterValues,
             if damping > 1e10:
                 msg = (f'diverged: no damped step lowers the cost {ev.cost:.6g} at iteration {iteration}; '
                        'improve the initial guess (initial_guess.<name>) or check the sigmas')
-                return done(msg, False)
+                return done(msg, False, diverged=True)
         if stalled:  # converged at these weights
             change = 0.0
             if reweighting.active:
@@ -307,7 +318,13 @@ def solve(problem: Problem, values: ParameterValues,
                 return done(f'converged: no step lowers the cost (iteration {iteration})')
             continue
         old_cost, used_damping = ev.cost, damping
-        ev = evaluate(problem, candidate.values, weights=weights)
+        accepted = evaluate(problem, candidate.values, weights=weights)
+        if not _finite(accepted):
+            msg = (f'diverged: the step of iteration {iteration} gives non-finite influence functions; '
+                   f'stopped at the last good estimate (cost {ev.cost:.6g}): improve the initial guess '
+                   '(initial_guess.<name>) or check the data for extreme values')
+            return done(msg, False, diverged=True)
+        ev = accepted
         sigma_steps = np.abs(step) / se
         worst = int(np.argmax(sigma_steps))
         report = IterationReport(iteration, ev.cost, float(sigma_steps[worst]), names[worst], used_damping)

@@ -105,6 +105,7 @@ class FlightRecord:
     source: str = ''  # where it came from, for messages (bag path or 'live')
     sources: tuple[SourceSeries, ...] = ()
     map_origin: tuple[float, float, float] | None = None
+    repairs: list = field(default_factory=list)  # core.repair.Repair made on the way in (reader, repair)
 
     def source_named(self, name: str) -> SourceSeries | None:
         """The additional source of that name, or None."""

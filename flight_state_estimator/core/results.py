@@ -341,6 +341,8 @@ def fit_summary(rows: list[ParameterRow], summary: Mapping, truth: Mapping[str, 
         'weak_parameters': list(summary.get('weak_parameters', [])),
         'dependent_parameters': list(summary.get('dependent_parameters', [])),
         'correlation': summary.get('correlation'),
+        'diverged': bool(summary.get('diverged', False)),
+        'repairs': list(summary.get('repairs', [])),
     }
 
 
