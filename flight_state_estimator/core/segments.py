@@ -441,6 +441,9 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
     weights = None  # the configured weights until the fit with them converges (estimator.solve)
     values = _initial(segs)
     st = _evaluate(segs, n, values, True)
+    if not (np.isfinite(st.cost) and np.isfinite(st.gradient).all()):
+        raise EstimationError('the first guess gives non-finite residuals in some segment; check the data '
+                              'for extreme values and the initial_guess entries')
     damping, growth = 0.0, 2.0
     history: list[IterationReport] = []
     converged = False
