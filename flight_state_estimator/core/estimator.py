@@ -229,6 +229,13 @@ def _step(J: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
         return np.linalg.lstsq(A, -J.T @ r, rcond=None)[0]
 
 
+def relaxed_damping(damping: float, actual: float, predicted: float, floor: float) -> float:
+    """After an accepted step: relax the damping by how well the linear model predicted the decrease
+    (Nielsen), back to the paper's undamped step once it predicts well (below ``floor``: 0)."""
+    damping *= max(1.0 / 3.0, 1.0 - (2.0 * actual / predicted - 1.0) ** 3)
+    return 0.0 if damping < floor else damping
+
+
 def _try_step(problem: Problem, ev: Evaluation, info: np.ndarray, gradient: np.ndarray, damping: float,
               weights: list[np.ndarray] | None = None):
     """The (damped) Gauss-Newton step, shortened along its direction while the cost rises.
@@ -334,12 +341,7 @@ def solve(problem: Problem, values: ParameterValues,
                  extra={PROGRESS_RECORD: 'iteration'})
         if progress is not None:
             progress(report)
-        # Accepted: relax the damping by how well the linear model predicted the decrease; back to the
-        # paper's undamped step once it predicts well.
-        rho = actual / predicted
-        damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-        damping = 0.0 if damping < opts.initial_damping else damping
-        growth = 2.0
+        damping, growth = relaxed_damping(damping, actual, predicted, opts.initial_damping), 2.0
         rel = (old_cost - ev.cost) / max(old_cost, 1e-300)
         converged = report.max_step_sigma < opts.step_tolerance or rel < opts.cost_tolerance
         if reweighting.active and (weights is not None or converged):

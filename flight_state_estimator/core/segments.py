@@ -47,6 +47,7 @@ from .estimator import (
     clip_psd,
     evaluate,
     noise_gram,
+    relaxed_damping,
     reweight,
 )
 from .frames import log_so3, right_jacobian_inv, skew
@@ -485,10 +486,7 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
                  report.max_step_sigma, report.largest_step, damping, extra={PROGRESS_RECORD: 'iteration'})
         if progress is not None:
             progress(report)
-        rho = actual / predicted
-        damping *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-        damping = 0.0 if damping < opts.initial_damping else damping
-        growth = 2.0
+        damping, growth = relaxed_damping(damping, actual, predicted, opts.initial_damping), 2.0
         step_converged = (old - st.cost) / max(old, 1e-300) < opts.cost_tolerance
         if rw.active and (weights is not None or step_converged):
             report.weight_change, weights = _reweighted(rw, counts, st)
@@ -680,10 +678,8 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
         C = _sym(n_inv[:, cols].T @ KN[:, cols])
-        ev = evaluate(seg.problem, st.values[s])  # the sensitivities again, one segment at a time
+        ev, k, S = _state_sensitivities(seg, st.values[s], keep[s])
         tr = ev.traj
-        k = keep[s] - seg.start
-        S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
         u, g_gyro, g_accel = inputs[s]
         dt = np.diff(tr.t)[:, None, None]
         noise_cross = propagate_noise_inputs(tr, psd_g * dt * g_gyro, psd_a * dt * g_accel)[k]
@@ -695,6 +691,15 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
     cr = _sym(n_inv[np.ix_(g, g)])
     return SegmentedUncertainty(cr, cov_g, None, None, states=clip_psd(states), segment_rows=rows)
+
+
+def _state_sensitivities(seg: _Segment, values: ParameterValues, keep: np.ndarray):
+    """The segment evaluated again with its sensitivities (one segment at a time: bounded memory), the
+    local indices of the IMU samples it contributes, and d(states)/d(its free coordinates) there."""
+    ev = evaluate(seg.problem, values)
+    k = keep - seg.start
+    tr, layout = ev.traj, seg.problem.layout
+    return ev, k, _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
@@ -714,7 +719,7 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
     for s, seg in enumerate(segs):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
-        ev = evaluate(seg.problem, st.values[s])
+        ev, k, S = _state_sensitivities(seg, st.values[s], keep[s])
         if s == 0:
             C = cov_g[np.ix_(cols, cols)]
         else:
@@ -726,9 +731,6 @@ def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[
             full[:n_global, n_global:] = cross[s - 1].T
             where = np.where(cols >= n_global, n_global + np.searchsorted(ix, cols), cols)
             C = full[np.ix_(where, where)]
-        tr = ev.traj
-        k = keep[s] - seg.start
-        S = _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
         SF = (S.reshape(-1, cols.size) @ _psd_factor(C)).reshape(k.size, 9, -1)
         states[pos:pos + k.size] = SF @ np.swapaxes(SF, 1, 2)
         pos += k.size
