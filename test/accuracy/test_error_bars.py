@@ -5,8 +5,8 @@ Initial conditions are checked too on the XV-5 and GNSS + AHRS flights; on the w
 along-track initial velocity is limited by the light turbulence outside the wake (1-s correlated,
 treated as white noise here), which the README states (benchmarks/paper_cases.py prints them all).
 
-30 seeds fit CI; `benchmarks/error_bars.py --seeds 50` prints the per-parameter table of the README
-for XV-5 and GNSS + AHRS (50 seeds take minutes)."""
+The XV-5 and GNSS + AHRS flights take 50 seeds (issue 7), the wake-vortex flight 30;
+`benchmarks/error_bars.py --seeds 50` prints the per-parameter table of the README."""
 
 import numpy as np
 import pytest
@@ -14,12 +14,13 @@ import pytest
 from flight_state_estimator.core.frames import wrap_angle
 
 SEEDS = range(30)
+SEEDS_BY_SCENARIO = {'xv5_transition': range(50), 'gnss_ahrs': range(50)}
 BIASES = ('accel_bias', 'gyro_bias', 'pose_', 'air_data_bias')
 
 
-def monte_carlo(case, scenario, uncertainty=None):
+def monte_carlo(case, scenario, uncertainty=None, seeds=SEEDS):
     errors, ses = [], []
-    for seed in SEEDS:
+    for seed in seeds:
         flight, est = case(scenario, seed, uncertainty)
         values, se = est.parameter_values(), est.standard_errors()
         names = [n for n in values if se[n] > 0]
@@ -35,7 +36,7 @@ def monte_carlo(case, scenario, uncertainty=None):
 @pytest.mark.slow
 @pytest.mark.parametrize('scenario', ['xv5_transition', 'wake_vortex', 'gnss_ahrs'])
 def test_spread_of_errors_matches_reported_standard_errors(run_case, scenario):
-    names, ratio = monte_carlo(run_case, scenario)
+    names, ratio = monte_carlo(run_case, scenario, seeds=SEEDS_BY_SCENARIO.get(scenario, SEEDS))
     checked = [n.startswith(BIASES) or scenario != 'wake_vortex' for n in names]
     assert sum(checked) >= 8
     bad = {n: round(r, 2) for n, r, c in zip(names, ratio, checked) if c and not 1 / 1.5 < r < 1.5}
