@@ -18,6 +18,7 @@ FLU, world ENU, attitude as ROS roll, pitch, yaw.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import functools
 import math
@@ -549,44 +550,11 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
     start, end = v['window.start'], v['window.end']
     window = None if start == 0.0 and end == 0.0 else (start, end if end > 0.0 else math.inf)
     return EstimatorOptions(
-        imu=ImuOptions(
-            estimate_accel_bias=tuple(v['imu.estimate_accel_bias']),
-            estimate_gyro_bias=tuple(v['imu.estimate_gyro_bias']),
-            accel_noise_density=v['imu.accel_noise_density'],
-            gyro_noise_density=v['imu.gyro_noise_density'],
-            estimate_accel_scale=tuple(v['imu.estimate_accel_scale']),
-            estimate_gyro_scale=tuple(v['imu.estimate_gyro_scale']),
-            estimate_accel_misalignment=tuple(v['imu.estimate_accel_misalignment']),
-            estimate_gyro_misalignment=tuple(v['imu.estimate_gyro_misalignment']),
-            mode=v['imu.mode'],
-            accel_bias_random_walk=v['imu.accel_bias_random_walk'],
-            gyro_bias_random_walk=v['imu.gyro_bias_random_walk'],
-        ),
-        pose=PoseOptions(
-            position_sigma=tuple(v['pose.position_sigma']),
-            estimate_position_bias=tuple(v['pose.estimate_position_bias']),
-            attitude_sigma=tuple(v['pose.attitude_sigma']),
-            attitude_model=v['pose.attitude_model'],
-            estimate_attitude_bias=tuple(v['pose.estimate_attitude_bias']),
-            zero_weight_windows=_pairs(v['pose.zero_weight_windows']),
-            robust_position=v['pose.robust_position'],
-            robust_attitude=v['pose.robust_attitude'],
-            estimate_delay=v['pose.estimate_delay'],
-        ),
-        air_data=AirDataOptions(
-            sigma=tuple(v['air_data.sigma']),
-            estimate_bias=tuple(v['air_data.estimate_bias']),
-            zero_weight_windows=_pairs(v['air_data.zero_weight_windows']),
-            robust=v['air_data.robust'],
-            estimate_delay=v['air_data.estimate_delay'],
-            encoding=v['air_data.encoding'],
-            estimate_scale=tuple(v['air_data.estimate_scale']),
-            estimate_wind=tuple(v['air_data.estimate_wind']),
-        ),
-        solver=SolverOptions(**{k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('solver.')}),
-        segments=SegmentOptions(length=v['segments.length'], auto_single=v['segments.auto_single'],
-                                auto_length=v['segments.auto_length'], bias_model=v['segments.bias_model'],
-                                windows=_pairs(v['segments.windows'])),
+        imu=_section(ImuOptions, 'imu', v),
+        pose=_section(PoseOptions, 'pose', v),
+        air_data=_section(AirDataOptions, 'air_data', v),
+        solver=_section(SolverOptions, 'solver', v),
+        segments=_section(SegmentOptions, 'segments', v),
         fixed=tuple(v['parameters.fixed']),
         initial_guess={k.split('.', 1)[1]: x for k, x in v.items() if k.startswith('initial_guess.')},
         prior={k.split('.', 1)[1]: tuple(x) for k, x in v.items() if k.startswith('prior.')},
@@ -600,6 +568,21 @@ def estimator_options(values: Mapping[str, Any]) -> EstimatorOptions:
         sources=tuple(_source_options(v, name) for name in v.get('sources.names', [])),
         map_origin=tuple(v['sources.map_origin']) if v.get('sources.map_origin') else None,
     )
+
+
+def _section(cls: type, prefix: str, values: Mapping[str, Any]) -> Any:
+    """An options dataclass whose every field is the key ``prefix.<field>``: lists become tuples,
+    time windows (start, end) pairs (a schema test checks that every field has its key)."""
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        key = f'{prefix}.{f.name}'
+        value = values[key]
+        if _BY_KEY[key].kind == 'windows':
+            value = _pairs(value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[f.name] = value
+    return cls(**kwargs)
 
 
 def _source_options(values: Mapping[str, Any], name: str) -> SourceOptions:
