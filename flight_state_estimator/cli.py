@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 __all__ = ['main', 'replay_parser', 'split_ros_args']
 
+# The simulator's SCENARIOS, copied so that `fse --help` does not import numpy (a test checks they agree).
 SCENARIOS = ('xv5_transition', 'wake_vortex', 'gnss_ahrs', 'multi_source', 'calibration', 'platform',
              'long_flight')
 STORAGES = ('mcap', 'sqlite3')

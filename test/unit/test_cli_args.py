@@ -221,3 +221,10 @@ def test_replay_arguments_are_checked_in_one_line(argv, message, capsys):
 def test_replay_of_a_missing_bag_is_a_bag_error(tmp_path, capsys):
     assert cli.main(['replay', str(tmp_path / 'nothing')]) == 4
     assert 'no such file or directory' in capsys.readouterr().err
+
+
+def test_the_cli_offers_exactly_the_simulator_scenarios():
+    """cli keeps its own copy (it must not import the simulator to start fast); they must agree."""
+    from flight_state_estimator import cli, simulate
+
+    assert cli.SCENARIOS == simulate.SCENARIOS
