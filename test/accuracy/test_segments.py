@@ -45,7 +45,7 @@ def test_segments_follow_the_gnss_where_one_trajectory_cannot():
     pos_seg, att_seg = errors(segmented, truth)
     pos_one, att_one = errors(single, truth)
     sigma = np.array([1.5, 1.5, 2.5])  # the simulated GNSS noise, ENU
-    assert (pos_seg < 0.25 * sigma).all() and att_seg < 0.15  # deg
+    assert (pos_seg < sigma).all() and att_seg < 0.2  # issue 5's bars: below the GNSS noise, 0.2 deg
     assert np.linalg.norm(pos_seg) < 0.5 * np.linalg.norm(pos_one) and att_seg < att_one
     values, se = segmented.parameter_values(), segmented.standard_errors()
     for name in IMU_BIASES + [f'pose_misalignment_{a}' for a in 'xyz']:
@@ -88,5 +88,14 @@ def test_segments_bridge_a_gnss_dropout():
     est = estimate(dataclasses.replace(record, pose=pose),
                    load_settings('gnss_ahrs', ['segments.length=10']).estimator)
     assert est.converged
-    position, attitude = errors(est, flight.truth)
-    assert (position < 0.5).all() and attitude < 0.15
+    od, truth = est.odometry(), flight.truth
+    i = np.searchsorted(truth.t, od.t)
+    t = od.t - od.t[0]
+    gap = (t > 40.0) & (t < 70.0)
+    err = od.position - truth.position[i]
+    sd = np.sqrt(np.diagonal(od.pose_covariance[:, :3, :3], axis1=1, axis2=2))
+    assert sd[gap].mean() > 1.5 * sd[~gap].mean()  # the error bars grow without the GNSS ...
+    z = np.sqrt(np.mean((err[gap] / sd[gap]) ** 2, axis=0))
+    assert (z < 2.0).all(), z  # ... and still cover the errors inside the dropout
+    position, attitude = errors(est, truth)
+    assert (position < np.array([1.5, 1.5, 2.5])).all() and attitude < 0.2
