@@ -14,7 +14,10 @@ returns None, and the caller takes the per-message rosbags path, for anything el
 payload, a length that does not match the layout (trailing padding, truncation), a string length of
 0 or past the end. Encoding is the reverse: one structured array per chunk of messages (constant
 frame ids, so one layout), its bytes sliced into payloads; byte for byte what rosbags' serializer
-writes (a test checks it).
+writes (a test checks it). An encoder returns an ``EncodedStream``: iterated it yields (stamp, payload)
+per message as the per-message encoders do; the bulk MCAP writer takes its rows in blocks instead.
+Payloads read by the bulk MCAP reader come as ``JoinedPayloads`` (one buffer, start and length of each),
+which the decoders take as is: no bytes object per message on either side.
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ from flight_state_estimator.core.records import ImuSeries, OdometrySeries, PoseS
 from . import messages as m
 from .messages import Decoded, FrameNames
 
-__all__ = ['ENCODE_CHUNK', 'SCHEMAS', 'decode_cdr', 'decode_imu', 'decode_odometry', 'decode_pose',
-           'decode_vector3', 'encode_imu', 'encode_odometry', 'encode_pose', 'encode_tf', 'encode_vector3']
+__all__ = ['ENCODE_CHUNK', 'SCHEMAS', 'EncodedStream', 'JoinedPayloads', 'decode_cdr', 'decode_imu',
+           'decode_odometry', 'decode_pose', 'decode_vector3', 'encode_imu', 'encode_odometry', 'encode_pose',
+           'encode_tf', 'encode_vector3']
 
 _NS = 1_000_000_000
 _ENCAPSULATION_LE = np.array([0, 1, 0, 0], dtype=np.uint8)  # CDR, little endian, no options
@@ -135,31 +139,65 @@ def _string_lengths(msgtype: str, buf: np.ndarray, starts: np.ndarray,
     return np.column_stack(columns)
 
 
+class JoinedPayloads(Sequence[bytes]):
+    """Payloads as one uint8 buffer and the (N,) int64 start and length of each, in message order.
+
+    Contiguous (each starts where the previous ends), as the bulk MCAP reader gathers them. A Sequence
+    of bytes for the per-message fallback (each item a copy); the bulk decoders use the buffer itself.
+    """
+
+    def __init__(self, data: np.ndarray, lengths: np.ndarray) -> None:
+        self.data = np.asarray(data, dtype=np.uint8).reshape(-1)
+        self.lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
+        self.starts = np.zeros(len(self.lengths), dtype=np.int64)
+        np.cumsum(self.lengths[:-1], out=self.starts[1:])
+        if int(self.lengths.sum()) != len(self.data):
+            raise ValueError(f'{len(self.data)} bytes for payloads of {int(self.lengths.sum())} bytes')
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def __getitem__(self, index: int) -> bytes:  # type: ignore[override]  # no slices: not needed
+        start = int(self.starts[index])
+        return self.data[start:start + int(self.lengths[index])].tobytes()
+
+    def __iter__(self) -> Iterator[bytes]:
+        data = self.data
+        for start, length in zip(self.starts.tolist(), self.lengths.tolist(), strict=True):
+            yield data[start:start + length].tobytes()
+
+
+def _joined(payloads: Sequence[bytes | memoryview]) -> JoinedPayloads:
+    if isinstance(payloads, JoinedPayloads):
+        return payloads
+    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+    return JoinedPayloads(np.frombuffer(b''.join(payloads), dtype=np.uint8), lengths)
+
+
 def decode_cdr(msgtype: str, payloads: Sequence[bytes | memoryview]) -> dict[str, np.ndarray] | None:
     """Every non-string field of ``msgtype`` payloads as arrays in message order, or None.
 
-    Returns name -> (N,) or (N, count) arrays ('sec', 'nanosec', the float64 fields by schema name);
-    None for no payloads, a big-endian one, or one whose bytes do not fit the layout.
+    ``payloads``: a sequence of bytes, or ``JoinedPayloads`` (used without a copy). Returns name -> (N,)
+    or (N, count) arrays ('sec', 'nanosec', the float64 fields by schema name); None for no payloads, a
+    big-endian one, or one whose bytes do not fit the layout.
     """
     n = len(payloads)
     if n == 0:
         return None
-    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    joined = _joined(payloads)
+    buf, starts, lengths = joined.data, joined.starts, joined.lengths
     if np.any(lengths < 16):
         return None
-    buf = np.frombuffer(b''.join(payloads), dtype=np.uint8)
-    starts = np.zeros(n, dtype=np.int64)
-    np.cumsum(lengths[:-1], out=starts[1:])
     if np.any(buf[starts] != 0) or np.any(buf[starts + 1] != 1):  # CDR_LE only (CDR_BE, XCDR2: no)
         return None
     strings = _string_lengths(msgtype, buf, starts, lengths)
     if strings is None:
         return None
-    groups, inverse = np.unique(strings, axis=0, return_inverse=True)
     fields = [f for f in SCHEMAS[msgtype] if f.kind != 'string']
-    if len(groups) == 1:  # all alike: the joined bytes are the array itself
-        records = buf.view(_layout(msgtype, tuple(int(x) for x in groups[0])))
+    if np.all(strings == strings[0]):  # all alike (the usual case): the joined bytes are the array itself
+        records = buf.view(_layout(msgtype, tuple(int(x) for x in strings[0])))
         return {f.name: np.array(records[f.name]) for f in fields}
+    groups, inverse = np.unique(strings, axis=0, return_inverse=True)
     out = {f.name: np.empty((n, f.count) if f.count > 1 else n, dtype=f'<{f.kind}') for f in fields}
     inverse = inverse.reshape(-1)
     for g, key in enumerate(groups):
@@ -218,41 +256,68 @@ def decode_odometry(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
 # ------------------------------------------------------------------------------------------ encoding
 
 
-def _encoded(msgtype: str, ns: np.ndarray, strings: Mapping[str, str], values: Mapping[str, np.ndarray],
-             constants: Mapping[str, object] | None = None) -> Iterator[tuple[int, memoryview]]:
-    """(stamp ns, CDR payload) of every message, built ENCODE_CHUNK messages at a time.
+class EncodedStream:
+    """The CDR payloads of N messages of one fixed layout, built on demand from the field arrays.
 
-    ns: (N,) int64 header stamps; strings: the constant string of each string field; values: (N, count)
-    per message; constants: the same value in every message. Fields in neither are 0.
+    Iterated: (stamp ns, payload) per message, built ENCODE_CHUNK messages at a time (memory bounded),
+    as the per-message encoders yield them. ``rows(begin, end)``: the payloads of messages begin..end-1
+    as a (count, itemsize) uint8 array, for writers that take them in bulk. ``stamps_ns``: (N,) int64.
     """
-    encoded = {name: text.encode() + b'\0' for name, text in strings.items()}
-    string_names = [f.name for f in SCHEMAS[msgtype] if f.kind == 'string']
-    dtype = _layout(msgtype, tuple(len(encoded[name]) for name in string_names))
-    n = len(ns)
-    for begin in range(0, n, ENCODE_CHUNK):
-        end = min(n, begin + ENCODE_CHUNK)
-        records = np.zeros(end - begin, dtype=dtype)
+
+    def __init__(self, msgtype: str, ns: np.ndarray, strings: Mapping[str, str],
+                 values: Mapping[str, np.ndarray], constants: Mapping[str, object] | None = None) -> None:
+        """ns: (N,) int64 header stamps; strings: the constant string of each string field; values:
+        (N, count) per message; constants: the same value in every message. Fields in neither are 0."""
+        self.msgtype = msgtype
+        self.stamps_ns = np.asarray(ns, dtype=np.int64)
+        self._strings = {name: text.encode() + b'\0' for name, text in strings.items()}
+        self._string_names = [f.name for f in SCHEMAS[msgtype] if f.kind == 'string']
+        self.dtype = _layout(msgtype, tuple(len(self._strings[name]) for name in self._string_names))
+        self._values, self._constants = values, dict(constants or {})
+
+    @property
+    def itemsize(self) -> int:
+        """Bytes of every payload."""
+        return self.dtype.itemsize
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    def records(self, begin: int, end: int) -> np.ndarray:
+        """Messages begin..end-1 as a structured array of ``self.dtype``."""
+        records = np.zeros(end - begin, dtype=self.dtype)
         records['encapsulation'] = _ENCAPSULATION_LE
-        chunk = ns[begin:end]
+        chunk = self.stamps_ns[begin:end]
         records['sec'] = chunk // _NS
         records['nanosec'] = chunk % _NS
-        for name in string_names:
-            records[f'{name}.length'] = len(encoded[name])
-            records[name] = np.frombuffer(encoded[name], dtype=np.uint8)
-        for name, value in values.items():
+        for name in self._string_names:
+            records[f'{name}.length'] = len(self._strings[name])
+            records[name] = np.frombuffer(self._strings[name], dtype=np.uint8)
+        for name, value in self._values.items():
             records[name] = value[begin:end]
-        for name, constant in (constants or {}).items():
+        for name, constant in self._constants.items():
             records[name] = constant
-        flat = memoryview(records).cast('B')
-        size = dtype.itemsize
-        yield from zip(chunk.tolist(), (flat[i:i + size] for i in range(0, len(flat), size)), strict=True)
+        return records
+
+    def rows(self, begin: int, end: int) -> np.ndarray:
+        """Payloads of messages begin..end-1: (end - begin, itemsize) uint8."""
+        return self.records(begin, end).view(np.uint8).reshape(end - begin, self.itemsize)
+
+    def __iter__(self) -> Iterator[tuple[int, memoryview]]:
+        n, size = len(self), self.itemsize
+        for begin in range(0, n, ENCODE_CHUNK):
+            end = min(n, begin + ENCODE_CHUNK)
+            flat = memoryview(self.records(begin, end)).cast('B')
+            stamps = self.stamps_ns[begin:end].tolist()
+            yield from zip(stamps, (flat[i:i + size] for i in range(0, len(flat), size)), strict=True)
+
 
 
 def _f8(array: np.ndarray, width: int) -> np.ndarray:
     return np.asarray(array, dtype=np.float64).reshape(-1, width)
 
 
-def encode_imu(imu: ImuSeries, frame_id: str) -> Iterator[tuple[int, memoryview]]:
+def encode_imu(imu: ImuSeries, frame_id: str) -> EncodedStream:
     """Bulk ``messages.encode_imu``: the same bytes."""
     ns = m.seconds_to_ns(imu.t, name='imu.t')
     values = {'angular_velocity': _f8(imu.angular_velocity, 3),
@@ -262,27 +327,27 @@ def encode_imu(imu: ImuSeries, frame_id: str) -> Iterator[tuple[int, memoryview]
         values['orientation'] = _f8(imu.orientation, 4)
     else:  # REP-145: no orientation (zero quaternion, covariance[0] = -1)
         constants['orientation_covariance'] = np.array([-1.0] + [0.0] * 8)
-    return _encoded(m.IMU, ns, {'frame_id': frame_id}, values, constants)
+    return EncodedStream(m.IMU, ns, {'frame_id': frame_id}, values, constants)
 
 
-def encode_pose(pose: PoseSeries, frame_id: str) -> Iterator[tuple[int, memoryview]]:
+def encode_pose(pose: PoseSeries, frame_id: str) -> EncodedStream:
     """Bulk ``messages.encode_pose``: the same bytes."""
     ns = m.seconds_to_ns(pose.t, name='pose.t')
-    return _encoded(m.POSE_STAMPED, ns, {'frame_id': frame_id},
+    return EncodedStream(m.POSE_STAMPED, ns, {'frame_id': frame_id},
                     {'pose.position': _f8(pose.position, 3), 'pose.orientation': _f8(pose.orientation, 4)})
 
 
 def encode_vector3(t: np.ndarray, vectors: np.ndarray, frame_id: str, *,
-                   name: str = 't') -> Iterator[tuple[int, memoryview]]:
+                   name: str = 't') -> EncodedStream:
     """Bulk ``messages.encode_vector3``: the same bytes."""
     ns = m.seconds_to_ns(t, name=name)
-    return _encoded(m.VECTOR3_STAMPED, ns, {'frame_id': frame_id}, {'vector': _f8(vectors, 3)})
+    return EncodedStream(m.VECTOR3_STAMPED, ns, {'frame_id': frame_id}, {'vector': _f8(vectors, 3)})
 
 
-def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> Iterator[tuple[int, memoryview]]:
+def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
     """Bulk ``messages.encode_odometry``: the same bytes."""
     ns = m.seconds_to_ns(odom.t, name='odometry.t')
-    return _encoded(m.ODOMETRY, ns, {'frame_id': frames.map, 'child_frame_id': frames.base_link}, {
+    return EncodedStream(m.ODOMETRY, ns, {'frame_id': frames.map, 'child_frame_id': frames.base_link}, {
         'pose.pose.position': _f8(odom.position, 3), 'pose.pose.orientation': _f8(odom.orientation, 4),
         'pose.covariance': _f8(odom.pose_covariance, 36), 'twist.twist.linear': _f8(odom.velocity, 3),
         'twist.twist.angular': _f8(odom.angular_velocity, 3),
@@ -290,9 +355,9 @@ def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> Iterator[tuple[
     })
 
 
-def encode_tf(odom: OdometrySeries, frames: FrameNames) -> Iterator[tuple[int, memoryview]]:
+def encode_tf(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
     """Bulk ``messages.encode_tf`` (one map -> base_link transform per message): the same bytes."""
     ns = m.seconds_to_ns(odom.t, name='odometry.t')
-    return _encoded(m.TF_MESSAGE, ns, {'frame_id': frames.map, 'child_frame_id': frames.base_link}, {
+    return EncodedStream(m.TF_MESSAGE, ns, {'frame_id': frames.map, 'child_frame_id': frames.base_link}, {
         'transform.translation': _f8(odom.position, 3), 'transform.rotation': _f8(odom.orientation, 4),
     }, {'transforms.length': 1})

@@ -5,10 +5,12 @@ Any bag ``rosbags.highlevel.AnyReader`` opens: a rosbag2 directory (sqlite3 or m
 ROS 2 Jazzy typestore. Time is the header stamp, never the record time.
 
 Each input topic is read in three steps: select its connections (presence, type and count checks),
-collect its raw payloads, decode them (in bulk with numpy over the CDR bytes, ``bulk.decode_*``, where
-the bag is rosbag2, the type's definition in the bag is Jazzy's and every payload fits the layout; else
-``TopicKind.decode_messages`` per deserialized message), then ``messages.check_series`` applies the
-input rules.
+collect its raw payloads (from an indexed .mcap by ``mcap_bulk.read_messages``: the payloads of a topic
+in one buffer, no Python object per message; from anything else, or when that declines, through
+rosbags' ``AnyReader.messages``, one message at a time), decode them (in bulk with numpy over the CDR
+bytes, ``bulk.decode_*``, where the bag is rosbag2, the type's definition in the bag is Jazzy's and
+every payload fits the layout; else ``TopicKind.decode_messages`` per deserialized message), then
+``messages.check_series`` applies the input rules.
 Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
 """
 
@@ -22,13 +24,16 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any, NamedTuple
 
 import numpy as np
+import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import ConnectionExtRosbag2
 from rosbags.rosbag1 import ReaderError as Reader1Error
 from rosbags.rosbag2 import ReaderError as Reader2Error
+from rosbags.rosbag2.storage_mcap import get_qos
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
@@ -44,6 +49,7 @@ from flight_state_estimator.core.repair import Repair, stamp_offset_repair
 from flight_state_estimator.errors import BagError, InputError
 
 from . import bulk as bulk_codec
+from . import mcap_bulk
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
 
@@ -308,6 +314,12 @@ class _Counter:
         if self.hook is not None and self.done % _PROGRESS_EVERY == 0:
             self._report()
 
+    def advance(self, count: int) -> None:
+        """``count`` messages read at once (a chunk of the bulk reader)."""
+        self.done += count
+        if self.hook is not None and self.done - self.reported >= _PROGRESS_EVERY:
+            self._report()
+
     def finish(self) -> None:
         if self.hook is not None and self.reported != self.done:
             self._report()
@@ -325,7 +337,7 @@ def _same_definition(reader: AnyReader, msgtype: str) -> bool:
         return False
 
 
-def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: list[bytes],
+def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: Sequence[bytes],
             bulk_ok: bool = True) -> m.Decoded:
     """One topic's payloads decoded: in bulk where it applies, else per message (see module docstring)."""
     if bulk_ok and kind.decode_cdr is not None and reader.is2 and _same_definition(reader, msgtype):
@@ -336,34 +348,101 @@ def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: list[byt
     return kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
 
 
+def bulk_mcap(reader: AnyReader, path: Path, repairs: Sequence[Repair]) -> mcap_bulk.Summary | None:
+    """The summary of the one indexed .mcap file rosbags reads for ``path``, if the bulk reader may read it.
+
+    None (read through rosbags) for anything else: a repaired bag (salvaged .mcap, no metadata.yaml),
+    sqlite3, several storage files, compression by file or message, an .mcap without summary or chunk
+    index, ROS 1.
+    """
+    if repairs or not reader.is2 or len(reader.readers) != 1:
+        return None
+    if path.is_file():
+        return mcap_bulk.read_summary(path) if path.suffix == '.mcap' else None
+    try:
+        if reader.readers[0].compression_mode:  # '' or None: none
+            return None
+        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        names = info['relative_file_paths']
+        if info['storage_identifier'] != 'mcap' or len(names) != 1:
+            return None
+        return mcap_bulk.read_summary(path / PurePath(names[0]).name)
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _bulk_payloads(summary: mcap_bulk.Summary, connections: Sequence[Any], groups: Sequence[Sequence[Any]],
+                   counter: _Counter) -> list[mcap_bulk.Messages] | None:
+    """(record times, payloads) of the messages of each group of ``connections``, or None (use rosbags).
+
+    A channel of the file belongs to the first connection with its topic, type, serialization format
+    and QoS profiles, the rule by which rosbags maps a bag's storage channels to the connections asked.
+    """
+    try:
+        exts = {cid: ConnectionExtRosbag2(ch.encoding, get_qos(ch.metadata))
+                for cid, ch in summary.channels.items()}
+    except ROSBAGS_ERRORS:
+        return None
+    owner: dict[int, int] = {}  # channel id -> id() of its connection
+    for cid, ch in summary.channels.items():
+        match = next((c for c in connections
+                      if c.topic == ch.topic and c.msgtype == ch.schema and c.ext == exts[cid]), None)
+        if match is not None:
+            owner[cid] = id(match)
+    members = [{id(c) for c in group} for group in groups]
+    channel_groups = [{cid for cid, conn in owner.items() if conn in ids} for ids in members]
+    return mcap_bulk.read_messages(summary, channel_groups, counter.advance)
+
+
 def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
                  progress: ProgressHook | None = None, *, bulk_ok: bool = True,
-                 record_ns: dict[str, list[int]] | None = None) -> dict[str, m.Decoded]:
+                 record_ns: dict[str, Sequence[int]] | None = None,
+                 summary: mcap_bulk.Summary | None = None) -> dict[str, m.Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic.
 
     Several keys may select the same topic (two sources on one topic): each gets the payloads.
-    ``record_ns``, when given, receives the record (log) time of every message per topic key."""
-    raws: dict[str, list[bytes]] = {key: [] for key in selected}
-    times: dict[str, list[int]] = record_ns if record_ns is not None else {}
-    times.update({key: [] for key in selected})
-    keys_of: dict[tuple[int, int], list[str]] = {}  # (storage, id): unique also over several files
-    for key, (_, _, conns) in selected.items():
-        for c in conns:
-            keys_of.setdefault((id(c.owner), c.id), []).append(key)
+    ``record_ns``, when given, receives the record (log) time of every message per topic key.
+    ``summary``: of the bag's indexed .mcap (``bulk_mcap``): its payloads are read in bulk."""
     unique = {(id(c.owner), c.id): c for _, _, conns in selected.values() for c in conns}
     all_connections = list(unique.values())
-    counter = _Counter(sum(c.msgcount for c in all_connections), progress)
-    for connection, ns, raw in reader.messages(connections=all_connections):
-        for key in keys_of[id(connection.owner), connection.id]:
-            raws[key].append(raw)
-            times[key].append(ns)
-        counter.tick()
-    counter.finish()
+    listed = sum(c.msgcount for c in all_connections)
+    raws: dict[str, Sequence[bytes]] = {}
+    times: dict[str, Sequence[int]] = record_ns if record_ns is not None else {}
+    found = None
+    if summary is not None:
+        found = _bulk_payloads(summary, all_connections, [conns for _, _, conns in selected.values()],
+                               counter := _Counter(listed, progress))
+    if found is not None:
+        for key, (stamps, payloads) in zip(selected, found, strict=True):
+            raws[key], times[key] = payloads, stamps
+        counter.finish()
+    else:
+        raws.update(_read_messages(reader, selected, all_connections, times, _Counter(listed, progress)))
     decoded: dict[str, m.Decoded] = {}
     for key, (_, kind, conns) in selected.items():
         decoded[key] = _decode(reader, kind, conns[0].msgtype, raws[key], bulk_ok)
         raws[key] = []  # free the payloads as soon as they are decoded
     return decoded
+
+
+def _read_messages(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
+                   connections: list[Any], times: dict[str, Sequence[int]],
+                   counter: _Counter) -> dict[str, list[bytes]]:
+    """The payloads (and, into ``times``, record times) of each key, one message at a time by rosbags."""
+    raws: dict[str, list[bytes]] = {key: [] for key in selected}
+    stamps: dict[str, list[int]] = {key: [] for key in selected}
+    keys_of: dict[tuple[int, int], list[str]] = {}  # (storage, id): unique also over several files
+    for key, (_, _, conns) in selected.items():
+        for c in conns:
+            keys_of.setdefault((id(c.owner), c.id), []).append(key)
+    for connection, ns, raw in reader.messages(connections=connections):
+        for key in keys_of[id(connection.owner), connection.id]:
+            raws[key].append(raw)
+            stamps[key].append(ns)
+        counter.tick()
+    counter.finish()
+    times.update(stamps)
+    return raws
 
 
 #: Decoder per additional source type (``core.options.SOURCE_KINDS``; imu_orientation reads an Imu).
@@ -460,7 +539,7 @@ def read_flight(
         (AIR_DATA_KIND, topics.air_data, need_air_data),
     ]
     repairs: list[Repair] = []
-    record_ns: dict[str, list[int]] = {}
+    record_ns: dict[str, Sequence[int]] = {}
     with open_bag(path, repairs) as reader:
         selected: dict[str, tuple[str, TopicKind, list]] = {}
         for kind, topic, required in wanted:
@@ -474,7 +553,8 @@ def read_flight(
                              _SOURCE_BULK.get((source.kind, msgtype)))
             selected[kind.key] = (source.topic, kind, connections)
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
-        decoded = _read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns)
+        summary = bulk_mcap(reader, path, repairs) if bulk else None
+        decoded = _read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns, summary=summary)
     extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'])
                   for s in sources)
     contract = {k.key: t for k, t, _ in wanted if k.key in decoded}
@@ -507,7 +587,7 @@ def read_flight(
     )
 
 
-def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[str, list[int]],
+def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[str, Sequence[int]],
                                  topics: dict[str, str], use_record_times: bool, limit: float | None,
                                  repairs: list[Repair]) -> dict[str, m.Decoded]:
     """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""
@@ -530,8 +610,16 @@ def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
     return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
 
 
-def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Counter) -> list[list[bytes]]:
-    """The payloads of each (topic, msgtype) in ``wanted``, in record order, read in one pass."""
+def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Counter,
+              summary: mcap_bulk.Summary | None = None) -> list[Sequence[bytes]]:
+    """The payloads of each (topic, msgtype) in ``wanted``, in record order, read in one pass.
+
+    ``summary``: of the bag's indexed .mcap (``bulk_mcap``): read in bulk unless that declines."""
+    if summary is not None:
+        groups = [_connections(reader, topic, msgtype) for topic, msgtype in wanted]
+        found = _bulk_payloads(summary, [c for group in groups for c in group], groups, counter)
+        if found is not None:
+            return [payloads for _, payloads in found]
     slot = {c.id: i for i, (topic, msgtype) in enumerate(wanted)
             for c in _connections(reader, topic, msgtype)}
     out: list[list[bytes]] = [[] for _ in wanted]
@@ -552,17 +640,19 @@ def _vector(msg: Any) -> np.ndarray:
 
 
 def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
-                progress: ProgressHook | None = None) -> OutputSeries:
+                progress: ProgressHook | None = None, *, bulk: bool = True) -> OutputSeries:
     """Read one of our output bags (``write_output``) back into an OutputSeries.
 
     Odometry arrays incl. (N, 6, 6) covariances; wind (None when the bag has none); biases from the
     three bias topics with standard errors taken from the matching parameter rows (``accel_bias_x``,
     ``gyro_bias_x``, ``pose_roll_bias`` or ``pose_misalignment_x``, ...; 0 when absent); parameter rows
     and summary from /fse/parameters. Raises BagError when the odometry or parameters are missing.
-    ``progress(read, listed)`` as in ``read_flight`` (the /tf topic is not read).
+    ``progress(read, listed)`` as in ``read_flight`` (the /tf topic is not read). ``bulk=False`` reads
+    and decodes every message through rosbags (the fallback path; the same arrays).
     """
     path = Path(path)
-    with open_bag(path) as reader:
+    repairs: list[Repair] = []
+    with open_bag(path, repairs) as reader:
         present = {c.topic for c in reader.connections}
         for topic in (topics.odometry, topics.parameters):
             if topic not in present:
@@ -576,10 +666,11 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.parameters, m.DIAGNOSTIC_ARRAY)]
         listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
         counter = _Counter(listed, progress)
-        odometry_raw, wind_raw, *bias_raw, parameter_raw = _read_raw(reader, wanted, counter)
+        summary = bulk_mcap(reader, path, repairs) if bulk else None
+        odometry_raw, wind_raw, *bias_raw, parameter_raw = _read_raw(reader, wanted, counter, summary)
         counter.finish()
-        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw)
-        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw) if wind_raw else None
+        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw, bulk)
+        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw, bulk) if wind_raw else None
         bias_msgs = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
                      for key, raws in zip(bias_topics, bias_raw, strict=True)}
         parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]

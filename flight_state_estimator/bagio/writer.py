@@ -7,8 +7,11 @@ message is written: shapes, and no NaN / Inf (an output bag never carries a non-
 
 Messages of all topics are interleaved in stamp order; record time = header stamp (ns). The fixed-layout
 messages (Imu, PoseStamped, Vector3Stamped, Odometry, TFMessage) are encoded in bulk by numpy
-(``bulk.encode_*``, the same bytes as rosbags' serializer); ``bulk=False`` takes the per-message
-``messages.encode_*`` path instead (the reference, kept for comparison and benchmarks).
+(``bulk.encode_*``, the same bytes as rosbags' serializer), and an mcap bag whose streams are all arrays
+(those, plus the few messages encoded one by one, held as a list) is written by ``mcap_bulk.write_bag``
+(the same file as rosbags' writer, without a Python call per message). ``bulk=False`` takes the
+per-message ``messages.encode_*`` path and rosbags' writer instead (the reference, kept for comparison
+and benchmarks); sqlite3 bags, and streams with decreasing stamps, always go through rosbags' writer.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
@@ -29,6 +33,7 @@ from flight_state_estimator.errors import BagError, InputError
 from flight_state_estimator.files import replace_into
 
 from . import bulk as bulk_codec
+from . import mcap_bulk
 from . import messages as m
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
 
@@ -45,6 +50,56 @@ class _Stream:
     topic: str
     msgtype: str
     items: Iterable[tuple[int, bytes | memoryview]]
+
+
+class _Listed(Sequence[tuple[int, bytes]]):
+    """Messages encoded one by one, held as (N,) int64 stamps and a list of payloads.
+
+    A Sequence of (stamp ns, payload) like the encoders' iterators, and arrays for the bulk MCAP writer.
+    For the few irregular messages of a bag (biases, parameters, additional sources).
+    """
+
+    def __init__(self, items: Iterable[tuple[int, bytes | memoryview]]) -> None:
+        pairs = [(int(ns), bytes(raw)) for ns, raw in items]
+        self.stamps_ns = np.array([ns for ns, _ in pairs], dtype=np.int64)
+        self.payloads = [raw for _, raw in pairs]
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+    @overload
+    def __getitem__(self, index: int) -> tuple[int, bytes]: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[tuple[int, bytes]]: ...
+
+    def __getitem__(self, index: int | slice) -> tuple[int, bytes] | list[tuple[int, bytes]]:
+        if isinstance(index, slice):
+            return list(zip(self.stamps_ns[index].tolist(), self.payloads[index], strict=True))
+        return int(self.stamps_ns[index]), self.payloads[index]
+
+
+def _bulk_streams(streams: Sequence[_Stream]) -> list[mcap_bulk.Stream] | None:
+    """The streams as arrays for ``mcap_bulk.write_bag``, or None where rosbags' writer must write them.
+
+    None for a stream given as a plain iterator, stamps that decrease or are negative (the per-message
+    path keeps its own ordering and errors for those), or a topic given twice.
+    """
+    out = []
+    for s in streams:
+        if isinstance(s.items, bulk_codec.EncodedStream):
+            payloads: mcap_bulk.FixedPayloads | list[bytes] = s.items
+        elif isinstance(s.items, _Listed):
+            payloads = s.items.payloads
+        else:
+            return None
+        stamps = s.items.stamps_ns
+        if len(stamps) and (stamps[0] < 0 or np.any(np.diff(stamps) < 0)):
+            return None
+        out.append(mcap_bulk.Stream(s.topic, s.msgtype, stamps, payloads))
+    if len({(s.topic, s.msgtype) for s in out}) != len(out):
+        return None
+    return out
 
 
 def _plugin(storage: str) -> StoragePlugin:
@@ -85,10 +140,15 @@ def _write_bag(path: str | Path, streams: Sequence[_Stream], *, storage: str, ov
         ) from err
     try:
         staged = tmpdir / target.name  # the bag's own file is named after its directory
-        with Writer(staged, version=9, storage_plugin=plugin) as writer:
-            connections = [writer.add_connection(s.topic, s.msgtype, typestore=m.TYPESTORE) for s in streams]
-            for ns, connection, data in _merged(streams, connections):
-                writer.write(connection, ns, data)  # type: ignore[arg-type]
+        arrays = _bulk_streams(streams) if plugin == StoragePlugin.MCAP else None
+        if arrays is not None:
+            mcap_bulk.write_bag(staged, arrays, m.TYPESTORE)
+        else:
+            with Writer(staged, version=9, storage_plugin=plugin) as writer:
+                connections = [writer.add_connection(s.topic, s.msgtype, typestore=m.TYPESTORE)
+                               for s in streams]
+                for ns, connection, data in _merged(streams, connections):
+                    writer.write(connection, ns, data)  # type: ignore[arg-type]
         replace_into(staged, target, tmpdir / '.replaced')
     except (WriterError, OSError) as err:
         raise BagError(f'Writing {target}: {" ".join(str(err).split())}') from err
@@ -225,9 +285,10 @@ def output_streams(
                                              name='wind.t')))
     for key in ('accel', 'gyro', 'attitude'):
         streams.append((getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED,
-                        m.encode_vector3(t_bias, getattr(b, key), frames.base_link, name='biases.t')))
+                        _Listed(m.encode_vector3(t_bias, getattr(b, key), frames.base_link,
+                                                 name='biases.t'))))
     streams.append((topics.parameters, m.DIAGNOSTIC_ARRAY,
-                    m.encode_parameters(b.t, outputs.parameters, outputs.summary)))
+                    _Listed(m.encode_parameters(b.t, outputs.parameters, outputs.summary))))
     return streams
 
 
@@ -299,5 +360,6 @@ def write_input_bag(
         positions = series.kind in ('pose', 'pose_covariance', 'point')
         frame = series.frame_id or (frames.map if positions else series.name)
         msgtype = m.SOURCE_WRITE_TYPES[series.kind]
-        streams.append(_Stream(series.topic, msgtype, m.encode_source(series, frame)))
+        items = m.encode_source(series, frame)
+        streams.append(_Stream(series.topic, msgtype, _Listed(items) if bulk else items))
     _write_bag(path, streams, storage=storage, overwrite=overwrite)

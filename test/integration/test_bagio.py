@@ -248,21 +248,37 @@ def test_output_round_trip(tmp_path, storage):
 
 
 def test_reading_reports_progress_up_to_every_listed_message(tmp_path, monkeypatch):
+    """Per message (rosbags' reader: sqlite3) every _PROGRESS_EVERY messages."""
     from flight_state_estimator.bagio import reader
 
     monkeypatch.setattr(reader, '_PROGRESS_EVERY', 100)
     record = make_record(n=1000)
-    write_input_bag(tmp_path / 'in', record)
+    write_input_bag(tmp_path / 'in', record, storage='sqlite3')
     calls = []
     read_flight(tmp_path / 'in', need_pose=True, need_air_data=True, progress=lambda *a: calls.append(a))
     listed = 1000 + len(record.pose.t) + len(record.air_data.t)
     assert calls[0] == (0, listed) and calls[-1] == (listed, listed)
     assert [c[0] for c in calls[1:-1]] == list(range(100, listed, 100))
-    write_output(tmp_path / 'out', make_outputs(n=250))
+    write_output(tmp_path / 'out', make_outputs(n=250), storage='sqlite3')
     calls.clear()
     read_output(tmp_path / 'out', progress=lambda *a: calls.append(a))
     listed = 250 + 50 + 3 + 1  # odometry, wind, three biases, parameters; /tf is not read
     assert calls[0] == (0, listed) and calls[-1] == (listed, listed) and len(calls) == 5
+
+
+def test_bulk_mcap_reading_reports_progress_chunk_by_chunk(tmp_path, monkeypatch):
+    """The bulk reader reports after each 1 MiB chunk (once _PROGRESS_EVERY more messages are read)."""
+    from flight_state_estimator.bagio import reader
+
+    monkeypatch.setattr(reader, '_PROGRESS_EVERY', 100)
+    record = make_record(n=6000)  # ~2.3 MB of Imu: three chunks
+    write_input_bag(tmp_path / 'in', record)
+    calls = []
+    read_flight(tmp_path / 'in', need_pose=True, need_air_data=True, progress=lambda *a: calls.append(a))
+    listed = 6000 + len(record.pose.t) + len(record.air_data.t)
+    assert calls[0] == (0, listed) and calls[-1] == (listed, listed)
+    done = [c[0] for c in calls]
+    assert len(done) >= 4 and done == sorted(set(done)) and all(c[1] == listed for c in calls)
 
 
 def test_output_without_wind_has_no_wind_topic(tmp_path):
