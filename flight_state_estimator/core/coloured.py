@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import fft, signal
+from scipy import fft
 
 __all__ = ['autocorrelation', 'coloured_covariance', 'coloured_information', 'truncation_lag']
 
@@ -79,6 +79,8 @@ def _component_information(e: np.ndarray, rows: np.ndarray, mask: np.ndarray) ->
     if lag == 0:
         return R[0] * rows.T @ rows, 0
     kernel = np.concatenate([R[2 * lag:0:-1], R[:2 * lag + 1]]) * lag_window(lag)
+    from scipy import signal  # here: importing scipy.signal costs ~0.7 s of every command's start
+
     smoothed = signal.fftconvolve(rows, kernel[:, None], mode='same', axes=0)
     info = rows.T @ smoothed
     return 0.5 * (info + info.T), lag

@@ -42,6 +42,7 @@ enters through C^-1 = I - S + ...; with |S| of a few per cent that factor is lef
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +72,7 @@ __all__ = [
     'imu_calibration',
     'imu_noise_gradients',
     'noise_covariance',
+    'stride_samples',
     'OFF_DIAGONAL',
     'propagate',
     'propagate_noise_inputs',
@@ -346,12 +348,50 @@ def propagate_noise_inputs(traj: Trajectory, u_gyro: np.ndarray, u_accel: np.nda
     return np.concatenate([dphi, dv, dp], axis=1)
 
 
-def noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float) -> np.ndarray:
-    """(N, 9, 9) covariance over (phi, v, p) NED of the state perturbation at every IMU sample caused
-    by white IMU noise since the first sample (psd = noise density^2; per interval variance psd * dt).
+def noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float, stride: int = 1) -> np.ndarray:
+    """Covariance (., 9, 9) over (phi, v, p) NED of the state perturbation caused by white IMU noise
+    since the first sample (psd = noise density^2; per interval variance psd * dt): at every IMU sample,
+    or with ``stride`` m > 1 at samples 0, m, 2m, ... and the last (``stride_samples``).
 
-    Composes the per-interval affine maps (F, Q) -> (F2 F1, F2 Q1 F2^T + Q2) with a vectorised scan.
+    The recursion P_k+1 = F_k P_k F_k^T + Q_k, run in blocks (of about sqrt(N) intervals, or m): within
+    every block at once, then block to block, then (stride 1) each block's start carried into its
+    samples. That is ~5 N small products and O(sqrt N) numpy calls, where a log-depth scan costs
+    3 N log2 N products.
     """
+    F, Q = _noise_steps(traj, gyro_psd, accel_psd)
+    n = F.shape[0]
+    if n == 0:
+        return np.zeros((1, 9, 9))
+    m = stride if stride > 1 else max(1, math.isqrt(n))
+    nb = -(-n // m)
+    pad = nb * m - n
+    if pad:  # identity steps without noise: they change nothing
+        F = np.concatenate([F, np.broadcast_to(np.eye(9), (pad, 9, 9))])
+        Q = np.concatenate([Q, np.zeros((pad, 9, 9))])
+    F, Q = F.reshape(nb, m, 9, 9), Q.reshape(nb, m, 9, 9)
+    A = np.empty_like(F)  # A[b, j] = F[b, j] ... F[b, 0]
+    B = np.empty_like(Q)  # B[b, j]: the noise of block b's first j + 1 intervals, from zero
+    A[:, 0], B[:, 0] = F[:, 0], Q[:, 0]
+    for j in range(1, m):
+        A[:, j] = F[:, j] @ A[:, j - 1]
+        B[:, j] = F[:, j] @ B[:, j - 1] @ np.swapaxes(F[:, j], 1, 2) + Q[:, j]
+    start = np.zeros((nb + 1, 9, 9))  # P at the first sample of each block, and after the last block
+    for b in range(nb):
+        start[b + 1] = A[b, -1] @ start[b] @ A[b, -1].T + B[b, -1]
+    if stride > 1:
+        return start
+    P = A @ start[:-1, None] @ np.swapaxes(A, 2, 3) + B
+    return np.concatenate([np.zeros((1, 9, 9)), P.reshape(-1, 9, 9)[:n]])
+
+
+def stride_samples(n: int, stride: int) -> np.ndarray:
+    """The sample indices 0, m, 2m, ... and n - 1 of a record of n samples (``noise_covariance``)."""
+    return np.unique(np.concatenate([np.arange(0, n, max(stride, 1)), [n - 1]]))
+
+
+def _noise_steps(traj: Trajectory, gyro_psd: float, accel_psd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per interval k the state transition F_k (9, 9) of a perturbation over (phi, v, p) NED and the
+    covariance Q_k (9, 9) of the white IMU noise that enters in it."""
     g_gyro, g_accel, h, a = _noise_maps(traj)
     n = traj.t.size - 1
     sk0, sk1 = skew(a[:-1]), skew(a[1:])
@@ -364,16 +404,9 @@ def noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float) -> np.
     G[:, 3:6, 0:3] = -h[:, None, None] * (sk1 @ g_gyro)
     G[:, 3:6, 3:6] = g_accel
     G[:, 6:9] = h[:, None, None] * G[:, 3:6]
-    dt = 2.0 * h
     psd = np.concatenate([np.full(3, gyro_psd), np.full(3, accel_psd)])
-    Q = np.einsum('nij,j,nkj->nik', G, psd, G) * dt[:, None, None]
-    shift = 1
-    while shift < n:
-        F2, Q2 = F[shift:], Q[shift:]
-        Q[shift:] = F2 @ Q[:-shift] @ np.swapaxes(F2, 1, 2) + Q2
-        F[shift:] = F2 @ F[:-shift]
-        shift *= 2
-    return np.concatenate([np.zeros((1, 9, 9)), Q])
+    Q = (G * psd * (2.0 * h)[:, None, None]) @ np.swapaxes(G, 1, 2)  # G diag(psd dt) G^T
+    return F, Q
 
 
 def _rsum(x: np.ndarray) -> np.ndarray:

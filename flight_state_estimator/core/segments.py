@@ -16,9 +16,9 @@ is block-banded (each segment touches its own and its neighbour's initial condit
 global columns (biases and source parameters) and is factorised sparsely (``scipy.sparse.linalg.splu``),
 so the cost per iteration grows linearly with the record's length. One segment is the paper's method.
 
-Error bars are the inverse of this normal matrix (selected blocks, by sparse solves): the defects model
-the integrated IMU noise between segments, so with segments short enough that the random walk inside
-one stays below the measurement noise, the bound is honest (the README measures it).
+Error bars are the sandwich N^-1 K N^-1, K the information the IMU noise inside every segment really
+leaves (``_uncertainty``); only the blocks of N^-1 and of the sandwich near each segment are formed, as
+selected blocks of one sparse inverse (``selected_inverse``), so they too are linear in the length.
 Manoeuvres (``windows``) are groups of segments with no defect between groups: several manoeuvres of one
 flight share the instrument biases in one joint estimate (multiple-manoeuvre analysis).
 """
@@ -49,9 +49,16 @@ from .estimator import (
     noise_gram,
     relaxed_damping,
     reweight,
+    trajectory,
 )
 from .frames import log_so3, right_jacobian_inv, skew
-from .kinematics import Trajectory, imu_noise_gradients, noise_covariance, propagate_noise_inputs
+from .kinematics import (
+    Trajectory,
+    imu_noise_gradients,
+    noise_covariance,
+    propagate_noise_inputs,
+    stride_samples,
+)
 from .measurements import DELAY_GUARD, Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
@@ -453,7 +460,8 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         N, g = st.normal, st.gradient
         while True:
             step = _solve_normal(N, g, damping)
-            cand = _evaluate(segs, n, _stepped(segs, st.values, step), False, weights)
+            # With its Jacobian: a step is nearly always taken, and then this pass is the next one's.
+            cand = _evaluate(segs, n, _stepped(segs, st.values, step), True, weights)
             predicted = -(g @ step) - 0.5 * step @ (N @ step)
             actual = st.cost - cand.cost if np.isfinite(cand.cost) else -np.inf
             if actual >= 0.0 and predicted > 0.0:
@@ -476,7 +484,7 @@ def solve_segmented(problem: Problem, plan: SegmentPlan,
         if converged or message.startswith('diverged'):
             break
         old = st.cost
-        st = _evaluate(segs, n, cand.values, True, weights)
+        st = cand
         se = np.sqrt(np.maximum(1.0 / np.maximum(N.diagonal(), 1e-300), 1e-300))
         sigma_steps = np.abs(step) / se
         report = IterationReport(iteration, st.cost, float(sigma_steps.max()), _coord_name(segs, n,
@@ -552,46 +560,76 @@ def _finish(problem: Problem, segs: list[_Segment], n: int, st: _Stacked, conver
     return solution, unc
 
 
-def selected_covariance(N: sp.spmatrix, n_global: int, local: list[np.ndarray]):
-    """Selected blocks of N^-1 for an arrow matrix: dense global coordinates first, then per-segment
-    blocks ``local`` (index arrays, in order) coupled only to their neighbours and to the globals.
+@dataclass
+class ArrowInverse:
+    """Selected blocks of the inverse of a symmetric arrow matrix: the globals, and per local block j
+    its own block, its block with the next local block and its block with the globals."""
 
-    Returns (Cov_globals, [Cov(L_s)], [Cov(L_s, globals)]) in O(segments) small dense operations: the
-    block-tridiagonal part A is reduced by a forward sweep D_s = A_ss - A_s,s-1 D_s-1^-1 A_s-1,s, the
-    diagonal blocks of its inverse come from the backward sweep
-    S_s = D_s^-1 + D_s^-1 A_s,s+1 S_s+1 A_s+1,s D_s^-1 (the RTS smoother's recursion), and the globals
-    from the Schur complement G - B^T A^-1 B.
+    globals: np.ndarray
+    own: list[np.ndarray]
+    next: list[np.ndarray]  # (L_j, L_j+1), one fewer than own
+    cross: list[np.ndarray]  # (L_j, globals)
+
+    def block(self, a: int | None, b: int | None) -> np.ndarray:
+        """The block between local blocks a and b (None: the globals), inside the selected pattern."""
+        if a is None and b is None:
+            return self.globals
+        if a is None:
+            return self.cross[b].T
+        if b is None:
+            return self.cross[a]
+        if a == b:
+            return self.own[a]
+        if b == a + 1:
+            return self.next[a]
+        if a == b + 1:
+            return self.next[b].T
+        raise ValueError(f'blocks {a} and {b} are outside the selected pattern')
+
+
+def selected_inverse(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray], *,
+                     spd: bool = True) -> ArrowInverse:
+    """Selected blocks of M^-1 for a symmetric arrow matrix: index sets ``glob`` (dense rows and columns)
+    and ``local`` (in order), each local block coupled only to its neighbours and to the globals.
+
+    O(blocks) small dense operations: the block-tridiagonal part A is reduced by the forward sweep
+    D_j = A_jj - A_j,j-1 D_j-1^-1 A_j-1,j; the blocks of its inverse come from the backward sweep
+    S_j = D_j^-1 + D_j^-1 A_j,j+1 S_j+1 A_j+1,j D_j^-1, S_j,j+1 = -D_j^-1 A_j,j+1 S_j+1 (the RTS
+    smoother's recursion), and the globals from the Schur complement G - B^T A^-1 B. ``spd=False``:
+    M symmetric and indefinite (every leading block nonsingular), inverted by LU instead of Cholesky.
     """
-    N = N.tocsr()
-    g = np.arange(n_global)
+    inv = _inv_spd if spd else np.linalg.inv
+    M = M.tocsr()
     k = len(local)
 
     def blk(a, b):
-        return N[a][:, b].toarray()
+        return M[a][:, b].toarray()
 
-    G = blk(g, g)
+    G = blk(glob, glob)
     if k == 0:
-        return _inv_spd(G), [], []
+        return ArrowInverse(_sym(inv(G)), [], [], [])
     A = [blk(ix, ix) for ix in local]
-    U = [blk(local[s], local[s + 1]) for s in range(k - 1)]  # A_s,s+1
-    B = [blk(ix, g) for ix in local]
+    U = [blk(local[j], local[j + 1]) for j in range(k - 1)]  # A_j,j+1
+    B = [blk(ix, glob) for ix in local]
     D_inv, y = [], []
-    for s in range(k):
-        D = A[s] - (U[s - 1].T @ D_inv[-1] @ U[s - 1] if s else 0.0)
-        ys = B[s] - (U[s - 1].T @ D_inv[-1] @ y[-1] if s else 0.0)
-        D_inv.append(_inv_spd(D))
-        y.append(ys)
-    X = [np.empty(0)] * k  # (A^-1 B)_s
-    Sig = [np.empty(0)] * k  # (A^-1)_ss
+    for j in range(k):
+        D = A[j] - (U[j - 1].T @ D_inv[-1] @ U[j - 1] if j else 0.0)
+        y.append(B[j] - (U[j - 1].T @ D_inv[-1] @ y[-1] if j else 0.0))
+        D_inv.append(inv(D))
+    X = [np.empty(0)] * k  # (A^-1 B)_j
+    Sig = [np.empty(0)] * k  # (A^-1)_jj
+    Nxt = [np.empty(0)] * (k - 1)  # (A^-1)_j,j+1
     X[-1], Sig[-1] = D_inv[-1] @ y[-1], D_inv[-1]
-    for s in range(k - 2, -1, -1):
-        X[s] = D_inv[s] @ (y[s] - U[s] @ X[s + 1])
-        F = D_inv[s] @ U[s]
-        Sig[s] = D_inv[s] + F @ Sig[s + 1] @ F.T
-    cov_g = _inv_spd(G - sum(b.T @ x for b, x in zip(B, X)))
-    cross = [-x @ cov_g for x in X]
-    own = [sg + x @ cov_g @ x.T for sg, x in zip(Sig, X)]
-    return cov_g, [0.5 * (c + c.T) for c in own], cross
+    for j in range(k - 2, -1, -1):
+        X[j] = D_inv[j] @ (y[j] - U[j] @ X[j + 1])
+        F = D_inv[j] @ U[j]
+        Nxt[j] = -F @ Sig[j + 1]
+        Sig[j] = D_inv[j] - Nxt[j] @ F.T
+    cov_g = _sym(inv(G - sum(b.T @ x for b, x in zip(B, X))))
+    XC = [x @ cov_g for x in X]
+    own = [_sym(sg + xc @ x.T) for sg, x, xc in zip(Sig, X, XC)]
+    nxt = [Nxt[j] + XC[j] @ X[j + 1].T for j in range(k - 1)]
+    return ArrowInverse(cov_g, own, nxt, [-xc for xc in XC])
 
 
 def _inv_spd(M: np.ndarray) -> np.ndarray:
@@ -605,15 +643,68 @@ def _inv_spd(M: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(M, hermitian=True)
 
 
-def _psd_factor(C: np.ndarray) -> np.ndarray:
-    """F with F F^T = C (C symmetric PSD up to rounding), so (S F)(S F)^T is a valid covariance."""
-    w, V = np.linalg.eigh(0.5 * (C + C.T))
-    return V * np.sqrt(np.maximum(w, 0.0))
+class _SandwichBlocks:
+    """Blocks of N^-1 and of the sandwich N^-1 K N^-1 near each segment, without a dense inverse.
+
+    Both are selected blocks of one inverse: [[-K, N], [N, 0]]^-1 = [[0, N^-1], [N^-1, N^-1 K N^-1]],
+    an arrow matrix of the same pattern as N when each block holds a segment's coordinates twice
+    (``selected_inverse``, indefinite). Jacobi-scaled first: the coordinates' information spans ten
+    orders of magnitude. K None: the posterior only (both are N^-1).
+    """
+
+    def __init__(self, N: sp.spmatrix, K: sp.spmatrix | None, n_global: int, local: list[np.ndarray]):
+        n = N.shape[0]
+        self.n, self.n_global, self.local = n, n_global, local
+        self.d = 1.0 / np.sqrt(np.maximum(N.diagonal(), 1e-300))
+        Dm = sp.diags(self.d)
+        Ns = Dm @ N @ Dm
+        self.twice = K is not None
+        g = np.arange(n_global)
+        if self.twice:
+            Ks = Dm @ K @ Dm
+            M = sp.bmat([[-Ks, Ns], [Ns, None]]).tocsr()
+            self.inv = selected_inverse(M, np.concatenate([g, n + g]), [np.concatenate([ix, n + ix])
+                                                                         for ix in local], spd=False)
+        else:
+            self.inv = selected_inverse(Ns, g, local)
+        self.block_of = np.full(n, -1)  # local block of each coordinate, -1 for the globals
+        for j, ix in enumerate(local):
+            self.block_of[ix] = j
+
+    def _part(self, c: np.ndarray, second: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Block id and position inside its block of each coordinate (second: of its sandwich copy)."""
+        b = self.block_of[c]
+        pos = np.empty(c.size, dtype=int)
+        for j in np.unique(b):
+            sel = b == j
+            ix = np.arange(self.n_global) if j < 0 else self.local[j]
+            pos[sel] = np.searchsorted(ix, c[sel]) + (ix.size if second else 0)
+        return b, pos
+
+    def _get(self, a: np.ndarray, b: np.ndarray, second_a: bool, second_b: bool) -> np.ndarray:
+        ba, pa = self._part(a, second_a and self.twice)
+        bb, pb = self._part(b, second_b and self.twice)
+        out = np.empty((a.size, b.size))
+        for x in np.unique(ba):
+            for y in np.unique(bb):
+                rows, cols = np.flatnonzero(ba == x), np.flatnonzero(bb == y)
+                block = self.inv.block(None if x < 0 else int(x), None if y < 0 else int(y))
+                out[np.ix_(rows, cols)] = block[np.ix_(pa[rows], pb[cols])]
+        return out * np.outer(self.d[a], self.d[b])
+
+    def n_inv(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """N^-1 over coordinates a x b (each pair inside the selected pattern)."""
+        return self._get(a, b, False, True)
+
+    def sandwich(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """N^-1 K N^-1 over coordinates a x b."""
+        return self._get(a, b, True, True)
 
 
-#: Above this many stacked coordinates the error bars fall back to the posterior bound (selected
-#: inversion, no dense inverse); below it they include the IMU noise inside the segments.
-MAX_DENSE_COORDINATES = 6000
+#: State covariances are computed exactly every this many seconds of IMU samples (and at every
+#: segment's ends) and interpolated linearly between: valid covariances (convex combinations), within
+#: 0.1 % of the exact ones (a test checks), ten times less work at 100 Hz.
+STATE_COVARIANCE_INTERVAL = 0.1
 
 
 def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -651,88 +742,70 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     every residual, the continuity defects included (they are that noise), so its covariance is
     N^-1 K N^-1 with K = J_own^T J_own + F^T S_w F (J_own: measurement, prior and bias-walk rows; F: the
     adjoint of each segment's noise). The states add the noise integrated since their segment's start
-    and its correlation with the estimate. Columns of the dense N^-1 are only read per segment.
+    and its correlation with the estimate. Only selected blocks of N^-1 and of the sandwich are formed
+    (``_SandwichBlocks``): linear in the record's length. ``solver.uncertainty: cramer_rao``: the
+    posterior N^-1, without the IMU noise inside the segments (optimistic unless they are short).
     """
     io = problem.options.imu
     psd_g, psd_a = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
     n_global = problem.layout.free.size
-    n = st.normal.shape[0]
-    if n > MAX_DENSE_COORDINATES or problem.options.solver.uncertainty == 'cramer_rao':
-        return _posterior(problem, segs, st, keep, n_samples)
-    n_inv = _inv_spd(st.normal.toarray())
-    K = st.normal_without_defects.tolil()
-    inputs = []
-    for s, (seg, ev) in enumerate(zip(segs, st.evaluations)):
-        u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
-        dt = np.diff(ev.traj.t)
-        extra = psd_g * noise_gram(dt, g_gyro) + psd_a * noise_gram(dt, g_accel)
-        K[np.ix_(u, u)] = K[np.ix_(u, u)].toarray() + extra
-        inputs.append((u, g_gyro, g_accel))
-    KN = sp.csr_matrix(K) @ n_inv
+    posterior = problem.options.solver.uncertainty == 'cramer_rao'
+    local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
+    K = None if posterior else st.normal_without_defects.tolil()
+    parts = []
+    for s, seg in enumerate(segs):
+        ev = st.evaluations[s]
+        stride = max(1, round(STATE_COVARIANCE_INTERVAL / max(float(np.median(np.diff(ev.traj.t))), 1e-12)))
+        grid = stride_samples(ev.traj.t.size, stride)
+        S = _state_sensitivities(seg, st.values[s], grid)
+        noise = None
+        if not posterior:
+            u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
+            dt = np.diff(ev.traj.t)
+            K[np.ix_(u, u)] = K[np.ix_(u, u)].toarray() + psd_g * noise_gram(dt, g_gyro) \
+                + psd_a * noise_gram(dt, g_accel)
+            cross = propagate_noise_inputs(ev.traj, psd_g * dt[:, None, None] * g_gyro,
+                                           psd_a * dt[:, None, None] * g_accel)[grid]
+            noise = (u, cross, noise_covariance(ev.traj, psd_g, psd_a, stride))
+        parts.append((grid, S, noise))
+    blocks = _SandwichBlocks(st.normal, None if posterior else sp.csr_matrix(K), n_global, local)
     g = np.arange(n_global)
-    cov_g = _sym(n_inv[:, g].T @ KN[:, g])
     states = np.empty((n_samples, 9, 9))
     pos = 0
     rows = []
-    for s, seg in enumerate(segs):
+    for s, (seg, (grid, S, noise)) in enumerate(zip(segs, parts)):
         layout = seg.problem.layout
         cols = seg.cols[layout.free]
-        C = _sym(n_inv[:, cols].T @ KN[:, cols])
-        ev, k, S = _state_sensitivities(seg, st.values[s], keep[s])
-        tr = ev.traj
-        u, g_gyro, g_accel = inputs[s]
-        dt = np.diff(tr.t)[:, None, None]
-        noise_cross = propagate_noise_inputs(tr, psd_g * dt * g_gyro, psd_a * dt * g_accel)[k]
-        cross = S @ n_inv[np.ix_(cols, u)] @ np.swapaxes(noise_cross, 1, 2)
-        P = S @ C @ np.swapaxes(S, 1, 2) + noise_covariance(tr, psd_g, psd_a)[k] - cross \
-            - np.swapaxes(cross, 1, 2)
-        states[pos:pos + k.size] = P
+        P = S @ blocks.sandwich(cols, cols) @ np.swapaxes(S, 1, 2)
+        if noise is not None:
+            u, noise_cross, Q = noise
+            cross = S @ blocks.n_inv(cols, u) @ np.swapaxes(noise_cross, 1, 2)
+            P = P + Q - cross - np.swapaxes(cross, 1, 2)
+        t = st.evaluations[s].traj.t
+        k = keep[s] - seg.start
+        states[pos:pos + k.size] = _interpolated(t[grid], clip_psd(P), t[k])
         pos += k.size
-        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
-    cr = _sym(n_inv[np.ix_(g, g)])
-    return SegmentedUncertainty(cr, cov_g, None, None, states=clip_psd(states), segment_rows=rows)
+        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(st.values[s])})
+    cr = blocks.n_inv(g, g)
+    return SegmentedUncertainty(_sym(cr), _sym(blocks.sandwich(g, g)), None, None, states=states,
+                                segment_rows=rows)
 
 
-def _state_sensitivities(seg: _Segment, values: ParameterValues, keep: np.ndarray):
-    """The segment evaluated again with its sensitivities (one segment at a time: bounded memory), the
-    local indices of the IMU samples it contributes, and d(states)/d(its free coordinates) there."""
-    ev = evaluate(seg.problem, values)
-    k = keep - seg.start
-    tr, layout = ev.traj, seg.problem.layout
-    return ev, k, _kinematic_jacobian(layout, ev.values, tr.dphi[k], tr.dv[k], tr.dp[k])[:, :, layout.free]
+def _interpolated(t_grid: np.ndarray, P: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """P (G, 9, 9) at the grid times, linearly interpolated to the times t (inside the grid)."""
+    if t_grid.size == 1:
+        return np.broadcast_to(P, (t.size,) + P.shape[1:]).copy()
+    i = np.clip(np.searchsorted(t_grid, t, side='right') - 1, 0, t_grid.size - 2)
+    w = ((t - t_grid[i]) / (t_grid[i + 1] - t_grid[i]))[:, None, None]
+    return (1.0 - w) * P[i] + w * P[i + 1]
+
+
+def _state_sensitivities(seg: _Segment, values: ParameterValues, at: np.ndarray) -> np.ndarray:
+    """d(states)/d(the segment's free coordinates) (M, 9, n) at its IMU samples ``at``, from the
+    kinematics integrated again (one segment at a time: bounded memory)."""
+    tr, layout = trajectory(seg.problem, values), seg.problem.layout
+    return _kinematic_jacobian(layout, values, tr.dphi[at], tr.dv[at], tr.dp[at])[:, :, layout.free]
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
     return 0.5 * (C + C.T)
-
-
-def _posterior(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
-               n_samples: int) -> SegmentedUncertainty:
-    """The posterior bound N^-1 by selected inversion (no dense inverse): it leaves out the IMU noise
-    inside the segments, so it is optimistic unless they are short."""
-    n_global = problem.layout.free.size
-    local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
-    cov_g, own_cov, cross = selected_covariance(st.normal, n_global, local)
-    states = np.empty((n_samples, 9, 9))
-    pos = 0
-    rows = []
-    for s, seg in enumerate(segs):
-        layout = seg.problem.layout
-        cols = seg.cols[layout.free]
-        ev, k, S = _state_sensitivities(seg, st.values[s], keep[s])
-        if s == 0:
-            C = cov_g[np.ix_(cols, cols)]
-        else:
-            ix = local[s - 1]
-            full = np.zeros((ix.size + n_global,) * 2)
-            full[:n_global, :n_global] = cov_g
-            full[n_global:, n_global:] = own_cov[s - 1]
-            full[n_global:, :n_global] = cross[s - 1]
-            full[:n_global, n_global:] = cross[s - 1].T
-            where = np.where(cols >= n_global, n_global + np.searchsorted(ix, cols), cols)
-            C = full[np.ix_(where, where)]
-        SF = (S.reshape(-1, cols.size) @ _psd_factor(C)).reshape(k.size, 9, -1)
-        states[pos:pos + k.size] = SF @ np.swapaxes(SF, 1, 2)
-        pos += k.size
-        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(ev.values)})
-    return SegmentedUncertainty(cov_g, cov_g, None, None, states=states, segment_rows=rows)

@@ -127,6 +127,24 @@ def test_noise_covariance_matches_its_forward_map():
         assert np.allclose(P[k], ref, rtol=1e-9, atol=1e-15 * np.abs(ref).max())
 
 
+def test_noise_covariance_in_blocks_and_on_a_stride_equals_the_plain_recursion():
+    traj = run(PARAMS)
+    psd_g, psd_a = 1e-6, 4e-4
+    F, Q = K._noise_steps(traj, psd_g, psd_a)
+    P = [np.zeros((9, 9))]
+    for k in range(F.shape[0]):
+        P.append(F[k] @ P[-1] @ F[k].T + Q[k])
+    P = np.array(P)
+    scale = np.abs(P).max()
+    assert np.allclose(K.noise_covariance(traj, psd_g, psd_a), P, rtol=1e-10, atol=1e-14 * scale)
+    n = traj.t.size
+    for stride in (2, 7, n - 1, n + 5):
+        at = K.stride_samples(n, stride)
+        assert at[0] == 0 and at[-1] == n - 1
+        assert np.allclose(K.noise_covariance(traj, psd_g, psd_a, stride), P[at], rtol=1e-10,
+                           atol=1e-14 * scale)
+
+
 CAL_KEYS = ('accel_scale', 'gyro_scale', 'accel_misalignment', 'gyro_misalignment')
 CAL_VALUES = {'accel_scale': np.array([0.01, -0.02, 0.015]), 'gyro_scale': np.array([-0.01, 0.02, 0.03]),
               'accel_misalignment': np.array([0.002, -0.003, 0.004, 0.001, -0.002, 0.003]),

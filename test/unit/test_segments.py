@@ -63,16 +63,41 @@ def random_arrow(rng, n_global, sizes):
     return M, local
 
 
-def test_selected_covariance_equals_the_dense_inverse_blocks():
+def test_selected_inverse_equals_the_dense_inverse_blocks():
     rng = np.random.default_rng(3)
     M, local = random_arrow(rng, 5, [9, 15, 9, 12])
     inv = np.linalg.inv(M)
-    cov_g, own, cross = seg.selected_covariance(sp.csr_matrix(M), 5, local)
     g = np.arange(5)
-    assert np.allclose(cov_g, inv[np.ix_(g, g)], rtol=1e-8, atol=1e-12)
-    for ix, c, x in zip(local, own, cross):
-        assert np.allclose(c, inv[np.ix_(ix, ix)], rtol=1e-8, atol=1e-12)
-        assert np.allclose(x, inv[np.ix_(ix, g)], rtol=1e-8, atol=1e-12)
+    sel = seg.selected_inverse(sp.csr_matrix(M), g, local)
+    assert np.allclose(sel.globals, inv[np.ix_(g, g)], rtol=1e-8, atol=1e-12)
+    for j, ix in enumerate(local):
+        assert np.allclose(sel.own[j], inv[np.ix_(ix, ix)], rtol=1e-8, atol=1e-12)
+        assert np.allclose(sel.cross[j], inv[np.ix_(ix, g)], rtol=1e-8, atol=1e-12)
+        if j + 1 < len(local):
+            assert np.allclose(sel.next[j], inv[np.ix_(ix, local[j + 1])], rtol=1e-8, atol=1e-12)
+            assert np.allclose(sel.block(j + 1, j), inv[np.ix_(local[j + 1], ix)], rtol=1e-8, atol=1e-12)
+    with pytest.raises(ValueError, match='outside the selected pattern'):
+        sel.block(0, 2)
+
+
+def test_sandwich_blocks_equal_the_dense_sandwich_without_forming_it():
+    rng = np.random.default_rng(5)
+    N, local = random_arrow(rng, 6, [9, 9, 12, 9])
+    K, _ = random_arrow(np.random.default_rng(6), 6, [9, 9, 12, 9])  # same pattern, other values
+    scale = 10.0 ** rng.uniform(-4, 4, N.shape[0])  # information over eight orders of magnitude
+    N, K = N * np.outer(scale, scale), K * np.outer(scale, scale)
+    n_inv = np.linalg.inv(N)
+    dense = n_inv @ K @ n_inv
+    blocks = seg._SandwichBlocks(sp.csr_matrix(N), sp.csr_matrix(K), 6, local)
+    posterior = seg._SandwichBlocks(sp.csr_matrix(N), None, 6, local)
+    for s in range(len(local)):
+        # a segment's coordinates: some globals, its own block and the next one's (its defect)
+        cols = np.concatenate([[0, 2, 5], local[s], local[s + 1][:4] if s + 1 < len(local) else []]).astype(int)
+        ref = dense[np.ix_(cols, cols)]
+        assert np.allclose(blocks.sandwich(cols, cols), ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
+        ref = n_inv[np.ix_(cols, cols)]
+        assert np.allclose(blocks.n_inv(cols, cols), ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
+        assert np.allclose(posterior.sandwich(cols, cols), ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
 
 
 @pytest.fixture(scope='module')
@@ -113,3 +138,16 @@ def test_multiple_shooting_needs_the_imu_noise_densities(gnss_problem):
         problem.options, imu=dataclasses.replace(problem.options.imu, gyro_noise_density=0.0)))
     with pytest.raises(EstimationError, match='imu.gyro_noise_density'):
         seg.solve_segmented(quiet, plan)
+
+
+def test_state_covariances_on_the_coarse_grid_match_the_exact_ones(gnss_problem, monkeypatch):
+    problem, plan = gnss_problem
+    _, coarse = seg.solve_segmented(problem, plan)
+    monkeypatch.setattr(seg, 'STATE_COVARIANCE_INTERVAL', 0.0)  # every IMU sample exactly
+    _, exact = seg.solve_segmented(problem, plan)
+    assert coarse.states.shape == exact.states.shape == (problem.t.size, 9, 9)
+    sd_coarse = np.sqrt(np.diagonal(coarse.states, axis1=1, axis2=2))
+    sd_exact = np.sqrt(np.diagonal(exact.states, axis1=1, axis2=2))
+    assert np.abs(sd_coarse / sd_exact - 1.0).max() < 1e-3
+    assert np.array_equal(coarse.covariance, exact.covariance)
+    assert np.linalg.eigvalsh(coarse.states).min() >= 0.0
