@@ -235,8 +235,13 @@ def load_truth_flight(input_bag: str | Path) -> Any:
 
 def load_truth(input_bag: str | Path) -> dict[str, float] | None:
     """True parameter values of a simulated flight (truth file next to the bag), else None."""
-    truth = load_truth_flight(input_bag)
-    return dict(truth.parameters) if truth is not None else None
+    from . import simulate
+
+    try:
+        return simulate.load_truth_parameters(input_bag)
+    except FseError as err:
+        log.warning('ignoring the truth file of %s: %s', input_bag, err)
+        return None
 
 
 def parameter_table(result: RunResult, truth: dict[str, float] | None = None) -> str:

@@ -1251,6 +1251,19 @@ def load_truth(bag_path: str | os.PathLike[str]) -> Truth | None:
         raise BagError(f'Reading {path}: {err}') from err
 
 
+def load_truth_parameters(bag_path: str | os.PathLike[str]) -> dict[str, float] | None:
+    """Only the true parameter values of ``load_truth`` (its arrays are not read: an hour of truth
+    is 0.7 s of decompression for a table's column), or None if there is no truth file."""
+    path = truth_path(bag_path)
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return dict(json.loads(str(data['meta']))['parameters'])
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
+        raise BagError(f'Reading {path}: {err}') from err
+
+
 def write_simulation(path: str | os.PathLike[str], flight: SimulatedFlight, *, storage: str = 'mcap',
                      overwrite: bool = False) -> Path:
     """Write the recorded streams as a rosbag2 bag at ``path`` and the truth beside it.

@@ -330,10 +330,10 @@ def imu_noise_gradients(
     mu_v = lam_v + h_prev * sum_lp + h_next * _shift_up(sum_lp)
     sum_mv = _rsum(mu_v)
     nu = h_prev * sum_mv + h_next * _shift_up(sum_mv)
-    mu_phi = lam_phi + np.cross(a[:, :, None], nu, axis=1)
+    mu_phi = lam_phi + skew(a) @ nu  # a x nu
     sum_mphi = _rsum(mu_phi)
-    grad_gyro = np.einsum('nji,njc->nic', g_gyro, sum_mphi[1:])
-    grad_accel = np.einsum('nji,njc->nic', g_accel, sum_mv[1:])
+    grad_gyro = np.swapaxes(g_gyro, 1, 2) @ sum_mphi[1:]
+    grad_accel = np.swapaxes(g_accel, 1, 2) @ sum_mv[1:]
     return grad_gyro, grad_accel
 
 

@@ -25,6 +25,15 @@ _BLOCK_TO_ENU[0:3, 6:9] = ENU_FROM_NED  # position
 _BLOCK_TO_ENU[3:6, 0:3] = ENU_FROM_NED  # rotation about the fixed axes
 
 
+def _selected(A: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """A P_n A^T (N, m, m) for stacked P (N, k, k) and A (m, k) a signed selection (one +-1 per row,
+    as ``_BLOCK_TO_ENU``): an indexing, several times faster than N small matrix products."""
+    rows, cols = np.nonzero(A)
+    assert np.array_equal(rows, np.arange(A.shape[0])), 'not a signed selection'
+    sign = A[rows, cols]
+    return P[:, cols[:, None], cols[None, :]] * np.outer(sign, sign)
+
+
 class Estimate:
     """The result of ``core.estimator.estimate``."""
 
@@ -152,15 +161,15 @@ class Estimate:
         P = getattr(self.uncertainty, 'states', None)
         if P is None:
             P = state_covariance(self.problem, self.solution.evaluation, self.uncertainty)
-        pose_cov = _BLOCK_TO_ENU @ P @ _BLOCK_TO_ENU.T
+        pose_cov = _selected(_BLOCK_TO_ENU, P)
         Rt = np.swapaxes(traj.R, 1, 2)
         u = np.einsum('nij,nj->ni', Rt, traj.v)
-        J_u = np.zeros((traj.t.size, 3, 9))
+        J_u = np.empty((traj.t.size, 3, 6))  # d(body velocity)/d(phi, v); position does not enter
         J_u[:, :, 0:3] = Rt @ skew(traj.v)
         J_u[:, :, 3:6] = Rt
         J_u = FLU_FROM_FRD @ J_u
         twist_cov = np.zeros((traj.t.size, 6, 6))
-        twist_cov[:, 0:3, 0:3] = J_u @ P @ np.swapaxes(J_u, 1, 2)
+        twist_cov[:, 0:3, 0:3] = J_u @ P[:, :6, :6] @ np.swapaxes(J_u, 1, 2)
         twist_cov[:, 3:6, 3:6] = self._rate_covariance()
         return OdometrySeries(
             t=self.t,

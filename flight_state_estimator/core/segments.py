@@ -241,11 +241,14 @@ class _Assembler:
     def add(self, J: np.ndarray, r: np.ndarray, cols: np.ndarray) -> None:
         if J.size == 0:
             return
-        block = J.T @ J
+        self.add_block(J.T @ J, cols)
+        np.add.at(self.gradient, cols, J.T @ r)
+
+    def add_block(self, block: np.ndarray, cols: np.ndarray) -> None:
+        """Add a dense (k, k) block over the stacked columns cols (k,)."""
         self.rows.append(np.repeat(cols, cols.size))
         self.cols.append(np.tile(cols, cols.size))
         self.data.append(block.ravel())
-        np.add.at(self.gradient, cols, J.T @ r)
 
     def matrix(self) -> sp.csc_matrix:
         if not self.rows:
@@ -723,8 +726,7 @@ def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np
         wj = np.zeros(term.J.shape[:2] + (u.size,))
         wj[:, :, where_own] = term.weight[:, :, None] * term.J
         lam_m = np.einsum('mji,mjc->mic', term.H, wj)
-        np.add.at(lam, term.index, (1.0 - term.alpha)[:, None, None] * lam_m)
-        np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
+        lam += (_spread(term.index, term.alpha, n) @ lam_m.reshape(lam_m.shape[0], -1)).reshape(lam.shape)
     if defect is not None:
         H_end, J, cols = defect
         Ju = np.zeros((9, u.size))
@@ -732,6 +734,14 @@ def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np
         lam[-1] += H_end.T @ Ju
     g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
     return u, g_gyro, g_accel
+
+
+def _spread(index: np.ndarray, alpha: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, M) sparse: sample m's share 1 - alpha to IMU sample index[m] and alpha to the next one (the
+    transpose of the interpolation ``states_at``); a product with it replaces two slow ``np.add.at``."""
+    m = np.arange(index.size)
+    ij = (np.concatenate([index, index + 1]), np.concatenate([m, m]))
+    return sp.csr_matrix((np.concatenate([1.0 - alpha, alpha]), ij), shape=(n, index.size))
 
 
 def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
@@ -751,7 +761,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     n_global = problem.layout.free.size
     posterior = problem.options.solver.uncertainty == 'cramer_rao'
     local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
-    K = None if posterior else st.normal_without_defects.tolil()
+    noise_info = _Assembler(st.normal.shape[0])  # F^T S_w F: the IMU noise inside each segment
     parts = []
     for s, seg in enumerate(segs):
         ev = st.evaluations[s]
@@ -762,13 +772,13 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         if not posterior:
             u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
             dt = np.diff(ev.traj.t)
-            K[np.ix_(u, u)] = K[np.ix_(u, u)].toarray() + psd_g * noise_gram(dt, g_gyro) \
-                + psd_a * noise_gram(dt, g_accel)
+            noise_info.add_block(psd_g * noise_gram(dt, g_gyro) + psd_a * noise_gram(dt, g_accel), u)
             cross = propagate_noise_inputs(ev.traj, psd_g * dt[:, None, None] * g_gyro,
                                            psd_a * dt[:, None, None] * g_accel)[grid]
             noise = (u, cross, noise_covariance(ev.traj, psd_g, psd_a, stride))
         parts.append((grid, S, noise))
-    blocks = _SandwichBlocks(st.normal, None if posterior else sp.csr_matrix(K), n_global, local)
+    K = None if posterior else st.normal_without_defects + noise_info.matrix()
+    blocks = _SandwichBlocks(st.normal, K, n_global, local)
     g = np.arange(n_global)
     states = np.empty((n_samples, 9, 9))
     pos = 0

@@ -92,7 +92,8 @@ def test_sandwich_blocks_equal_the_dense_sandwich_without_forming_it():
     posterior = seg._SandwichBlocks(sp.csr_matrix(N), None, 6, local)
     for s in range(len(local)):
         # a segment's coordinates: some globals, its own block and the next one's (its defect)
-        cols = np.concatenate([[0, 2, 5], local[s], local[s + 1][:4] if s + 1 < len(local) else []]).astype(int)
+        after = local[s + 1][:4] if s + 1 < len(local) else []
+        cols = np.concatenate([[0, 2, 5], local[s], after]).astype(int)
         ref = dense[np.ix_(cols, cols)]
         assert np.allclose(blocks.sandwich(cols, cols), ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max())
         ref = n_inv[np.ix_(cols, cols)]

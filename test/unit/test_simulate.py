@@ -422,6 +422,7 @@ def test_truth_round_trip(tmp_path, flights: dict[str, sim.SimulatedFlight]) -> 
         sim.save_truth(bag, flights['gnss_ahrs'])
     sim.save_truth(bag, flights['gnss_ahrs'], overwrite=True)
     _assert_same_truth(sim.load_truth(str(bag)), flights['gnss_ahrs'].truth)
+    assert sim.load_truth_parameters(bag) == flights['gnss_ahrs'].truth.parameters
     assert sorted(p.name for p in tmp_path.iterdir()) == ['flight.truth.npz']  # no temporary left
 
 
@@ -429,6 +430,9 @@ def test_corrupt_truth_is_a_bag_error(tmp_path) -> None:
     sim.truth_path(tmp_path / 'flight').write_bytes(b'not a zip file')
     with pytest.raises(BagError, match='flight.truth.npz'):
         sim.load_truth(tmp_path / 'flight')
+    with pytest.raises(BagError, match='flight.truth.npz'):
+        sim.load_truth_parameters(tmp_path / 'flight')
+    assert sim.load_truth_parameters(tmp_path / 'other') is None
 
 
 def test_write_simulation_wiring(tmp_path, monkeypatch, flights: dict[str, sim.SimulatedFlight]) -> None:
