@@ -13,8 +13,9 @@ For each flight length (default 5, 20 and 60 minutes) this script
    functions by forward finite differences (n_free + 1 propagations per iteration,
    ``core.estimator.evaluate(jacobian=False)``), plain Gauss-Newton with step halving; in a child
    process with the same timeout;
-4. times the kernels: one Gauss-Newton iteration (``core.estimator.evaluate`` with the sensitivities +
-   the normal-equation solve) per 1000 IMU samples, and the same for the finite-difference Jacobian.
+4. times the kernels per 1000 IMU samples: one multiple-shooting Gauss-Newton iteration (every segment
+   evaluated with its sensitivities, the defects, the sparse solve), the kinematics alone, the error
+   bars, and the baseline's finite-difference Jacobian.
 
 ``--set KEY=VALUE`` is passed to `fse estimate` (and to the baseline and the kernels), so the
 segment settings of multiple shooting can be given once they exist. The README's end-to-end
@@ -168,9 +169,13 @@ def finite_difference_jacobian(problem, values, r: np.ndarray, evaluate, h: floa
 
 
 def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3) -> list[dict]:
-    """Time of one iteration (evaluate with sensitivities + normal-equation solve) per 1000 IMU samples."""
+    """Per 1000 IMU samples: one multiple-shooting Gauss-Newton iteration (every segment evaluated with
+    its sensitivities, the defects, the sparse normal-equation solve), the kinematics alone (integration
+    + sensitivities of every segment), the error bars (selected sandwich blocks + state covariances),
+    and the finite-difference Jacobian of single shooting (the baseline's kernel)."""
     from flight_state_estimator.config import load_settings
-    from flight_state_estimator.core.estimator import evaluate
+    from flight_state_estimator.core import segments
+    from flight_state_estimator.core.estimator import evaluate, trajectory
     from flight_state_estimator.core.problem import build_problem, initial_values
 
     settings = load_settings(config, sets)
@@ -178,23 +183,40 @@ def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3)
     for length in minutes:
         record = simulate.simulate('long_flight', 0, duration=60.0 * length).record
         problem = build_problem(record, settings.estimator)
-        values = initial_values(problem)
-        best_iteration, best_fd = math.inf, math.inf
+        plan = segments.plan_segments(problem.t, settings.estimator, problem.t_shift)
+        segs, n_coords = segments._segments(problem, plan, settings.estimator.segments.bias_model == 'shared')
+        values = segments._initial(segs)
+
+        def iteration():
+            st = segments._evaluate(segs, n_coords, values, True)
+            segments._solve_normal(st.normal, st.gradient, 0.0)
+            return st
+
+        def kinematics():
+            for seg, v in zip(segs, values):
+                trajectory(seg.problem, v)
+
+        best = {'iteration': math.inf, 'kinematics': math.inf, 'error_bars': math.inf}
         for _ in range(repeat):
-            started = time.perf_counter()
-            ev = evaluate(problem, values)
-            info = ev.J.T @ ev.J
-            np.linalg.solve(info + 1e-12 * np.eye(len(info)), -ev.J.T @ ev.r)
-            best_iteration = min(best_iteration, time.perf_counter() - started)
-        started = time.perf_counter()
-        r = evaluate(problem, values, jacobian=False).r
-        finite_difference_jacobian(problem, values, r, evaluate)
-        best_fd = min(best_fd, time.perf_counter() - started)
+            best['iteration'] = min(best['iteration'], _timed(iteration))
+            best['kinematics'] = min(best['kinematics'], _timed(kinematics))
+        st = iteration()
+        traj, keep = segments._concatenate(segs, st.evaluations, problem)
+        best['error_bars'] = _timed(lambda: segments._uncertainty(problem, segs, st, keep, traj.t.size))
+        single = initial_values(problem)
+        r = evaluate(problem, single, jacobian=False).r
+        best['fd_jacobian'] = _timed(lambda: finite_difference_jacobian(problem, single, r, evaluate))
         n = problem.t.size
-        rows.append({'minutes': length, 'imu_samples': n, 'iteration_s': best_iteration,
-                     'iteration_ms_per_1000': 1e6 * best_iteration / n, 'fd_jacobian_s': best_fd,
-                     'fd_ms_per_1000': 1e6 * best_fd / n})
+        rows.append({'minutes': length, 'imu_samples': n, 'segments': len(segs), 'coordinates': n_coords,
+                     **{f'{k}_s': v for k, v in best.items()},
+                     **{f'{k}_ms_per_1000': 1e6 * v / n for k, v in best.items()}})
     return rows
+
+
+def _timed(fn) -> float:
+    started = time.perf_counter()
+    fn()
+    return time.perf_counter() - started
 
 
 # ------------------------------------------------------------------------------------------- main
@@ -300,12 +322,13 @@ def print_table(rows: list[dict]) -> None:
 
 
 def print_kernels(rows: list[dict]) -> None:
-    print('\n| flight | IMU samples | one iteration s | ms per 1000 samples | FD Jacobian s | '
-          'FD ms per 1000 samples |')
-    print('| --- | ---: | ---: | ---: | ---: | ---: |')
+    print('\n| flight | IMU samples | segments | coordinates | iteration ms per 1000 samples | '
+          'of it kinematics | error bars ms per 1000 | single-shooting FD Jacobian ms per 1000 |')
+    print('| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |')
     for r in rows:
-        print(f'| {r["minutes"]:g} min | {r["imu_samples"]} | {r["iteration_s"]:.3f} | '
-              f'{r["iteration_ms_per_1000"]:.2f} | {r["fd_jacobian_s"]:.3f} | {r["fd_ms_per_1000"]:.2f} |')
+        print(f'| {r["minutes"]:g} min | {r["imu_samples"]} | {r["segments"]} | {r["coordinates"]} | '
+              f'{r["iteration_ms_per_1000"]:.2f} | {r["kinematics_ms_per_1000"]:.2f} | '
+              f'{r["error_bars_ms_per_1000"]:.2f} | {r["fd_jacobian_ms_per_1000"]:.2f} |')
 
 
 if __name__ == '__main__':

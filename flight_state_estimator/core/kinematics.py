@@ -222,27 +222,40 @@ def _input_sensitivities(triad: str, calibration: ImuCalibration, c_inv: np.ndar
 
 def _add_sensitivities(traj: Trajectory, dt: np.ndarray, a: np.ndarray, R0: np.ndarray, v0: np.ndarray,
                        calibration: ImuCalibration, c_inv: tuple[np.ndarray, np.ndarray]):
+    """d(phi, v, p)/d(kinematic parameters) by the recursions of ``propagate``, differentiated.
+
+    Only the columns that move the specific force in nav axes (initial attitude, gyro and accelerometer
+    terms) are integrated; the initial position and velocity enter in closed form (I, R0 and t R0).
+    """
     n = traj.t.size
     R = traj.R
     half = 0.5 * dt[:, None, None]
     n_cols = N_KINEMATIC + calibration.size
+    gyro_cols, G = _input_sensitivities('gyro', calibration, c_inv[0], traj.omega)
+    accel_cols, F = _input_sensitivities('accel', calibration, c_inv[1], traj.f)
+    att = np.concatenate([np.arange(KIN_ATTITUDE0.start, KIN_ATTITUDE0.stop), gyro_cols])
+    moving = np.sort(np.concatenate([att, accel_cols]))
+    at_att, at_accel = np.searchsorted(moving, att), np.searchsorted(moving, accel_cols)
+    # a slice where it can (no calibration: columns 6-14): numpy scatters along the last axis slowly
+    cols = slice(moving[0], moving[-1] + 1) if moving[-1] - moving[0] + 1 == moving.size else moving
+    drotvec = half * (G[:-1] + G[1:])
 
     dphi = np.zeros((n, 3, n_cols))
     dphi[:, :, KIN_ATTITUDE0] = np.eye(3)
-    jr = right_jacobian(traj.rotvec)
-    gyro_cols, G = _input_sensitivities('gyro', calibration, c_inv[0], traj.omega)
-    drotvec = half * (G[:-1] + G[1:])
-    dphi[:, :, gyro_cols] = _cumsum0(R[1:] @ jr @ drotvec)
-
-    # d(R f)/d(gamma) = -[a]x dphi + R d(f)
-    da = -skew(a) @ dphi
-    accel_cols, F = _input_sensitivities('accel', calibration, c_inv[1], traj.f)
-    da[:, :, accel_cols] += R @ F
-    dv = _cumsum0(half * (da[:-1] + da[1:]))
-    dv[:, :, KIN_VELOCITY0] += R0
-    dv[:, :, KIN_ATTITUDE0] += -skew(v0)
-    dp = _cumsum0(half * (dv[:-1] + dv[1:]))
-    dp[:, :, KIN_POSITION0] += np.eye(3)
+    dphi[:, :, gyro_cols] = _cumsum0(R[1:] @ right_jacobian(traj.rotvec) @ drotvec)
+    # d(R f)/d(gamma) = -[a]x dphi + R d(f), over the moving columns
+    da = np.empty((n, 3, moving.size))
+    da[:, :, at_att] = -skew(a) @ dphi[:, :, att]
+    da[:, :, at_accel] = R @ F
+    dv_moving = _cumsum0(half * (da[:-1] + da[1:]))
+    dv_moving[:, :, at_att[:3]] += -skew(v0)  # the initial attitude turns the initial body velocity
+    dv = np.zeros((n, 3, n_cols))
+    dv[:, :, cols] = dv_moving
+    dv[:, :, KIN_VELOCITY0] = R0
+    dp = np.zeros((n, 3, n_cols))
+    dp[:, :, cols] = _cumsum0(half * (dv_moving[:-1] + dv_moving[1:]))
+    dp[:, :, KIN_VELOCITY0] = _cumsum0(dt)[:, None, None] * R0
+    dp[:, :, KIN_POSITION0] = np.eye(3)
     traj.dphi, traj.dv, traj.dp = dphi, dv, dp
     traj.gyro_columns, traj.drotvec = gyro_cols, drotvec
 

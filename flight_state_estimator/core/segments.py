@@ -49,7 +49,6 @@ from .estimator import (
     noise_gram,
     relaxed_damping,
     reweight,
-    trajectory,
 )
 from .frames import log_so3, right_jacobian_inv, skew
 from .kinematics import (
@@ -223,6 +222,8 @@ class _Stacked:
     gradient: np.ndarray | None
     normal_without_defects: sp.csc_matrix | None = None
     defects: dict = field(default_factory=dict)  # s -> (d r / d x_end (9, 9), J (9, k), cols (k,))
+    # per segment (its covariance grid, d(states)/d(its free coordinates) there): kept for the error bars
+    grid_sensitivities: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     @property
     def cost(self) -> float:
@@ -326,7 +327,7 @@ def _bias_walk(seg_prev: _Segment, seg: _Segment, vp: ParameterValues, v: Parame
 def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacobian: bool,
               weights: list[list[np.ndarray]] | None = None) -> _Stacked:
     """weights: [segment][measurement] (M, d) replacing the configured ones (``core.weighting``)."""
-    evaluations, extra, defects = [], [], {}
+    evaluations, extra, defects, grids = [], [], {}, []
     asm = _Assembler(n) if jacobian else None
     asm_defects = _Assembler(n) if jacobian else None
     for s, seg in enumerate(segs):
@@ -334,6 +335,7 @@ def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacob
         evaluations.append(ev)
         if jacobian:
             asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
+            grids.append(_grid_sensitivities(seg, ev))
         if s > 0 and seg.linked:
             r, J, cols, H_end = _defect(evaluations[s - 1], segs[s - 1], seg, values[s], jacobian)
             extra.append(r)
@@ -353,7 +355,7 @@ def _evaluate(segs: list[_Segment], n: int, values: list[ParameterValues], jacob
         return _Stacked(values, evaluations, r_extra, None, None)
     own = asm.matrix()
     return _Stacked(values, evaluations, r_extra, own + asm_defects.matrix(),
-                    asm.gradient + asm_defects.gradient, own, defects)
+                    asm.gradient + asm_defects.gradient, own, defects, grids)
 
 
 def _drop_sensitivities(ev: Evaluation) -> None:
@@ -765,9 +767,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     parts = []
     for s, seg in enumerate(segs):
         ev = st.evaluations[s]
-        stride = max(1, round(STATE_COVARIANCE_INTERVAL / max(float(np.median(np.diff(ev.traj.t))), 1e-12)))
-        grid = stride_samples(ev.traj.t.size, stride)
-        S = _state_sensitivities(seg, st.values[s], grid)
+        grid, S = st.grid_sensitivities[s]
         noise = None
         if not posterior:
             u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
@@ -775,7 +775,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
             noise_info.add_block(psd_g * noise_gram(dt, g_gyro) + psd_a * noise_gram(dt, g_accel), u)
             cross = propagate_noise_inputs(ev.traj, psd_g * dt[:, None, None] * g_gyro,
                                            psd_a * dt[:, None, None] * g_accel)[grid]
-            noise = (u, cross, noise_covariance(ev.traj, psd_g, psd_a, stride))
+            noise = (u, cross, noise_covariance(ev.traj, psd_g, psd_a, _covariance_stride(ev.traj.t)))
         parts.append((grid, S, noise))
     K = None if posterior else st.normal_without_defects + noise_info.matrix()
     blocks = _SandwichBlocks(st.normal, K, n_global, local)
@@ -810,11 +810,18 @@ def _interpolated(t_grid: np.ndarray, P: np.ndarray, t: np.ndarray) -> np.ndarra
     return (1.0 - w) * P[i] + w * P[i + 1]
 
 
-def _state_sensitivities(seg: _Segment, values: ParameterValues, at: np.ndarray) -> np.ndarray:
-    """d(states)/d(the segment's free coordinates) (M, 9, n) at its IMU samples ``at``, from the
-    kinematics integrated again (one segment at a time: bounded memory)."""
-    tr, layout = trajectory(seg.problem, values), seg.problem.layout
-    return _kinematic_jacobian(layout, values, tr.dphi[at], tr.dv[at], tr.dp[at])[:, :, layout.free]
+def _covariance_stride(t: np.ndarray) -> int:
+    """IMU samples between the exact state covariances: ``STATE_COVARIANCE_INTERVAL`` at this rate."""
+    return max(1, round(STATE_COVARIANCE_INTERVAL / max(float(np.median(np.diff(t))), 1e-12)))
+
+
+def _grid_sensitivities(seg: _Segment, ev: Evaluation) -> tuple[np.ndarray, np.ndarray]:
+    """The segment's covariance grid (``stride_samples``) and d(states)/d(its free coordinates)
+    (G, 9, n) there, taken before its sensitivities are freed."""
+    tr, layout = ev.traj, seg.problem.layout
+    grid = stride_samples(tr.t.size, _covariance_stride(tr.t))
+    S = _kinematic_jacobian(layout, ev.values, tr.dphi[grid], tr.dv[grid], tr.dp[grid])[:, :, layout.free]
+    return grid, S
 
 
 def _sym(C: np.ndarray) -> np.ndarray:
