@@ -125,25 +125,29 @@ def right_jacobian_inv(phi: np.ndarray) -> np.ndarray:
 def quaternion_from_R(R: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) as (x, y, z, w) with w >= 0 of rotation matrices (..., 3, 3)."""
     R = np.asarray(R, dtype=float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    d10, d01 = R[..., 1, 0] + R[..., 0, 1], R[..., 1, 0] - R[..., 0, 1]
-    d20, d02 = R[..., 2, 0] + R[..., 0, 2], R[..., 0, 2] - R[..., 2, 0]
-    d21, d12 = R[..., 2, 1] + R[..., 1, 2], R[..., 2, 1] - R[..., 1, 2]
-    # Shepperd's method: of four algebraically equal forms, use the one with the largest divisor.
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
     traces = np.stack([1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22,
                        1.0 + m00 + m11 + m22], axis=-1)
-    s = 2.0 * np.sqrt(np.maximum(traces, 1e-30))
-    s0, s1, s2, s3 = np.moveaxis(s, -1, 0)
-    forms = np.stack([
-        np.stack([0.25 * s0, d10 / s0, d20 / s0, d12 / s0], axis=-1),
-        np.stack([d10 / s1, 0.25 * s1, d21 / s1, d02 / s1], axis=-1),
-        np.stack([d20 / s2, d21 / s2, 0.25 * s2, d01 / s2], axis=-1),
-        np.stack([d12 / s3, d02 / s3, d01 / s3, 0.25 * s3], axis=-1),
-    ], axis=-2)
+    # Shepperd's method: of four algebraically equal forms, use the one with the largest divisor; each
+    # form is evaluated only on its own matrices.
     best = np.argmax(traces, axis=-1)
-    q = np.take_along_axis(forms, best[..., None, None], axis=-2)[..., 0, :]
-    q = q * np.where(q[..., 3:4] < 0.0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.empty((R.shape[0], 4))
+    for form in range(4):
+        sel = np.flatnonzero(best == form)
+        if sel.size == 0:
+            continue
+        r = R[sel]
+        s = 2.0 * np.sqrt(np.maximum(traces[sel, form], 1e-30))
+        d10, d01 = r[:, 1, 0] + r[:, 0, 1], r[:, 1, 0] - r[:, 0, 1]
+        d20, d02 = r[:, 2, 0] + r[:, 0, 2], r[:, 0, 2] - r[:, 2, 0]
+        d21, d12 = r[:, 2, 1] + r[:, 1, 2], r[:, 2, 1] - r[:, 1, 2]
+        forms = ((0.25 * s, d10 / s, d20 / s, d12 / s), (d10 / s, 0.25 * s, d21 / s, d02 / s),
+                 (d20 / s, d21 / s, 0.25 * s, d01 / s), (d12 / s, d02 / s, d01 / s, 0.25 * s))
+        q[sel] = np.stack(forms[form], axis=-1)
+    q = q * np.where(q[:, 3:4] < 0.0, -1.0, 1.0)
+    return (q / np.linalg.norm(q, axis=-1, keepdims=True)).reshape(shape + (4,))
 
 
 def R_from_quaternion(q: np.ndarray) -> np.ndarray:
