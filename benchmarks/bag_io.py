@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Bag I/O throughput: bulk numpy CDR codecs against the per-message rosbags path, side by side.
+"""Bag I/O throughput: bulk numpy codecs and mcap storage against the per-message rosbags path.
 
 Simulates a long flight (``gnss_ahrs`` by default: 200 Hz IMU, 10 Hz pose, 20 Hz air data) and a
 synthetic estimate of it (odometry with covariances and /tf at every IMU sample, wind at the air-data
@@ -11,15 +11,23 @@ times), then, per storage, measures messages per second of
 * read output bag  (``read_output``: Odometry, Vector3Stamped, ...; /tf is not read)
 
 and of the codecs alone on payloads in memory (decode: CDR -> arrays; encode: arrays -> CDR), once
-with the bulk codecs (``bagio.bulk``) and once per message (``bulk=False``), best of ``--repeat``.
-The README's bag I/O figures come from:
+the bulk way (``bagio.bulk`` codecs; for mcap also ``bagio.mcap_bulk`` storage) and once per message
+(``bulk=False``: rosbags' serializer, reader and writer), best of ``--repeat``.
 
-    python benchmarks/bag_io.py --duration 600
+A second table isolates the mcap storage layer, payloads already encoded: rosbags' Writer (one
+``write`` per message after the heapq merge) against ``mcap_bulk.write_bag``, rosbags'
+``AnyReader.messages`` against the bulk reader (every topic of the bag), in MB/s and messages/s, next
+to plain file I/O of the same number of bytes in 1 MiB blocks (write to a new file, no fsync, as the
+bag writers; read of the bag just written, from the page cache): what the disk path allows here. The
+README's bag I/O figures come from:
+
+    python benchmarks/bag_io.py --duration 3600
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -34,12 +42,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flight_state_estimator.bagio import (  # noqa: E402
     bulk,
+    mcap_bulk,  # noqa: E402
     read_flight,
     read_output,
     write_input_bag,
     write_output,
 )
 from flight_state_estimator.bagio import messages as m  # noqa: E402
+from flight_state_estimator.bagio import reader as bag_reader  # noqa: E402
+from flight_state_estimator.bagio import writer as bag_writer  # noqa: E402
 from flight_state_estimator.core.records import (  # noqa: E402
     BiasEstimate,
     OdometrySeries,
@@ -69,10 +80,13 @@ def synthetic_outputs(record) -> OutputSeries:
                         summary={'converged': True, 'message': 'synthetic'})
 
 
-def best_of(repeat: int, run: Callable[[], object]) -> float:
-    """Shortest wall time of ``repeat`` runs, s."""
+def best_of(repeat: int, run: Callable[[], object], setup: Callable[[], object] | None = None) -> float:
+    """Shortest wall time of ``repeat`` runs, s (``setup`` before each, not timed; dirty pages synced)."""
     times = []
     for _ in range(repeat):
+        if setup is not None:
+            setup()
+        os.sync()  # so one run's write-back does not slow the next
         started = time.perf_counter()
         run()
         times.append(time.perf_counter() - started)
@@ -127,8 +141,7 @@ def bag_rows(record, outputs, storage: str, repeat: int, root: Path) -> list[tup
                                                          bulk=flag))
         times['write_out', flag] = best_of(repeat, partial(write_output, out, outputs, storage=storage,
                                                            overwrite=True, bulk=flag))
-        reading = read_output if flag else _read_output_per_message
-        times['read_out', flag] = best_of(repeat, partial(reading, out))
+        times['read_out', flag] = best_of(repeat, partial(read_output, out, bulk=flag))
     return [
         (f'{storage}: write input bag', n_in, times['write_in', False], times['write_in', True]),
         (f'{storage}: read input bag', n_in, times['read_in', False], times['read_in', True]),
@@ -138,17 +151,108 @@ def bag_rows(record, outputs, storage: str, repeat: int, root: Path) -> list[tup
     ]
 
 
-def _read_output_per_message(path: Path) -> None:
-    """read_output with the bulk decoders switched off (the per-message fallback throughout)."""
-    from flight_state_estimator.bagio import reader
+class _Rows:
+    """Payloads already encoded, as the bulk writer takes them (``mcap_bulk.FixedPayloads``)."""
 
-    saved = reader._ODOMETRY_KIND, reader._WIND_KIND
-    reader._ODOMETRY_KIND = reader.TopicKind('odometry', m.ODOMETRY, m.decode_odometry)
-    reader._WIND_KIND = reader.TopicKind('wind', m.VECTOR3_STAMPED, m.decode_vector3)
-    try:
-        read_output(path)
-    finally:
-        reader._ODOMETRY_KIND, reader._WIND_KIND = saved
+    def __init__(self, rows: np.ndarray) -> None:
+        self.array, self.itemsize = rows, rows.shape[1]
+
+    def rows(self, begin: int, end: int) -> np.ndarray:
+        return self.array[begin:end]
+
+
+def _encoded_streams(outputs) -> list[mcap_bulk.Stream]:
+    """The output bag's streams, every payload encoded beforehand (storage alone is timed)."""
+    out = []
+    for s in (bag_writer._Stream(*stream) for stream in bag_writer.output_streams(outputs)):
+        payloads = s.items.rows(0, len(s.items)) if hasattr(s.items, 'rows') else s.items.payloads
+        out.append(mcap_bulk.Stream(s.topic, s.msgtype, s.items.stamps_ns,
+                                    payloads if isinstance(payloads, list) else _Rows(payloads)))
+    return out
+
+
+def _rosbags_write(path: Path, streams: list[mcap_bulk.Stream]) -> None:
+    """rosbags' Writer as ``writer._write_bag`` drives it: heapq merge, one ``write`` per message."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    items = [bag_writer._Stream(s.topic, s.msgtype, list(zip(s.stamps_ns.tolist(), _payload_list(s),
+                                                             strict=True))) for s in streams]
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = [writer.add_connection(s.topic, s.msgtype, typestore=m.TYPESTORE) for s in items]
+        for ns, connection, data in bag_writer._merged(items, connections):
+            writer.write(connection, ns, data)
+
+
+def _payload_list(s: mcap_bulk.Stream) -> list:
+    return s.payloads if isinstance(s.payloads, list) else list(s.payloads.array)
+
+
+def _rosbags_read(path: Path) -> int:
+    """Every payload of the bag through rosbags' ``AnyReader.messages``, one tuple per message."""
+    with bag_reader.open_bag(path) as reader:
+        payloads = [raw for _, _, raw in reader.messages()]
+    return len(payloads)
+
+
+def _bulk_read(path: Path) -> int:
+    """Every payload of the bag through the bulk reader, one buffer per connection."""
+    with bag_reader.open_bag(path) as reader:
+        summary = bag_reader.bulk_mcap(reader, path, [])
+        counter = bag_reader._Counter(0, None)
+        found = bag_reader._bulk_payloads(summary, reader.connections, [[c] for c in reader.connections],
+                                          counter)
+    return sum(len(payloads) for _, payloads in found)
+
+
+def _plain_write(path: Path, size: int) -> None:
+    block = np.ones(2**20, dtype=np.uint8)
+    with path.open('wb') as fh:
+        for start in range(0, size, len(block)):
+            fh.write(block[:min(len(block), size - start)])
+
+
+def _plain_read(path: Path) -> None:
+    with path.open('rb') as fh:
+        while fh.read(2**20):
+            pass
+
+
+def storage_rows(record, outputs, repeat: int, root: Path) -> list[tuple[str, int, int, float, float, float]]:
+    """(operation, messages, bytes, rosbags s, bulk s, plain file I/O s) of the mcap storage layer."""
+    streams = _encoded_streams(outputs)
+    n_out = sum(len(s.stamps_ns) for s in streams)
+
+    def fresh(*paths):
+        return lambda: [shutil.rmtree(p, ignore_errors=True) for p in paths]
+
+    slow, fast = root / 'storage_rosbags', root / 'storage_bulk'
+    write_slow = best_of(repeat, partial(_rosbags_write, slow, streams), fresh(slow))
+    write_fast = best_of(repeat, partial(mcap_bulk.write_bag, fast, streams, m.TYPESTORE), fresh(fast))
+    size_out = (fast / f'{fast.name}.mcap').stat().st_size
+    plain = root / 'plain.bin'
+    write_plain = best_of(repeat, partial(_plain_write, plain, size_out),
+                          lambda: plain.unlink(missing_ok=True))
+    rows = [('mcap: write output bag', n_out, size_out, write_slow, write_fast, write_plain)]
+    inp = root / 'storage_in'
+    write_input_bag(inp, record, overwrite=True)
+    for name, path in (('mcap: read input bag', inp), ('mcap: read output bag (every topic)', fast)):
+        file = path / f'{path.name}.mcap'
+        count = _bulk_read(path)
+        assert count == _rosbags_read(path)
+        rows.append((name, count, file.stat().st_size, best_of(repeat, partial(_rosbags_read, path)),
+                     best_of(repeat, partial(_bulk_read, path)), best_of(repeat, partial(_plain_read, file))))
+    return rows
+
+
+def format_storage_table(rows: list[tuple[str, int, int, float, float, float]]) -> str:
+    lines = ['| storage only | messages | MB | rosbags MB/s | rosbags msg/s | bulk MB/s | bulk msg/s '
+             '| speed-up | plain file I/O MB/s |',
+             '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
+    for name, n, size, slow, fast, plain in rows:
+        mb = size / 1e6
+        lines.append(f'| {name} | {n} | {mb:.0f} | {mb / slow:,.0f} | {n / slow:,.0f} | {mb / fast:,.0f} | '
+                     f'{n / fast:,.0f} | {slow / fast:.1f}x | {mb / plain:,.0f} |')
+    return '\n'.join(lines)
 
 
 def format_table(rows: list[tuple[str, int, float, float]]) -> str:
@@ -175,9 +279,13 @@ def main() -> int:
     try:
         for storage in args.storage:
             rows += bag_rows(record, outputs, storage, args.repeat, root)
+        storage = storage_rows(record, outputs, args.repeat, root) if 'mcap' in args.storage else []
     finally:
         shutil.rmtree(root, ignore_errors=True)
     print(format_table(rows))
+    if storage:
+        print()
+        print(format_storage_table(storage))
     return 0
 
 

@@ -106,8 +106,12 @@ def _record(opcode: int, body: bytes) -> bytes:
 
 
 def _window(buf: np.ndarray, width: int, *, writeable: bool = False) -> np.ndarray:
-    """(len - width + 1, width) view of buf: row i is buf[i:i + width] (gather / scatter rows by offset)."""
-    return np.lib.stride_tricks.sliding_window_view(buf, width, writeable=writeable)
+    """(len - width + 1, width) view of the 1-D uint8 buf: row i is buf[i:i + width] (gather / scatter
+    rows by offset; ``sliding_window_view`` without its checks, which cost more than the copy here)."""
+    if not 0 < width <= len(buf):
+        raise ValueError(f'window of {width} bytes over {len(buf)}')
+    return np.lib.stride_tricks.as_strided(buf, shape=(len(buf) - width + 1, width), strides=(1, 1),
+                                           writeable=writeable)
 
 
 # ------------------------------------------------------------------------------------------ writing
