@@ -18,10 +18,10 @@ A second table isolates the mcap storage layer, payloads already encoded: rosbag
 ``write`` per message after the heapq merge) against ``mcap_bulk.write_bag``, rosbags'
 ``AnyReader.messages`` against the bulk reader (every topic of the bag), in MB/s and messages/s, next
 to plain file I/O of the same number of bytes in 1 MiB blocks (write to a new file, no fsync, as the
-bag writers; read of the bag just written, from the page cache): what the disk path allows here. The
-README's bag I/O figures come from:
+bag writers; read of the bag just written, from the page cache): what the disk path allows here; and
+the same write with fsync, the device's own speed. The README's bag I/O figures come from:
 
-    python benchmarks/bag_io.py --duration 3600
+    python benchmarks/bag_io.py --scenario long_flight --duration 3600
 """
 
 from __future__ import annotations
@@ -204,11 +204,14 @@ def _bulk_read(path: Path) -> int:
     return sum(len(payloads) for _, payloads in found)
 
 
-def _plain_write(path: Path, size: int) -> None:
+def _plain_write(path: Path, size: int, *, fsync: bool = False) -> None:
     block = np.ones(2**20, dtype=np.uint8)
     with path.open('wb') as fh:
         for start in range(0, size, len(block)):
             fh.write(block[:min(len(block), size - start)])
+        if fsync:  # to the device, not just the page cache
+            fh.flush()
+            os.fsync(fh.fileno())
 
 
 def _plain_read(path: Path) -> None:
@@ -233,6 +236,9 @@ def storage_rows(record, outputs, repeat: int, root: Path) -> list[tuple[str, in
     write_plain = best_of(repeat, partial(_plain_write, plain, size_out),
                           lambda: plain.unlink(missing_ok=True))
     rows = [('mcap: write output bag', n_out, size_out, write_slow, write_fast, write_plain)]
+    synced = best_of(repeat, partial(_plain_write, plain, size_out, fsync=True),
+                     lambda: plain.unlink(missing_ok=True))
+    rows.append(('plain write of the same bytes + fsync (the device)', 0, size_out, 0.0, 0.0, synced))
     inp = root / 'storage_in'
     write_input_bag(inp, record, overwrite=True)
     for name, path in (('mcap: read input bag', inp), ('mcap: read output bag (every topic)', fast)):
@@ -250,6 +256,9 @@ def format_storage_table(rows: list[tuple[str, int, int, float, float, float]]) 
              '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
     for name, n, size, slow, fast, plain in rows:
         mb = size / 1e6
+        if not n:
+            lines.append(f'| {name} | | {mb:.0f} | | | | | | {mb / plain:,.0f} |')
+            continue
         lines.append(f'| {name} | {n} | {mb:.0f} | {mb / slow:,.0f} | {n / slow:,.0f} | {mb / fast:,.0f} | '
                      f'{n / fast:,.0f} | {slow / fast:.1f}x | {mb / plain:,.0f} |')
     return '\n'.join(lines)

@@ -525,7 +525,8 @@ def read_flight(
     ``sources``: the additional measurement sources (config ``sources.*``), each required, read into
     ``FlightRecord.sources`` (samples their message marks invalid are dropped and counted in a warning).
     ``progress(read, listed)`` is called as messages are read (first with 0, last with all of them).
-    ``bulk=False`` decodes every message through rosbags (the fallback path; the same arrays).
+    ``bulk=False`` reads and decodes every message through rosbags (the fallback path; the same
+    arrays); with ``bulk`` an indexed .mcap is read by ``mcap_bulk`` (see ``bulk_mcap``).
 
     ``check=False`` leaves the input rules (finite values, increasing stamps) of the IMU, pose and air
     data to ``core.repair``, which repairs what it can. ``use_record_times``: the bag's record times
