@@ -69,12 +69,9 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.signal import lfilter
-from scipy.spatial.transform import Rotation
-from scipy.special import jv
 
 from flight_state_estimator.core.atmosphere import pressure_at
 from flight_state_estimator.core.options import SOURCE_KINDS
@@ -86,6 +83,9 @@ from flight_state_estimator.core.records import (
     SourceSeries,
 )
 from flight_state_estimator.errors import BagError, ConfigError
+
+if TYPE_CHECKING:  # scipy's optimize, signal, special, transform: imported where used (0.4 s of a start)
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     'SCENARIOS',
@@ -409,6 +409,8 @@ def _body_rates(rpy: np.ndarray, rpy_rate: np.ndarray) -> np.ndarray:
 
 def _evaluate(motion: MotionFn, tau: np.ndarray) -> _State:
     """Evaluate a truth flight at times tau (s from the first IMU sample)."""
+    from scipy.spatial.transform import Rotation
+
     m = motion(_time_jet(tau))
     p = np.stack([c.c[:3] for c in m.position], axis=-1)  # (3 derivatives, N, 3 axes)
     angles = (m.roll, m.pitch, m.yaw)
@@ -469,6 +471,8 @@ def _turbulence(rng: np.random.Generator, duration: float, sigma: tuple[float, f
     sigma m/s and correlation_time s per axis. Generated exactly on a grid of dt s (1 ms), linearly
     interpolated. Returns tau (N,) -> (N, 3) m/s ENU.
     """
+    from scipy.signal import lfilter
+
     grid = np.arange(-0.1, duration + 0.1, dt)
     sigma_a, tc = np.asarray(sigma, dtype=float), np.asarray(correlation_time, dtype=float)
     decay = np.exp(-dt / tc)
@@ -591,6 +595,8 @@ def _wake_path(t: _Jet, duration: float) -> tuple[_Jet, _Jet, _Jet]:
 
 def _wake_crossing_time(duration: float, cross: float) -> float:
     """When the probe is ``cross`` m left of the wake axis (its lateral motion is monotonic)."""
+    from scipy.optimize import brentq
+
     e_cross = np.array([-math.sin(_WAKE_AXIS), math.cos(_WAKE_AXIS)])
 
     def lateral(tau: float) -> float:
@@ -648,6 +654,8 @@ def _gnss_eight(t: _Jet) -> tuple[_Jet, _Jet]:
     the eight closes: z = (V / omega) e^{i axis} [sum_even 2 J_n sin(n x) / n - i sum_odd 2 J_n cos(n x) / n].
     Returns (east, north) m relative to the air mass.
     """
+    from scipy.special import jv
+
     omega = math.tan(_GNSS_BANK) * GRAVITY / (_GNSS_AIRSPEED * _GNSS_SWING)
     scale = _GNSS_AIRSPEED / omega
     along, cross = 0.0 * t, 0.0 * t
@@ -897,6 +905,8 @@ def _imu_series(state: _State, sensors: _Sensors, biases: _Biases, errors: Senso
 def _on_platform(state: _State, sensors: _Sensors) -> _State:
     """The platform's motion instead of the aircraft's: R_p(tau) = R_p0 Exp(gamma tau) (constant rates
     gamma in platform FLU axes), same path; its accelerometers read R_p^T (a_n - g_n)."""
+    from scipy.spatial.transform import Rotation
+
     r0 = Rotation.from_euler('ZYX', np.asarray(sensors.platform_tilt)[::-1])
     gamma = np.asarray(sensors.platform_drift)
     rotation = r0 * Rotation.from_rotvec(state.tau[:, None] * gamma)
@@ -910,6 +920,8 @@ def _on_platform(state: _State, sensors: _Sensors) -> _State:
 def _measured_orientation(state: _State, sensors: _Sensors, biases: _Biases,
                           rng: np.random.Generator) -> np.ndarray:
     """Measured xyzw quaternions: Euler offsets (vertical gyro) or a body-frame misalignment (AHRS)."""
+    from scipy.spatial.transform import Rotation
+
     sigma = np.asarray(sensors.attitude_sigma)
     noise = sigma * rng.standard_normal((state.tau.size, 3))
     if sensors.attitude_model == 'misalignment':
