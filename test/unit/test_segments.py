@@ -152,3 +152,21 @@ def test_state_covariances_on_the_coarse_grid_match_the_exact_ones(gnss_problem,
     assert np.abs(sd_coarse / sd_exact - 1.0).max() < 1e-3
     assert np.array_equal(coarse.covariance, exact.covariance)
     assert np.linalg.eigvalsh(coarse.states).min() >= 0.0
+
+
+def test_posterior_error_bars_are_the_inverse_of_the_normal_matrix(gnss_problem, monkeypatch):
+    problem, plan = gnss_problem
+    solver = dataclasses.replace(problem.options.solver, uncertainty='cramer_rao')
+    posterior = dataclasses.replace(problem, options=dataclasses.replace(problem.options, solver=solver))
+    made = []  # the solver's own segments: their defect weights are fixed at its first trajectory
+    segments_of = seg._segments
+    monkeypatch.setattr(seg, '_segments', lambda *a, **k: made.append(segments_of(*a, **k)) or made[-1])
+    solution, unc = seg.solve_segmented(posterior, plan)
+    _, sandwich = seg.solve_segmented(problem, plan)
+    segs, n = made[0]
+    N = seg._evaluate(segs, n, solution.segment_values, True).normal.toarray()
+    g = np.arange(problem.layout.free.size)
+    dense = np.linalg.inv(N)[np.ix_(g, g)]
+    assert np.allclose(unc.covariance, dense, rtol=1e-6, atol=1e-9 * np.abs(dense).max())
+    assert np.allclose(sandwich.cramer_rao, dense, rtol=1e-6, atol=1e-9 * np.abs(dense).max())
+    assert np.linalg.eigvalsh(unc.states).min() >= 0.0
