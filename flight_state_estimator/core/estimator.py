@@ -28,10 +28,11 @@ its correlation with the parameter errors.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import EstimationError
 from .coloured import coloured_covariance
@@ -395,13 +396,7 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
     gyro_psd, accel_psd = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
     if mode in ('cramer_rao', 'coloured') or (gyro_psd == 0 and accel_psd == 0):
         return Uncertainty(m_inv, white, None, None, coloured, lags)
-    n, nf = problem.t.size, m_inv.shape[0]
-    lam = np.zeros((n, 9, nf))
-    for term in ev.terms:
-        wj = term.weight[:, :, None] * term.J
-        lam_m = np.einsum('mji,mjc->mic', term.H, wj)
-        np.add.at(lam, term.index, (1.0 - term.alpha)[:, None, None] * lam_m)
-        np.add.at(lam, term.index + 1, term.alpha[:, None, None] * lam_m)
+    lam = measurement_adjoint(ev.terms, problem.t.size, m_inv.shape[0])
     g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
     dt = np.diff(problem.t)
     extra = gyro_psd * noise_gram(dt, g_gyro) + accel_psd * noise_gram(dt, g_accel)
@@ -410,6 +405,32 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
                                    accel_psd * dt[:, None, None] * g_accel)
     states = noise_covariance(ev.traj, gyro_psd, accel_psd)
     return Uncertainty(m_inv, 0.5 * (cov + cov.T), cross, states, coloured, lags)
+
+
+def measurement_adjoint(terms: Sequence[MeasurementTerms], n: int, columns: int,
+                        where: np.ndarray | None = None) -> np.ndarray:
+    """(n, 9, columns): sum over the measurements of H^T W J spread onto the n IMU samples with the
+    interpolation weights of ``states_at``: the gradient of J^T W r (over the columns) with respect to
+    a state perturbation (phi, v, p) at each sample. J's own columns go to ``where`` (default 0, 1, ...)."""
+    lam = np.zeros((n, 9, columns))
+    for term in terms:
+        if term.J is None or term.J.size == 0:
+            continue
+        wj = term.weight[:, :, None] * term.J
+        if where is not None:
+            wj, own = np.zeros(term.J.shape[:2] + (columns,)), wj
+            wj[:, :, where] = own
+        lam_m = np.einsum('mji,mjc->mic', term.H, wj).reshape(term.J.shape[0], -1)
+        lam += (_spread(term.index, term.alpha, n) @ lam_m).reshape(lam.shape)
+    return lam
+
+
+def _spread(index: np.ndarray, alpha: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, M) sparse: sample m's share 1 - alpha to IMU sample index[m] and alpha to the next one (the
+    transpose of the interpolation ``states_at``); a product with it replaces two slow ``np.add.at``."""
+    m = np.arange(index.size)
+    ij = (np.concatenate([index, index + 1]), np.concatenate([m, m]))
+    return sp.csr_matrix((np.concatenate([1.0 - alpha, alpha]), ij), shape=(n, index.size))
 
 
 def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.ndarray:

@@ -46,6 +46,7 @@ from .estimator import (
     _search_heading,
     clip_psd,
     evaluate,
+    measurement_adjoint,
     noise_gram,
     relaxed_damping,
     reweight,
@@ -719,16 +720,7 @@ def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np
     layout = seg.problem.layout
     own = seg.cols[layout.free]
     u = np.unique(np.concatenate([own] + ([defect[2]] if defect is not None else [])))
-    n = ev.traj.t.size
-    lam = np.zeros((n, 9, u.size))
-    where_own = np.searchsorted(u, own)
-    for term in ev.terms:
-        if term.J is None or term.J.size == 0:
-            continue
-        wj = np.zeros(term.J.shape[:2] + (u.size,))
-        wj[:, :, where_own] = term.weight[:, :, None] * term.J
-        lam_m = np.einsum('mji,mjc->mic', term.H, wj)
-        lam += (_spread(term.index, term.alpha, n) @ lam_m.reshape(lam_m.shape[0], -1)).reshape(lam.shape)
+    lam = measurement_adjoint(ev.terms, ev.traj.t.size, u.size, np.searchsorted(u, own))
     if defect is not None:
         H_end, J, cols = defect
         Ju = np.zeros((9, u.size))
@@ -736,14 +728,6 @@ def _noise_inputs(seg: _Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np
         lam[-1] += H_end.T @ Ju
     g_gyro, g_accel = imu_noise_gradients(ev.traj, lam[:, 0:3], lam[:, 3:6], lam[:, 6:9])
     return u, g_gyro, g_accel
-
-
-def _spread(index: np.ndarray, alpha: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, M) sparse: sample m's share 1 - alpha to IMU sample index[m] and alpha to the next one (the
-    transpose of the interpolation ``states_at``); a product with it replaces two slow ``np.add.at``."""
-    m = np.arange(index.size)
-    ij = (np.concatenate([index, index + 1]), np.concatenate([m, m]))
-    return sp.csr_matrix((np.concatenate([1.0 - alpha, alpha]), ij), shape=(n, index.size))
 
 
 def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: list[np.ndarray],
