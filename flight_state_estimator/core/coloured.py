@@ -28,7 +28,8 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import fft
 
-__all__ = ['autocorrelation', 'coloured_covariance', 'coloured_information', 'truncation_lag']
+__all__ = ['autocorrelation', 'coloured_covariance', 'coloured_information', 'component_kernel',
+           'correlated_gram', 'truncation_lag']
 
 WHITE_BAND = 2.0  # truncate where |rho(k)| < WHITE_BAND / sqrt(n): the 95 % band of white noise
 MAX_LAG_FRACTION = 0.25  # never beyond a quarter of the samples (too few pairs there)
@@ -72,18 +73,30 @@ def lag_window(lag: int) -> np.ndarray:
     return np.clip(2.0 - k / max(lag, 1), 0.0, 1.0)
 
 
-def _component_information(e: np.ndarray, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, int]:
-    """(nf, nf) sum_ij a_i R(i - j) a_j^T for one component: e (M,), rows a (M, nf), mask (M,)."""
+def component_kernel(e: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """The windowed autocorrelation of one component's whitened residuals ``e`` (M,) (valid where
+    ``mask``): R_e(-2L .. 2L) * ``lag_window`` (4L + 1,), or [R_e(0)] when white, and the lag L."""
     R = autocorrelation(e, mask)
     lag = truncation_lag(R, int(mask.sum()))
     if lag == 0:
-        return R[0] * rows.T @ rows, 0
-    kernel = np.concatenate([R[2 * lag:0:-1], R[:2 * lag + 1]]) * lag_window(lag)
+        return R[:1], 0
+    return np.concatenate([R[2 * lag:0:-1], R[:2 * lag + 1]]) * lag_window(lag), lag
+
+
+def correlated_gram(rows: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """(p, p) sum_ij a_i K(i - j) a_j^T of consecutive rows a (M, p) and a kernel (``component_kernel``)."""
+    if kernel.size == 1:
+        return kernel[0] * rows.T @ rows
     from scipy import signal  # here: importing scipy.signal costs ~0.7 s of every command's start
 
-    smoothed = signal.fftconvolve(rows, kernel[:, None], mode='same', axes=0)
-    info = rows.T @ smoothed
-    return 0.5 * (info + info.T), lag
+    info = rows.T @ signal.fftconvolve(rows, kernel[:, None], mode='same', axes=0)
+    return 0.5 * (info + info.T)
+
+
+def _component_information(e: np.ndarray, rows: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """(nf, nf) sum_ij a_i R(i - j) a_j^T for one component: e (M,), rows a (M, nf), mask (M,)."""
+    kernel, lag = component_kernel(e, mask)
+    return correlated_gram(rows, kernel), lag
 
 
 def coloured_information(terms: Sequence, lags: list | None = None) -> np.ndarray:

@@ -548,10 +548,6 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
     if plan.count > 1:
         log.info('multiple shooting: %d segments (%d linked), biases %s', plan.count, sum(plan.linked),
                  options.segments.bias_model)
-        if options.solver.uncertainty in ('coloured', 'process_noise_coloured'):
-            log.warning('solver.uncertainty %s: coloured standard errors are not computed for multiple '
-                        'shooting yet; the process-noise ones are reported (one segment: segments.length '
-                        'longer than the record)', options.solver.uncertainty)
         solution, unc = solve_segmented(problem, plan, progress)
         log.info(solution.message)
     else:

@@ -47,7 +47,6 @@ class Estimate:
         T = problem.layout.public_jacobian(self.values)[:, problem.layout.free]
         self.public_covariance = T @ unc.covariance @ T.T
         self.public_covariance_cramer_rao = T @ unc.cramer_rao @ T.T
-        # Not computed by the multiple-shooting solver (core.segments): standard errors 0 there.
         coloured = unc.coloured if unc.coloured is not None else np.zeros_like(unc.cramer_rao)
         self.public_covariance_coloured = T @ coloured @ T.T
 
@@ -71,7 +70,7 @@ class Estimate:
     def standard_errors(self, cramer_rao: bool = False, coloured: bool = False) -> dict[str, float]:
         """Public standard error of every parameter; 0 for fixed ones. Default: the reported ones
         (solver.uncertainty); cramer_rao: the paper's bound; coloured: that bound corrected for the
-        residual autocorrelation (``core.coloured``; 0 where not computed: multiple shooting)."""
+        residual autocorrelation (``core.coloured``)."""
         cov = self.public_covariance
         if cramer_rao or coloured:
             cov = self.public_covariance_cramer_rao if cramer_rao else self.public_covariance_coloured

@@ -35,6 +35,7 @@ from scipy.linalg import lapack
 from scipy.sparse.linalg import splu
 
 from ..errors import EstimationError
+from .coloured import component_kernel, correlated_gram
 from .estimator import (
     PROGRESS_RECORD,
     Evaluation,
@@ -739,13 +740,17 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
     N^-1 K N^-1 with K = J_own^T J_own + F^T S_w F (J_own: measurement, prior and bias-walk rows; F: the
     adjoint of each segment's noise). The states add the noise integrated since their segment's start
     and its correlation with the estimate. Only selected blocks of N^-1 and of the sandwich are formed
-    (``_SandwichBlocks``): linear in the record's length. ``solver.uncertainty: cramer_rao``: the
-    posterior N^-1, without the IMU noise inside the segments (optimistic unless they are short).
+    (``_SandwichBlocks``): linear in the record's length. ``solver.uncertainty``: ``cramer_rao`` the
+    posterior N^-1, without the IMU noise inside the segments (optimistic unless they are short);
+    ``coloured`` and ``process_noise_coloured`` replace the measurement rows' J^T J by its coloured form
+    (``_coloured_measurement_information``) in the posterior and in the sandwich. The coloured
+    covariance is computed in every case (``std_error_coloured``).
     """
     io = problem.options.imu
     psd_g, psd_a = io.gyro_noise_density ** 2, io.accel_noise_density ** 2
     n_global = problem.layout.free.size
-    posterior = problem.options.solver.uncertainty == 'cramer_rao'
+    mode = problem.options.solver.uncertainty
+    with_noise = mode in ('process_noise', 'process_noise_coloured')
     local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
     noise_info = _Assembler(st.normal.shape[0])  # F^T S_w F: the IMU noise inside each segment
     parts = []
@@ -753,7 +758,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         ev = st.evaluations[s]
         grid, S = st.grid_sensitivities[s]
         noise = None
-        if not posterior:
+        if with_noise:
             u, g_gyro, g_accel = _noise_inputs(seg, ev, st.defects.get(s + 1))
             dt = np.diff(ev.traj.t)
             noise_info.add_block(psd_g * noise_gram(dt, g_gyro) + psd_a * noise_gram(dt, g_accel), u)
@@ -761,8 +766,18 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
                                            psd_a * dt[:, None, None] * g_accel)[grid]
             noise = (u, cross, noise_covariance(ev.traj, psd_g, psd_a, _covariance_stride(ev.traj.t)))
         parts.append((grid, S, noise))
-    K = None if posterior else st.normal_without_defects + noise_info.matrix()
-    blocks = _SandwichBlocks(st.normal, K, n_global, local)
+    white, coloured_info, lags = _coloured_measurement_information(segs, st)
+    # The posterior with the measurement rows coloured (the defects stand for the IMU noise), and the
+    # process-noise sandwich with them coloured.
+    coloured = _SandwichBlocks(st.normal, st.normal - white + coloured_info, n_global, local)
+    if mode == 'coloured':
+        blocks = coloured
+    elif mode == 'cramer_rao':
+        blocks = _SandwichBlocks(st.normal, None, n_global, local)
+    else:
+        measured = st.normal_without_defects - white + coloured_info if mode == 'process_noise_coloured' \
+            else st.normal_without_defects
+        blocks = _SandwichBlocks(st.normal, measured + noise_info.matrix(), n_global, local)
     g = np.arange(n_global)
     states = np.empty((n_samples, 9, 9))
     pos = 0
@@ -780,9 +795,56 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         states[pos:pos + k.size] = _interpolated(t[grid], clip_psd(P), t[k])
         pos += k.size
         rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(st.values[s])})
-    cr = blocks.n_inv(g, g)
-    return SegmentedUncertainty(_sym(cr), _sym(blocks.sandwich(g, g)), None, None, states=states,
-                                segment_rows=rows)
+    return SegmentedUncertainty(_sym(blocks.n_inv(g, g)), _sym(blocks.sandwich(g, g)), None, None,
+                                _sym(coloured.sandwich(g, g)), lags, states=states, segment_rows=rows)
+
+
+def _coloured_measurement_information(segs: list[_Segment], st: _Stacked):
+    """The measurement rows' part of K twice, over the stacked coordinates: white, sum_i a_i a_i^T, and
+    coloured, sum_ij a_i R_e(i - j) a_j^T (``core.coloured``: R_e per source component from the whole
+    record's whitened residuals, the pairs across a linked segment boundary included); and the
+    truncation lags (measurement, component, lag)."""
+    n = st.normal.shape[0]
+    white, coloured, lags = _Assembler(n), _Assembler(n), []
+    cols = [seg.cols[seg.problem.layout.free] for seg in segs]
+    for k, first in enumerate(st.evaluations[0].terms):
+        for j in range(first.r.shape[1]):
+            parts = [_component_rows(ev.terms[k], j) for ev in st.evaluations]
+            mask = np.concatenate([p[2] for p in parts])
+            if not mask.any():
+                continue
+            kernel, lag = component_kernel(np.concatenate([p[0] for p in parts]), mask)
+            lags.append((k, j, lag))
+            for s, (_, rows, _) in enumerate(parts):
+                white.add_block(rows.T @ rows, cols[s])
+                coloured.add_block(correlated_gram(rows, kernel), cols[s])
+                if lag and s + 1 < len(segs) and segs[s + 1].linked:
+                    _add_boundary_pairs(coloured, (rows, cols[s]), (parts[s + 1][1], cols[s + 1]), kernel)
+    return white.matrix(), coloured.matrix(), lags
+
+
+def _component_rows(term: MeasurementTerms, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Whitened residuals (M,), rows (M, n) and valid mask (M,) of component j of one segment's source."""
+    sw = np.sqrt(term.weight[:, j])
+    return sw * term.r[:, j], sw[:, None] * term.J[:, j], term.weight[:, j] > 0
+
+
+def _add_boundary_pairs(asm: _Assembler, before: tuple[np.ndarray, np.ndarray],
+                        after: tuple[np.ndarray, np.ndarray], kernel: np.ndarray) -> None:
+    """The pairs a_i K(i - j) a_j^T with a_i near the end of one segment and a_j at the start of the
+    next (their coordinates differ): the gram of both joined, minus each alone."""
+    reach = kernel.size // 2
+    (rows_a, cols_a), (rows_b, cols_b) = before, after
+    tail, head = rows_a[-reach:], rows_b[:reach]
+    u = np.unique(np.concatenate([cols_a, cols_b]))
+    joined = np.zeros((tail.shape[0] + head.shape[0], u.size))
+    alone_a, alone_b = joined.copy(), joined.copy()
+    joined[:tail.shape[0], np.searchsorted(u, cols_a)] = tail
+    joined[tail.shape[0]:, np.searchsorted(u, cols_b)] = head
+    alone_a[:tail.shape[0]] = joined[:tail.shape[0]]
+    alone_b[tail.shape[0]:] = joined[tail.shape[0]:]
+    asm.add_block(correlated_gram(joined, kernel) - correlated_gram(alone_a, kernel)
+                  - correlated_gram(alone_b, kernel), u)
 
 
 def _interpolated(t_grid: np.ndarray, P: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -157,6 +157,10 @@ def test_coloured_standard_errors_are_reported_beside_the_others():
     assert lags['pose.x'] > 20 and lags['pose.y'] > 20  # 120 s of MEMS drift in the GNSS residuals
     se_cr, se_col = gnss.standard_errors(cramer_rao=True), gnss.standard_errors(coloured=True)
     assert se_col['x0'] > 5.0 * se_cr['x0']
-    _, segmented = cached_run('gnss_ahrs')  # multiple shooting: not computed there (yet)
-    assert segmented.summary()['coloured_lags'] == {}
-    assert all(r.std_error_coloured == 0.0 for r in segmented.parameter_rows())
+    # Multiple shooting follows that drift: its residuals are white, and the coloured bound is again
+    # the Cramer-Rao one (of the stacked problem) rescaled by rms / sigma.
+    _, segmented = cached_run('gnss_ahrs')
+    assert set(segmented.summary()['coloured_lags'].values()) == {0}
+    assert len(segmented.summary()['coloured_lags']) == 6
+    rows = [r for r in segmented.parameter_rows() if r.free]
+    assert all(r.std_error_coloured == pytest.approx(r.std_error_cramer_rao, rel=0.1) for r in rows)

@@ -10,7 +10,10 @@ import pytest
 import scipy.sparse as sp
 
 from flight_state_estimator import config
+from flight_state_estimator.core import coloured
 from flight_state_estimator.core import segments as seg
+from flight_state_estimator.core.estimator import evaluate
+from flight_state_estimator.core.estimator import uncertainty as estimator_uncertainty
 from flight_state_estimator.core.options import EstimatorOptions, SegmentOptions
 from flight_state_estimator.core.problem import build_problem
 from flight_state_estimator.errors import EstimationError
@@ -158,15 +161,61 @@ def test_posterior_error_bars_are_the_inverse_of_the_normal_matrix(gnss_problem,
     problem, plan = gnss_problem
     solver = dataclasses.replace(problem.options.solver, uncertainty='cramer_rao')
     posterior = dataclasses.replace(problem, options=dataclasses.replace(problem.options, solver=solver))
-    made = []  # the solver's own segments: their defect weights are fixed at its first trajectory
-    segments_of = seg._segments
-    monkeypatch.setattr(seg, '_segments', lambda *a, **k: made.append(segments_of(*a, **k)) or made[-1])
-    solution, unc = seg.solve_segmented(posterior, plan)
+    _, _, st, unc = _converged(posterior, plan, monkeypatch)
     _, sandwich = seg.solve_segmented(problem, plan)
-    segs, n = made[0]
-    N = seg._evaluate(segs, n, solution.segment_values, True).normal.toarray()
+    N = st.normal.toarray()
     g = np.arange(problem.layout.free.size)
     dense = np.linalg.inv(N)[np.ix_(g, g)]
     assert np.allclose(unc.covariance, dense, rtol=1e-6, atol=1e-9 * np.abs(dense).max())
     assert np.allclose(sandwich.cramer_rao, dense, rtol=1e-6, atol=1e-9 * np.abs(dense).max())
     assert np.linalg.eigvalsh(unc.states).min() >= 0.0
+
+
+def _converged(problem, plan, monkeypatch):
+    """The solver's own segments, stacked size and final evaluation (its defect weights are fixed at its
+    first trajectory, so a fresh ``_segments`` would weight them differently)."""
+    made = []
+    segments_of = seg._segments
+    monkeypatch.setattr(seg, '_segments', lambda *a, **k: made.append(segments_of(*a, **k)) or made[-1])
+    solution, unc = seg.solve_segmented(problem, plan)
+    segs, n = made[-1]
+    return segs, n, seg._evaluate(segs, n, solution.segment_values, True), unc
+
+
+def test_coloured_information_over_segments_equals_the_whole_record_sums(gnss_problem, monkeypatch):
+    problem, plan = gnss_problem
+    segs, n, st, _ = _converged(problem, plan, monkeypatch)
+    # The fit here leaves white residuals (lag 0); the assembly is checked with a coloured kernel.
+    lag = 3
+    kernel = np.exp(-np.abs(np.arange(-2 * lag, 2 * lag + 1)) / 2.0) * coloured.lag_window(lag)
+    monkeypatch.setattr(seg, 'component_kernel', lambda e, mask: (kernel, lag))
+    white, coloured_info, lags = seg._coloured_measurement_information(segs, st)
+    ref_white, ref_coloured = np.zeros((n, n)), np.zeros((n, n))
+    assert len(lags) == 6
+    for k, j, _ in lags:
+        parts = [seg._component_rows(ev.terms[k], j) for ev in st.evaluations]
+        rows = np.zeros((sum(p[1].shape[0] for p in parts), n))  # every row over the stacked coordinates
+        start = 0
+        for s_, (_, r, _) in zip(segs, parts):
+            rows[start:start + r.shape[0], s_.cols[s_.problem.layout.free]] = r
+            start += r.shape[0]
+        assert 2 * lag < min(p[1].shape[0] for p in parts)  # pairs reach the next segment at most
+        ref_white += rows.T @ rows
+        ref_coloured += seg.correlated_gram(rows, kernel)
+    scale = np.abs(ref_coloured).max()
+    assert np.allclose(white.toarray(), ref_white, atol=1e-10 * scale)
+    assert np.allclose(coloured_info.toarray(), ref_coloured, atol=1e-10 * scale)
+
+
+def test_one_segment_coloured_error_bars_are_the_single_trajectory_ones(monkeypatch):
+    flight = simulate('gnss_ahrs', 2, duration=20.0)
+    settings = config.load_settings('gnss_ahrs', ['solver.uncertainty=process_noise_coloured'])
+    problem = build_problem(flight.record, settings.estimator)
+    plan = seg.plan_segments(problem.t, settings.estimator, problem.t_shift)
+    assert plan.count == 1
+    segs, n, st, unc = _converged(problem, plan, monkeypatch)
+    single = estimator_uncertainty(problem, evaluate(problem, st.values[0]))
+    for name in ('coloured', 'covariance', 'cramer_rao'):
+        ref = getattr(single, name)
+        assert np.allclose(getattr(unc, name), ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max()), name
+    assert unc.coloured_lags == single.coloured_lags
