@@ -65,7 +65,7 @@ estimator:
       accel_range: 0.0             # m/s^2 full scale: samples at or beyond it are saturated, dropped; 0 = off; default 0.0
       gyro_range: 0.0              # rad/s full scale, as accel_range; 0 = off; default 0.0
       gap_factor: 5.0              # an interval this many times the local one is a gap; default 5.0
-      gap_policy: bridge           # bridge (interpolate, up to max_bridge) | error | split (longest part); default bridge
+      gap_policy: bridge           # bridge (interpolate, up to max_bridge) | error | split (longest part) | segment (a new segment per gap); default bridge
       max_bridge: 0.5              # s, longest gap bridged; longer is an error; default 0.5
       estimate_accel_scale: [false, false, false]  # accelerometer scale factors x, y, z (FLU):
                                                    # measured = (1 + scale) true + bias; default all false

@@ -236,8 +236,10 @@ SCHEMA: tuple[Entry, ...] = (
           'sample interval (median of the neighbouring intervals) is a gap; a change of rate is not.',
           minimum=1.0, exclusive=True),
     Entry('imu.gap_policy', 'choice', 'bridge', '', 'IMU gaps: bridge (interpolate across gaps up to '
-          'imu.max_bridge, with a warning naming each), error (stop, naming the gap) or split (estimate '
-          'the longest gap-free part, with a warning).', choices=GAP_POLICIES),
+          'imu.max_bridge, with a warning naming each), error (stop, naming the gap), split (estimate '
+          'the longest gap-free part, with a warning) or segment (estimate every part: each gap starts '
+          'a new, unlinked segment sharing the biases; for long flights with dropouts). Gaps outside '
+          'segments.windows do not count.', choices=GAP_POLICIES),
     Entry('imu.max_bridge', 'float', 0.5, 's', 'Longest IMU gap the bridge policy interpolates across; a '
           'longer one is an error naming it.', minimum=0.0),
     Entry('input.max_bad_fraction', 'float', 0.01, '', 'Most samples of a topic that may be repaired '

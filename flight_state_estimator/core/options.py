@@ -239,7 +239,7 @@ class SolverOptions:
     weight_tolerance: float = 1e-3  # reweighting converged: no robust factor / noise variance moves more
 
 
-GAP_POLICIES = ('bridge', 'error', 'split')
+GAP_POLICIES = ('bridge', 'error', 'split', 'segment')
 
 
 @dataclass(frozen=True)
@@ -251,7 +251,8 @@ class RepairOptions:
     predecessor is a clock jump, not a reordering. accel_range (m/s^2), gyro_range (rad/s): the IMU's
     measuring range, a sample at or beyond it is saturated and dropped; 0 = not checked. gap_factor: an
     IMU interval longer than this many times the local sample interval is a gap. gap_policy: bridge
-    (interpolate across gaps up to max_bridge s), error, or split (estimate the longest gap-free part).
+    (interpolate across gaps up to max_bridge s), error, split (estimate the longest gap-free part), or
+    segment (keep every part: each gap starts a new, unlinked segment of multiple shooting).
     """
 
     max_bad_fraction: float = 0.01

@@ -17,7 +17,9 @@ the estimate's summary). The policy (README: Bad input), per topic:
   ``split`` gap policy only the longest part of the IMU (and the part of each other topic that
   overlaps it) is kept;
 - IMU gaps (``find_imu_gaps``): ``bridge`` interpolates across gaps up to ``max_bridge`` s at the local
-  sample interval, ``error`` refuses, ``split`` keeps the longest gap-free part.
+  sample interval, ``error`` refuses, ``split`` keeps the longest gap-free part, ``segment`` keeps them
+  all (multiple shooting starts an unlinked segment after each gap). With manoeuvre windows
+  (``segments.windows``) only gaps that touch a window count: the data between windows is not used.
 
 The estimated window (``options.window``) is cut here, so gaps and jumps outside it do not matter; the
 returned options then have no window and zero-weight windows relative to the first sample kept.
@@ -55,7 +57,7 @@ class Repair:
     """One kind of change to one topic: ``count`` samples from ``first_stamp`` (s, None if unknown)."""
 
     topic: str
-    kind: str  # non_finite, saturated, out_of_order, duplicate, clock_jump, gap_bridged, split, ...
+    kind: str  # non_finite, saturated, out_of_order, duplicate, clock_jump, gap_bridged, split, gap_segmented
     count: int
     first_stamp: float | None
     detail: str  # one line, what was done and why
@@ -327,10 +329,20 @@ def _split(imu: Any, gaps: list[Gap], topic: str) -> tuple[Any, list[Repair]]:
     return kept, [repair]
 
 
-def _resolve_gaps(imu: Any, topic: str, opts: RepairOptions) -> tuple[Any, list[Repair]]:
+def _resolve_gaps(imu: Any, topic: str, opts: RepairOptions, windows: tuple[tuple[float, float], ...] = (),
+                  t_rec0: float = 0.0) -> tuple[Any, list[Repair]]:
+    """The IMU after the gap policy; ``windows`` (s from ``t_rec0``): only gaps touching one count."""
     gaps = find_imu_gaps(imu.t, opts.gap_factor)
+    if windows:
+        gaps = [g for g in gaps if any(g.start - t_rec0 <= b and g.end - t_rec0 >= a for a, b in windows)]
     if not gaps:
         return imu, []
+    if opts.gap_policy == 'segment':
+        listed = '; '.join(f'{_stamp(g.start)} to {_stamp(g.end)} ({g.length:.6f} s)' for g in gaps[:3])
+        more = f' and {len(gaps) - 3} more' if len(gaps) > 3 else ''
+        return imu, [Repair(topic, 'gap_segmented', len(gaps), gaps[0].start,
+                            f'{len(gaps)} IMU gaps ({listed}{more}); imu.gap_policy segment: each starts a '
+                            'new, unlinked segment (its own initial conditions, the biases shared)')]
     if opts.gap_policy == 'error':
         raise InputError(f'{_describe_gap(topic, gaps[0], opts)}; imu.gap_policy is error'
                          f'{f" ({len(gaps)} gaps in all)" if len(gaps) > 1 else ""}: set imu.gap_policy: '
@@ -388,7 +400,7 @@ def repair_record(record: FlightRecord, options: EstimatorOptions,
     imu = imu_cleaner.clean(imu)
     repairs += imu_cleaner.repairs
     imu, t_rec0 = _window(imu, options, names['imu'])
-    imu, gap_repairs = _resolve_gaps(imu, names['imu'], opts)
+    imu, gap_repairs = _resolve_gaps(imu, names['imu'], opts, options.segments.windows, t_rec0)
     repairs += gap_repairs
     span = (float(imu.t[0]), float(imu.t[-1])) if imu.t.size else None
     out = dataclasses.replace(record, imu=imu, repairs=repairs)

@@ -64,6 +64,7 @@ from .measurements import DELAY_GUARD, Measurement
 from .options import EstimatorOptions
 from .parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem, first_position_track, initial_values
+from .repair import find_imu_gaps
 from .weighting import Reweighting, split_sources
 
 __all__ = ['SegmentPlan', 'plan_segments', 'solve_segmented']
@@ -75,7 +76,6 @@ IC = slice(0, N_IC)
 BIAS = slice(9, 15)
 _IC_NAMES = tuple(n for b in KINEMATIC_BLOCKS[:3] for n in b.names)
 _BIAS_NAMES = tuple(n for b in KINEMATIC_BLOCKS[3:] for n in b.names)
-GAP_FACTOR = 5.0  # an IMU interval this many times the median starts a new, unlinked segment
 
 
 @dataclass(frozen=True)
@@ -93,21 +93,14 @@ class SegmentPlan:
         return len(self.start)
 
 
-def _runs_of(t: np.ndarray, keep: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges [a, b] of consecutive kept samples without an IMU gap inside."""
-    dt = np.diff(t)
-    gap = dt > GAP_FACTOR * np.median(dt)
-    runs, a = [], None
-    for k in range(t.size):
-        if keep[k] and a is None:
-            a = k
-        end = (not keep[k]) or k == t.size - 1 or gap[k]
-        if a is not None and end:
-            b = k if keep[k] else k - 1
-            if b > a:
-                runs.append((a, b))
-            a = None
-    return runs
+def _runs_of(t: np.ndarray, keep: np.ndarray, gap_factor: float) -> list[tuple[int, int]]:
+    """Index ranges [a, b] of consecutive kept samples without an IMU gap (``find_imu_gaps``) inside."""
+    gap = np.zeros(max(t.size - 1, 0), dtype=bool)
+    gap[[g.index for g in find_imu_gaps(t, gap_factor)]] = True
+    breaks = ~keep[1:] | ~keep[:-1] | gap  # the interval k, k+1 is not inside a run
+    first = keep & np.concatenate([[True], breaks])
+    last = keep & np.concatenate([breaks, [True]])
+    return [(int(a), int(b)) for a, b in zip(np.flatnonzero(first), np.flatnonzero(last)) if b > a]
 
 
 def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0) -> SegmentPlan:
@@ -125,7 +118,7 @@ def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0
         for a, b in so.windows:
             keep |= (rel >= a) & (rel <= b)
     starts, stops, linked = [], [], []
-    for a, b in _runs_of(t, keep):
+    for a, b in _runs_of(t, keep, options.repair.gap_factor):
         span = t[b] - t[a]
         length = so.length if so.length > 0 else (span if span <= so.auto_single else so.auto_length)
         n = max(1, int(round(span / length)))

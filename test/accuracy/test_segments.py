@@ -99,3 +99,33 @@ def test_segments_bridge_a_gnss_dropout():
     assert (z < 2.0).all(), z  # ... and still cover the errors inside the dropout
     position, attitude = errors(est, truth)
     assert (position < np.array([1.5, 1.5, 2.5])).all() and attitude < 0.2
+
+
+def test_an_imu_dropout_starts_a_new_segment_with_the_segment_gap_policy():
+    """5 s without IMU samples: too long to bridge; gap_policy segment estimates both sides, the
+    biases shared, with no interpolated state inside the dropout."""
+    from flight_state_estimator.core.repair import repair_record
+    from flight_state_estimator.errors import InputError
+
+    flight = gnss_flight()
+    record = flight.record
+    t = record.imu.t - record.imu.t[0]
+    keep = (t < 50.0) | (t > 55.0)
+    imu = dataclasses.replace(record.imu, t=record.imu.t[keep],
+                              angular_velocity=record.imu.angular_velocity[keep],
+                              linear_acceleration=record.imu.linear_acceleration[keep])
+    gapped = dataclasses.replace(record, imu=imu)
+    with pytest.raises(InputError, match='imu.max_bridge'):
+        repair_record(gapped, load_settings('gnss_ahrs').estimator)
+    repaired = repair_record(gapped, load_settings('gnss_ahrs', ['imu.gap_policy=segment']).estimator)
+    assert [r.kind for r in repaired.repairs] == ['gap_segmented']
+    est = estimate(repaired.record, repaired.options)
+    assert est.converged
+    od = est.odometry()
+    t_od = od.t - record.imu.t[0]
+    assert not ((t_od > 50.0) & (t_od < 55.0)).any()
+    position, attitude = errors(est, flight.truth)
+    assert (position < np.array([1.5, 1.5, 2.5])).all() and attitude < 0.2
+    values, se = est.parameter_values(), est.standard_errors()
+    for name in IMU_BIASES:
+        assert abs(values[name] - flight.truth.parameters[name]) < 3.0 * se[name], name

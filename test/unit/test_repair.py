@@ -234,6 +234,29 @@ def test_split_moves_the_manoeuvre_windows_and_keeps_those_before_it():
     from flight_state_estimator.core.options import SegmentOptions
 
     opts = dataclasses.replace(options(gap_policy='split'),
-                               segments=SegmentOptions(windows=((1.0, 2.0), (5.0, 7.0))))
+                               segments=SegmentOptions(windows=((1.0, 3.5), (5.0, 7.0))))
     out = repair_record(gapped(), opts, TOPICS)
-    assert np.allclose(out.options.segments.windows, [(-2.2, -1.2), (1.8, 3.8)])
+    assert np.allclose(out.options.segments.windows, [(-2.2, 0.3), (1.8, 3.8)])
+
+
+def test_gaps_between_manoeuvre_windows_do_not_count():
+    from flight_state_estimator.core.options import SegmentOptions
+
+    for policy in ('error', 'split', 'bridge'):  # the gap at 2.99 s lies between the windows
+        opts = dataclasses.replace(options(gap_policy=policy, max_bridge=0.0),
+                                   segments=SegmentOptions(windows=((1.0, 2.0), (5.0, 7.0))))
+        out = repair_record(gapped(), opts, TOPICS)
+        assert out.repairs == [] and out.record.imu.t.size == 980
+        assert out.options.segments.windows == ((1.0, 2.0), (5.0, 7.0))
+
+
+def test_segment_policy_keeps_every_part_and_multiple_shooting_starts_a_segment_there():
+    from flight_state_estimator.core.segments import plan_segments
+
+    out = repair_record(gapped(), options(gap_policy='segment'), TOPICS)
+    (r,) = out.repairs
+    assert r.kind == 'gap_segmented' and r.count == 1 and r.first_stamp == pytest.approx(T0 + 2.99)
+    assert out.record.imu.t.size == 980  # nothing dropped, nothing interpolated
+    plan = plan_segments(out.record.imu.t - out.record.imu.t[0], out.options)
+    assert plan.count == 2 and plan.linked == (False, False)
+    assert plan.stop[0] == 299 and plan.start[1] == 300
