@@ -443,11 +443,14 @@ SOURCE_FIELDS: tuple[SourceField, ...] = (
                   'same reference (above mean sea level with QNH): altitude = ENU z + origin_altitude.'),
     _source_field('ground_height', 'float', 0.0, 'm', ('altitude',), 'ENU z of the ground plane (runway) '
                   'the radio altimeter measures its height above.'),
+    _source_field('estimate_delay', 'bool', False, '', _ALL_TYPES, 'Estimate a constant time shift of the '
+                  'source, parameter <name>_delay (s, stamp minus true time: > 0 = it lags; radar or GNSS '
+                  'latency). Its samples within 0.5 s of the window ends then get no weight.'),
 )
 _SOURCE_FIELD_BY_NAME: dict[str, SourceField] = {f.field: f for f in SOURCE_FIELDS}
 _RESERVED_SOURCE_NAMES = ('names', 'map_origin', 'pose', 'air_data', 'imu', 'accel', 'gyro')
 _SOURCE_NAME_RE = re.compile(r'^[a-z][a-z0-9_]*$')
-_SOURCE_BIAS_SUFFIXES = sorted({b for spec in SOURCE_KINDS.values() for b in spec.biases})
+_SOURCE_BIAS_SUFFIXES = sorted({b for spec in SOURCE_KINDS.values() for b in spec.biases} | {'delay'})
 _SOURCE_PARAMETER_RE = re.compile(r'^([a-z][a-z0-9_]*)_(' + '|'.join(_SOURCE_BIAS_SUFFIXES) + r')$')
 
 
@@ -603,6 +606,7 @@ def _source_options(values: Mapping[str, Any], name: str) -> SourceOptions:
         site=tuple(site) if site else None, site_geodetic=tuple(site_geodetic) if site_geodetic else None,
         reference_pressure=get('reference_pressure', STANDARD_PRESSURE),
         origin_altitude=get('origin_altitude', 0.0), ground_height=get('ground_height', 0.0),
+        estimate_delay=get('estimate_delay', False),
     )
 
 

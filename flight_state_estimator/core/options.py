@@ -187,6 +187,8 @@ class SourceOptions:
     height m) until ``geodesy.localize`` converts it. reference_pressure: Pa, the baro's zero-altitude
     pressure (QNH; standard 101325 = pressure altitude); origin_altitude: m, the map origin's altitude in
     that reference. ground_height: m, ENU z of the ground plane a radio altimeter measures from.
+    estimate_delay: estimate the source's constant time shift, parameter ``<name>_delay`` (s, stamp minus
+    true time).
     """
 
     name: str
@@ -202,15 +204,18 @@ class SourceOptions:
     reference_pressure: float = STANDARD_PRESSURE
     origin_altitude: float = 0.0
     ground_height: float = 0.0
+    estimate_delay: bool = False
 
     @property
     def spec(self) -> SourceKind:
         return SOURCE_KINDS[self.kind]
 
     def parameter_units(self) -> dict[str, str]:
-        """Public name -> unit of every bias this source could have (estimated or not)."""
+        """Public name -> unit of every parameter this source could have (estimated or not): its
+        biases and its delay."""
         k = self.spec
-        return {f'{self.name}_{b}': u for b, u in zip(k.biases, k.bias_units, strict=True)}
+        return {**{f'{self.name}_{b}': u for b, u in zip(k.biases, k.bias_units, strict=True)},
+                f'{self.name}_delay': 's'}
 
 
 def source_parameter_units(sources: tuple[SourceOptions, ...]) -> dict[str, str]:

@@ -187,6 +187,8 @@ def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_orig
                              f'({t_origin - t_rec0:.3f} to {t_origin + t_end - t_rec0:.3f} s from the first '
                              'IMU sample); check the window and the stamps')
         m = source_measurement(series, so, rel[sel], sel, rel_windows(so.zero_weight_windows))
+        if so.estimate_delay:
+            m = with_delay(m, so.name, t_end)
         if not m.weight.any():
             log.warning('source %s: every sample is inside a zero-weight window', so.name)
         out.append(m)

@@ -96,3 +96,22 @@ def test_joint_estimate_beats_every_single_source(alone):
 def test_map_origin_in_the_summary():
     est, _ = estimated()
     assert est.summary()['map_origin'] == [47.2, 8.5, 450.0]
+
+
+def test_a_source_delay_is_estimated():
+    """Radar A's samples stamped 0.12 s late (processing latency): sources.radar_a.estimate_delay
+    recovers the shift within 3 standard errors, and the other sources stay unbiased by it."""
+    truth = 0.12
+    original = flight()
+    sources = tuple(dataclasses.replace(s, t=s.t + truth) if s.name == 'radar_a' else s
+                    for s in original.record.sources)
+    record = dataclasses.replace(original.record, sources=sources)
+    options = load_settings('multi_source', ['sources.radar_a.estimate_delay=true']).estimator
+    record, options = localize(record, options)
+    est = estimate(record, options)
+    assert est.converged and 'radar_a_delay' in est.problem.layout.free_names
+    values, se = est.parameter_values(), est.standard_errors()
+    assert abs(values['radar_a_delay'] - truth) < 3.0 * se['radar_a_delay'], (values['radar_a_delay'], se)
+    assert se['radar_a_delay'] < 0.05
+    for name in ('radar_b_range_bias', 'baro_altitude_bias'):
+        assert abs(values[name] - original.truth.parameters[name]) < 3.0 * se[name], name
