@@ -187,6 +187,8 @@ class SourceOptions:
     height m) until ``geodesy.localize`` converts it. reference_pressure: Pa, the baro's zero-altitude
     pressure (QNH; standard 101325 = pressure altitude); origin_altitude: m, the map origin's altitude in
     that reference. ground_height: m, ENU z of the ground plane a radio altimeter measures from.
+    estimate_delay: estimate the source's constant time shift, parameter ``<name>_delay`` (s, stamp minus
+    true time).
     """
 
     name: str
@@ -202,15 +204,18 @@ class SourceOptions:
     reference_pressure: float = STANDARD_PRESSURE
     origin_altitude: float = 0.0
     ground_height: float = 0.0
+    estimate_delay: bool = False
 
     @property
     def spec(self) -> SourceKind:
         return SOURCE_KINDS[self.kind]
 
     def parameter_units(self) -> dict[str, str]:
-        """Public name -> unit of every bias this source could have (estimated or not)."""
+        """Public name -> unit of every parameter this source could have (estimated or not): its
+        biases and its delay."""
         k = self.spec
-        return {f'{self.name}_{b}': u for b, u in zip(k.biases, k.bias_units, strict=True)}
+        return {**{f'{self.name}_{b}': u for b, u in zip(k.biases, k.bias_units, strict=True)},
+                f'{self.name}_delay': 's'}
 
 
 def source_parameter_units(sources: tuple[SourceOptions, ...]) -> dict[str, str]:
@@ -239,7 +244,7 @@ class SolverOptions:
     weight_tolerance: float = 1e-3  # reweighting converged: no robust factor / noise variance moves more
 
 
-GAP_POLICIES = ('bridge', 'error', 'split')
+GAP_POLICIES = ('bridge', 'error', 'split', 'segment')
 
 
 @dataclass(frozen=True)
@@ -251,7 +256,8 @@ class RepairOptions:
     predecessor is a clock jump, not a reordering. accel_range (m/s^2), gyro_range (rad/s): the IMU's
     measuring range, a sample at or beyond it is saturated and dropped; 0 = not checked. gap_factor: an
     IMU interval longer than this many times the local sample interval is a gap. gap_policy: bridge
-    (interpolate across gaps up to max_bridge s), error, or split (estimate the longest gap-free part).
+    (interpolate across gaps up to max_bridge s), error, split (estimate the longest gap-free part), or
+    segment (keep every part: each gap starts a new, unlinked segment of multiple shooting).
     """
 
     max_bad_fraction: float = 0.01
