@@ -26,6 +26,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
   <!-- rosbags (bag I/O) has no rosdep key: it comes from PyPI (pip install rosbags==0.11.9, or
        `pip install .` of this package, which pins it in setup.py). -->
 

@@ -27,6 +27,10 @@ setup(
         'ros-jazzy-rclpy[fastrtps]==7.1.6',
         'ros-jazzy-common-interfaces==5.3.6',
         'rosbags==0.11.9',
+        # imported directly by the bulk mcap reader (bagio/mcap_bulk.py); rosbags 0.11.9 needs them too
+        'lz4>=4.3,<5',
+        'ruamel.yaml>=0.18,<0.20',
+        'backports.zstd>=1.0,<2; python_version < "3.14"',
         'numpy>=2.0,<3',
         'scipy>=1.13,<2',
         'pyyaml>=6.0,<7',
