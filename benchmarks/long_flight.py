@@ -240,7 +240,7 @@ def main() -> int:
     parser.add_argument('--timeout', type=float, default=900.0, help='s per child run (default 900)')
     parser.add_argument('--baseline-iterations', type=int, default=30)
     parser.add_argument('--no-baseline', action='store_true')
-    parser.add_argument('--kernel-minutes', type=float, nargs='*', default=[1.0, 5.0, 20.0])
+    parser.add_argument('--kernel-minutes', type=float, nargs='*', default=[1.0, 5.0, 20.0, 60.0])
     parser.add_argument('--keep', metavar='DIR', help='keep the bags in DIR (default: a temporary folder)')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--baseline-child', nargs=2, metavar=('BAG', 'JSON'), help=argparse.SUPPRESS)
@@ -299,16 +299,23 @@ def print_row(row: dict) -> None:
 
 
 def print_table(rows: list[dict]) -> None:
-    print('\n| flight | IMU samples | fse estimate | wall s | s per flight-min | peak MiB | position rms m | '
-          'attitude rms deg | baseline | baseline wall s | baseline peak MiB | speed-up |')
-    print('| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |')
+    print('\n| flight | IMU samples | fse estimate | wall s | s per flight-min | marginal s per flight-min | '
+          'peak MiB | position rms m | attitude rms deg | baseline | baseline wall s | baseline peak MiB | '
+          'speed-up |')
+    print('| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |')
+    previous = None
     for row in rows:
         fse, err = row['fse'], row.get('errors')
         n = int(round(row['minutes'] * 60 * 100)) + 1
         position = f'{err["position_rms_m"]:.2f}' if err else '-'
         attitude = f'{err["attitude_rms_deg"]:.2f}' if err else '-'
+        # beyond the fixed start-up (interpreter, imports): the cost of the added minutes
+        marginal = '-' if previous is None else \
+            f'{(fse["wall"] - previous["fse"]["wall"]) / (row["minutes"] - previous["minutes"]):.2f}'
+        previous = row
         cells = [f'{row["minutes"]:g} min', str(n), row['status'], f'{fse["wall"]:.1f}',
-                 f'{fse["wall"] / row["minutes"]:.2f}', f'{fse["peak_mib"]:.0f}', position, attitude]
+                 f'{fse["wall"] / row["minutes"]:.2f}', marginal, f'{fse["peak_mib"]:.0f}', position,
+                 attitude]
         if 'baseline' in row:
             b, result = row['baseline'], row['baseline_result']
             what = f'{result["iterations"]} it., {result["stop"]}' if result else status_of(b)

@@ -87,6 +87,8 @@ def correlated_gram(rows: np.ndarray, kernel: np.ndarray) -> np.ndarray:
     """(p, p) sum_ij a_i K(i - j) a_j^T of consecutive rows a (M, p) and a kernel (``component_kernel``)."""
     if kernel.size == 1:
         return kernel[0] * rows.T @ rows
+    reach = min(kernel.size // 2, rows.shape[0] - 1)  # lags beyond the rows pair nothing
+    kernel = kernel[kernel.size // 2 - reach:kernel.size // 2 + reach + 1]
     from scipy import signal  # here: importing scipy.signal costs ~0.7 s of every command's start
 
     info = rows.T @ signal.fftconvolve(rows, kernel[:, None], mode='same', axes=0)

@@ -599,18 +599,10 @@ def selected_inverse(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray], 
     M symmetric and indefinite (every leading block nonsingular), inverted by LU instead of Cholesky.
     """
     inv = _inv_spd if spd else np.linalg.inv
-    M = M.tocsr()
     k = len(local)
-
-    def blk(a, b):
-        return M[a][:, b].toarray()
-
-    G = blk(glob, glob)
+    G, A, U, B = _arrow_blocks(M, glob, local)
     if k == 0:
         return ArrowInverse(_sym(inv(G)), [], [], [])
-    A = [blk(ix, ix) for ix in local]
-    U = [blk(local[j], local[j + 1]) for j in range(k - 1)]  # A_j,j+1
-    B = [blk(ix, glob) for ix in local]
     D_inv, y = [], []
     for j in range(k):
         D = A[j] - (U[j - 1].T @ D_inv[-1] @ U[j - 1] if j else 0.0)
@@ -630,6 +622,41 @@ def selected_inverse(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray], 
     own = [_sym(sg + xc @ x.T) for sg, x, xc in zip(Sig, X, XC)]
     nxt = [Nxt[j] + XC[j] @ X[j + 1].T for j in range(k - 1)]
     return ArrowInverse(cov_g, own, nxt, [-xc for xc in XC])
+
+
+def _arrow_blocks(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray]):
+    """The dense blocks of an arrow matrix in one pass over its entries (slicing a sparse matrix per
+    block costs O(size) each, O(size^2) in all): G (globals), A_j (local j), U_j (local j, local j+1)
+    and B_j (local j, globals). An entry outside that pattern is a ValueError."""
+    coo = M.tocoo()
+    coo.sum_duplicates()
+    n = M.shape[0]
+    block = np.full(n, -2)  # -2: in no index set
+    pos = np.zeros(n, dtype=int)
+    block[glob], pos[glob] = -1, np.arange(glob.size)
+    for j, ix in enumerate(local):
+        block[ix], pos[ix] = j, np.arange(ix.size)
+    br, bc, pr, pc, v = block[coo.row], block[coo.col], pos[coo.row], pos[coo.col], coo.data
+    size = max((ix.size for ix in local), default=0)
+    G = np.zeros((glob.size, glob.size))
+    A, U = np.zeros((len(local), size, size)), np.zeros((max(len(local) - 1, 0), size, size))
+    B = np.zeros((len(local), size, glob.size))
+    sel = (br == -1) & (bc == -1)
+    G[pr[sel], pc[sel]] = v[sel]
+    sel = (br >= 0) & (bc == br)
+    A[br[sel], pr[sel], pc[sel]] = v[sel]
+    sel = (br >= 0) & (bc == br + 1)
+    U[br[sel], pr[sel], pc[sel]] = v[sel]
+    sel = (br >= 0) & (bc == -1)
+    B[br[sel], pr[sel], pc[sel]] = v[sel]
+    known = ((br == -1) & (bc == -1)) | ((br >= 0) & (np.abs(bc - br) <= 1)) | ((br >= 0) & (bc == -1)) \
+        | ((br == -1) & (bc >= 0))
+    if not known.all() and np.any(v[~known] != 0.0):
+        raise ValueError('the matrix has entries outside the arrow pattern of its index sets')
+    sizes = [ix.size for ix in local]
+    return (G, [A[j, :m, :m] for j, m in enumerate(sizes)],
+            [U[j, :sizes[j], :sizes[j + 1]] for j in range(len(local) - 1)],
+            [B[j, :m] for j, m in enumerate(sizes)])
 
 
 def _inv_spd(M: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ from flight_state_estimator.core.coloured import (
     autocorrelation,
     coloured_covariance,
     coloured_information,
+    correlated_gram,
     lag_window,
     truncation_lag,
 )
@@ -101,3 +102,13 @@ def test_prior_information_is_added_white():
     terms = _terms(np.zeros(n), np.ones((n, 1)), 1.0)
     cov = coloured_covariance(terms, np.array([[0.5]]), np.array([[2.0]]))
     assert cov[0, 0] == pytest.approx(0.5 * 2.0 * 0.5)
+
+
+def test_correlated_gram_is_the_double_sum_even_for_kernels_longer_than_the_rows():
+    rng = np.random.default_rng(4)
+    rows = rng.standard_normal((7, 3))
+    for reach in (2, 6, 40):  # shorter than, as long as, far longer than the 7 rows
+        kernel = np.exp(-np.abs(np.arange(-reach, reach + 1)) / 3.0)
+        expected = sum(np.outer(rows[i], rows[j]) * kernel[reach + i - j]
+                       for i in range(7) for j in range(7) if abs(i - j) <= reach)
+        assert np.allclose(correlated_gram(rows, kernel), expected, rtol=1e-10)
