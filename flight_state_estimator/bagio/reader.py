@@ -483,8 +483,10 @@ def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list
     return connections
 
 
-def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int) -> SourceSeries:
-    """Apply the source's validity rules (dropped samples are counted) and the input rules."""
+def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int,
+                   check: bool = True) -> SourceSeries:
+    """Apply the source's validity rules (dropped samples are counted) and, with ``check``, the input
+    rules (else ``core.repair`` repairs what it can)."""
     if source.kind == 'imu_orientation' and 'orientation' not in decoded.fields and len(decoded.stamps_ns):
         raise InputError(
             f'{path}: source {source.name}: the Imu messages on {source.topic} carry no orientation '
@@ -499,7 +501,9 @@ def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed
         if dropped:
             raise InputError(f'{path}: source {source.name} ({source.topic}): every sample is {why}')
         raise InputError(_empty_text(path, source.topic, listed))
-    m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded), source=str(path))
+    if check:
+        m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded),
+                       source=str(path))
     return m.source_series(source.name, source.kind, source.topic, decoded)
 
 
@@ -556,7 +560,7 @@ def read_flight(
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
         summary = bulk_mcap(reader, path, repairs) if bulk else None
         decoded = _read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns, summary=summary)
-    extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'])
+    extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'], check)
                   for s in sources)
     contract = {k.key: t for k, t, _ in wanted if k.key in decoded}
     decoded.update(_stamps_against_record_times({k: decoded[k] for k in contract}, record_ns, contract,

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import InputError
 from .options import EstimatorOptions, RepairOptions
-from .records import FlightRecord
+from .records import FlightRecord, SourceSeries
 
 __all__ = ['Gap', 'Repair', 'Repaired', 'find_imu_gaps', 'repair_record', 'stamp_offset_repair']
 
@@ -50,6 +50,11 @@ MIN_IMU_SAMPLES = 10  # = problem.MIN_IMU_SAMPLES (problem imports this module's
 _GAP_NEIGHBOURS = 8  # intervals on each side that give the local sample interval
 _FIELDS = {'imu': ('angular_velocity', 'linear_acceleration'), 'pose': ('position', 'orientation'),
            'air_data': ('velocity',)}
+#: The measured arrays of each additional source kind (``SourceSeries.data``) that must be finite.
+_SOURCE_FIELDS = {'pose': ('position',), 'pose_covariance': ('position', 'position_covariance'),
+                  'point': ('position',), 'navsatfix': ('latitude', 'longitude', 'altitude'),
+                  'radar': ('range', 'azimuth', 'elevation'), 'baro': ('fluid_pressure',),
+                  'altitude': ('range',), 'imu_orientation': ('orientation',)}
 
 
 @dataclass(frozen=True)
@@ -134,6 +139,8 @@ def _describe_gap(topic: str, gap: Gap, opts: RepairOptions) -> str:
 
 def _arrays(series: Any) -> dict[str, np.ndarray]:
     """Every per-sample array of a series (IMU orientation only when present)."""
+    if isinstance(series, SourceSeries):
+        return {name: np.asarray(a, dtype=np.float64) for name, a in series.data.items()}
     out = {}
     for f in dataclasses.fields(series):
         value = getattr(series, f.name)
@@ -144,17 +151,27 @@ def _arrays(series: Any) -> dict[str, np.ndarray]:
 
 def _take(series: Any, index: np.ndarray) -> Any:
     changes = {name: a[index] for name, a in _arrays(series).items()}
-    return dataclasses.replace(series, t=np.asarray(series.t, dtype=np.float64)[index], **changes)
+    t = np.asarray(series.t, dtype=np.float64)[index]
+    if isinstance(series, SourceSeries):
+        return dataclasses.replace(series, t=t, data=changes)
+    return dataclasses.replace(series, t=t, **changes)
+
+
+def _checked_fields(series: Any, key: str) -> tuple[str, ...]:
+    return _SOURCE_FIELDS[series.kind] if isinstance(series, SourceSeries) else _FIELDS[key]
 
 
 def _first_bad_field(series: Any, key: str, i: int) -> str:
     if not math.isfinite(float(series.t[i])):
         return f'stamp is {float(series.t[i])}'
-    for name in _FIELDS[key]:
-        row = np.asarray(getattr(series, name)[i], dtype=np.float64)
+    arrays = _arrays(series)
+    for name in _checked_fields(series, key):
+        row = np.asarray(arrays[name][i], dtype=np.float64).ravel()
         bad = np.flatnonzero(~np.isfinite(row))
         if bad.size:
-            return f'{name}.{"xyzw"[int(bad[0])]} is {row[bad[0]]}'
+            i = int(bad[0])
+            part = '' if row.size == 1 else f'.{"xyzw"[i]}' if row.size <= 4 else f'[{i}]'
+            return f'{name}{part} is {row[i]}'
     return 'a value is not finite'
 
 
@@ -180,8 +197,10 @@ class _Cleaner:
         if n == 0:
             return series
         ok = np.isfinite(t)
-        for name in _FIELDS[self.key]:
-            ok &= np.isfinite(_arrays(series)[name]).reshape(n, -1).all(axis=1)
+        arrays = _arrays(series)
+        for name in _checked_fields(series, self.key):
+            if name in arrays:
+                ok &= np.isfinite(arrays[name]).reshape(n, -1).all(axis=1)
         non_finite = int((~ok).sum())
         if non_finite:
             i = int(np.argmax(~ok))
@@ -410,6 +429,12 @@ def repair_record(record: FlightRecord, options: EstimatorOptions,
             cleaner = _Cleaner(key, names[key], opts)
             setattr(out, key, cleaner.clean(series, overlap=span))
             repairs += cleaner.repairs
+    sources = []
+    for series in getattr(record, 'sources', ()):
+        cleaner = _Cleaner(f'sources.{series.name}', series.topic, opts)
+        sources.append(cleaner.clean(series, overlap=span))
+        repairs += cleaner.repairs
+    out = dataclasses.replace(out, sources=tuple(sources))
     _sources_in_window(out, options, names)
     for r in repairs[already_logged:]:
         log.warning(f'%s: {r.kind}: %s', r.topic, r.detail.removeprefix(f'{r.topic}: '))

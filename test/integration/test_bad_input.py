@@ -392,3 +392,39 @@ def test_bad_config_is_one_line_naming_the_key(xv5_bag, run_fse, tmp_path, where
         args += ['-c', 'xv5_transition', '--set', text]
     proc = run_fse(args)
     assert_one_line_error(proc, tmp_path / 'out', 2, pattern)
+
+
+@pytest.fixture(scope='module')
+def sources_flight():
+    return simulate.simulate('multi_source', 0, duration=40.0)
+
+
+def test_bad_samples_of_additional_sources_are_repaired_like_the_contract_topics(sources_flight, run_fse,
+                                                                                 tmp_path):
+    """A NaN radar range, an infinite baro pressure and a repeated altimeter stamp: each sample is
+    dropped, named in a warning and the JSON's repairs, and the estimate agrees with the clean one."""
+    record = sources_flight.record
+    clean_bag = tmp_path / 'clean'
+    bagio.write_input_bag(clean_bag, record)
+    proc = run_fse(['estimate', clean_bag, '-c', 'multi_source', '--json', '-q'])
+    assert proc.returncode == 0, proc.stderr
+    clean = json.loads(proc.stdout)
+    sources = []
+    for s in record.sources:
+        t, data = s.t.copy(), {k: v.copy() for k, v in s.data.items()}
+        if s.name == 'radar_a':
+            data['range'][11] = np.nan
+        if s.name == 'baro':
+            data['fluid_pressure'][20] = np.inf
+        if s.name == 'radalt':
+            t[31] = t[30]
+        sources.append(dataclasses.replace(s, t=t, data=data))
+    bag = write(tmp_path, dataclasses.replace(record, sources=tuple(sources)))
+    out = tmp_path / 'out'
+    before = checksum(bag)
+    proc = run_fse(['estimate', bag, '-o', out, '-c', 'multi_source', '--json'])
+    assert checksum(bag) == before and 'Traceback' not in proc.stderr, proc.stderr
+    result = assert_repaired(proc, out, clean, {'non_finite': '/radar_a', 'duplicate': '/radalt'})
+    assert ('non_finite', '/baro') in {(r['kind'], r['topic']) for r in result['repairs']}
+    radar = next(r for r in result['repairs'] if r['topic'] == '/radar_a')
+    assert radar['count'] == 1 and 'range is nan' in radar['detail']
