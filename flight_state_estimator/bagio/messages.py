@@ -538,6 +538,7 @@ _ROW_SUFFIXES = {
     'unit': ('unit', str),
     'free': ('free', _parse_bool),
     'std_error_cramer_rao': ('std_error_cramer_rao', float),
+    'std_error_coloured': ('std_error_coloured', float),
     'true_value': ('true_value', _parse_optional_float),
 }
 
@@ -718,7 +719,8 @@ def encode_parameters(
 
     Status ``fse/parameters``: level OK if summary['converged'] else WARN, message summary['message'];
     per row keys ``<name>`` = value, ``<name>.std_error``, ``<name>.unit``, ``<name>.free`` (true/false),
-    ``<name>.std_error_cramer_rao`` and, for simulated flights, ``<name>.true_value``. Floats are
+    ``<name>.std_error_cramer_rao``, ``<name>.std_error_coloured`` (Cramer-Rao corrected for coloured
+    residuals) and, for simulated flights, ``<name>.true_value``. Floats are
     written as repr (shortest exact round trip). Status ``fse/summary``: every summary item as JSON.
     """
     ns = int(seconds_to_ns(t, name='biases.t'))
@@ -730,6 +732,7 @@ def encode_parameters(
             _KeyValue(key=f'{row.name}.unit', value=str(row.unit)),
             _KeyValue(key=f'{row.name}.free', value='true' if row.free else 'false'),
             _KeyValue(key=f'{row.name}.std_error_cramer_rao', value=repr(float(row.std_error_cramer_rao))),
+            _KeyValue(key=f'{row.name}.std_error_coloured', value=repr(float(row.std_error_coloured))),
         ]
         if row.true_value is not None:
             values.append(_KeyValue(key=f'{row.name}.true_value', value=repr(float(row.true_value))))

@@ -91,6 +91,7 @@ class ParameterLine:
     true_value: str
     error_in_se: str
     flags: list[str] = field(default_factory=list)
+    coloured: str = ''  # the Cramer-Rao bound corrected for coloured residuals ('' when not computed)
 
 
 @dataclass
@@ -302,6 +303,8 @@ def parameter_lines(rows: Sequence[ParameterRow], summary: Mapping[str, Any],
             name=r.name, value=value, unit=unit,
             std_error=display_value(r.std_error, r.unit)[0] if r.free else 'fixed',
             cramer_rao=display_value(r.std_error_cramer_rao, r.unit)[0] if r.free else '',
+            coloured=display_value(r.std_error_coloured, r.unit)[0] if r.free and r.std_error_coloured > 0
+            else '',
             true_value='' if tv is None else display_value(tv, r.unit)[0], error_in_se=error,
             flags=_flags(r, partners.get(r.name, []), priors.get(r.name)),
         ))
@@ -341,7 +344,8 @@ def residual_table(summary: Mapping[str, Any]) -> list[dict[str, Any]]:
         mean = float(stats.get('mean', 0.0))
         rows.append({'component': key, 'unit': unit, 'rms': rms * scale, 'mean': mean * scale,
                      'sigma': sigma * scale, 'ratio': rms / sigma if sigma > 0 else float('nan'),
-                     'samples': int(stats.get('samples', 0))})
+                     'samples': int(stats.get('samples', 0)),
+                     'down_weighted': stats.get('down_weighted'), 'rejected': stats.get('rejected')})
     order = [k for spec in (POSITIONS, ATTITUDE, MISALIGNMENT, VELOCITIES) for k, *_ in spec]
     return sorted(rows, key=lambda r: order.index(r['component']) if r['component'] in order else len(order))
 

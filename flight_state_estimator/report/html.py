@@ -75,27 +75,32 @@ def _table(head: Sequence[str], rows: Sequence[Sequence[str]], classes: Sequence
 
 def _parameters(data: ReportData) -> str:
     show_truth = any(p.true_value for p in data.parameters)
-    head = ['parameter', 'value', 'std error', 'Cramer-Rao', 'unit'] + (['true', 'error / se'] if show_truth
-                                                                          else []) + ['flags']
+    show_coloured = any(p.coloured for p in data.parameters)
+    head = ['parameter', 'value', 'std error', 'Cramer-Rao', *(['coloured'] if show_coloured else []),
+            'unit'] + (['true', 'error / se'] if show_truth else []) + ['flags']
     rows = []
     for p in data.parameters:
-        row = [p.name, p.value, p.std_error, p.cramer_rao, p.unit]
+        row = [p.name, p.value, p.std_error, p.cramer_rao, *([p.coloured] if show_coloured else []), p.unit]
         row += [p.true_value, p.error_in_se] if show_truth else []
         rows.append(row + ['; '.join(p.flags)])
     classes = ['name'] + [''] * (len(head) - 2) + ['flags']
     legend = ''.join(f'<li><b>{escape(k)}</b>: {escape(v)}</li>' for k, v in FLAG_LEGEND)
     return (_table(head, rows, classes) + '<p class="meta">Angles in deg, rates in deg/s (bags and topics '
             'keep rad). std error: honest (includes the integrated IMU noise); Cramer-Rao: the paper\'s '
-            f'bound. Flags:</p><ul class="meta">{legend}</ul>')
+            'bound; coloured: that bound corrected for the residuals\' autocorrelation (Morelli-Klein). '
+            f'Flags:</p><ul class="meta">{legend}</ul>')
 
 
 def _residuals(data: ReportData) -> str:
     if not data.residual_table:
         return '<p>No fitted component.</p>'
+    robust = any(r.get('down_weighted') is not None for r in data.residual_table)
     rows = [[r['component'], f"{r['rms']:.4g}", f"{r['mean']:+.3g}", f"{r['sigma']:.4g}",
              '' if math.isnan(r['ratio']) else f"{r['ratio']:.2f}", r['unit'], str(r['samples'])]
+            + ([str(r.get('down_weighted', '')), str(r.get('rejected', ''))] if robust else [])
             for r in data.residual_table]
-    head = ['component', 'rms', 'mean', 'sigma', 'rms / sigma', 'unit', 'weighted samples']
+    head = ['component', 'rms', 'mean', 'sigma', 'rms / sigma', 'unit', 'weighted samples'] \
+        + (['down-weighted', 'rejected'] if robust else [])
     return _table(head, rows, ['name'])
 
 

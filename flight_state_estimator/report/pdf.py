@@ -46,21 +46,27 @@ def _wrap(text: str) -> list[str]:
 
 def _parameter_lines(data: ReportData) -> list[str]:
     truth = any(p.true_value for p in data.parameters)
-    head = ['parameter', 'value', 'std error', 'cramer-rao', 'unit'] + (['true', 'err/se'] if truth else [])
+    coloured = any(p.coloured for p in data.parameters)
+    head = ['parameter', 'value', 'std error', 'cramer-rao', *(['coloured'] if coloured else []), 'unit'] \
+        + (['true', 'err/se'] if truth else [])
     rows = []
     for p in data.parameters:
         extra = [p.true_value, p.error_in_se] if truth else []
-        rows.append([p.name, p.value, p.std_error, p.cramer_rao, p.unit, *extra, _flag_codes(p.flags)])
+        rows.append([p.name, p.value, p.std_error, p.cramer_rao, *([p.coloured] if coloured else []), p.unit,
+                     *extra, _flag_codes(p.flags)])
     legend = [f'{code} = {text}' for (_, text), code in zip(FLAG_LEGEND, _FLAG_CODES.values())]
     return (['PARAMETERS (angles in deg, rates in deg/s)'] + _columns(head + ['flags'], rows) + ['']
             + [wrapped for item in legend for wrapped in _wrap(item)])
 
 
 def _residual_lines(data: ReportData) -> list[str]:
+    robust = any(r.get('down_weighted') is not None for r in data.residual_table)
     rows = [[r['component'], f"{r['rms']:.4g}", f"{r['mean']:+.3g}", f"{r['sigma']:.4g}",
              '' if math.isnan(r['ratio']) else f"{r['ratio']:.2f}", r['unit'], str(r['samples'])]
+            + ([str(r.get('down_weighted', '')), str(r.get('rejected', ''))] if robust else [])
             for r in data.residual_table]
-    head = ['component', 'rms', 'mean', 'sigma', 'rms/sigma', 'unit', 'samples']
+    head = ['component', 'rms', 'mean', 'sigma', 'rms/sigma', 'unit', 'samples'] \
+        + (['down-weighted', 'rejected'] if robust else [])
     return ['RESIDUALS'] + (_columns(head, rows) if rows else ['  no fitted component'])
 
 

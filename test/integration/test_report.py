@@ -221,7 +221,7 @@ def test_a_failure_while_writing_leaves_no_partial_file(wake, tmp_path, monkeypa
 def test_json_is_the_output_bags_parameters_and_fit(xv5):
     data = json.loads(xv5.run.out)
     written = bagio.read_output(xv5.folder / 'out')
-    keys = ('name', 'value', 'std_error', 'std_error_cramer_rao', 'unit', 'free')
+    keys = ('name', 'value', 'std_error', 'std_error_cramer_rao', 'std_error_coloured', 'unit', 'free')
     assert [tuple(p[k] for k in keys) for p in data['parameters']] == [
         tuple(getattr(r, k) for k in keys) for r in written.parameters]
     truth = simulate.load_truth(xv5.bag).parameters
@@ -258,3 +258,26 @@ def test_a_pipe_gets_plain_log_lines(xv5_bag):
     lines = run.err.splitlines()
     assert any(re.fullmatch(r'fse: reading \S+: \d+ messages in [\d.]+ s', line) for line in lines)
     assert sum(line.startswith('fse: iteration ') for line in lines) >= 3
+
+
+def test_tables_show_the_coloured_bound_and_the_robust_counts_when_there_are_any():
+    from flight_state_estimator.core.records import ParameterRow
+    from flight_state_estimator.report import html, pdf
+
+    rows = [ParameterRow('x0', 1.0, 0.2, 'm', std_error_cramer_rao=0.1, std_error_coloured=0.15)]
+    stats = {'pose.x': {'rms': 1.0, 'mean': 0.0, 'sigma': 1.0, 'samples': 90, 'down_weighted': 7,
+                        'rejected': 3}}
+    data = SimpleNamespace(parameters=report_data.parameter_lines(rows, {}),
+                           residual_table=report_data.residual_table({'residuals': stats}))
+    assert data.parameters[0].coloured == '0.15'
+    assert re.search(r'<th[^>]*>coloured</th>', html._parameters(data))
+    assert re.search(r'<td[^>]*>0\.15</td>', html._parameters(data))
+    assert re.search(r'<th[^>]*>down-weighted</th>', html._residuals(data))
+    assert re.search(r'<td[^>]*>7</td>', html._residuals(data))
+    assert any('coloured' in line for line in pdf._parameter_lines(data))
+    assert any('rejected' in line for line in pdf._residual_lines(data))
+    plain = SimpleNamespace(parameters=report_data.parameter_lines([ParameterRow('x0', 1.0, 0.2, 'm')], {}),
+                            residual_table=report_data.residual_table(
+                                {'residuals': {'pose.x': {'rms': 1.0, 'sigma': 1.0, 'samples': 90}}}))
+    assert 'coloured' not in html._parameters(plain).split('<p')[0]
+    assert 'down-weighted' not in html._residuals(plain)

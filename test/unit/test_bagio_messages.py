@@ -253,7 +253,7 @@ def test_odometry_and_tf_encode_decode():
 
 def test_parameters_keys_levels_and_round_trip():
     rows = [
-        ParameterRow('accel_bias_x', 0.1, 0.01, 'm/s^2'),
+        ParameterRow('accel_bias_x', 0.1, 0.01, 'm/s^2', std_error_coloured=0.012),
         ParameterRow('yaw0', -1.0 / 3.0, 0.0, 'rad', free=False, std_error_cramer_rao=0.0, true_value=-0.33),
     ]
     summary = {'converged': True, 'message': 'ok', 'iterations': np.int64(7), 'rms': {'x': np.float64(0.5)}}
@@ -266,6 +266,7 @@ def test_parameters_keys_levels_and_round_trip():
     assert keys['accel_bias_x'] == '0.1' and keys['accel_bias_x.std_error'] == '0.01'
     assert keys['accel_bias_x.unit'] == 'm/s^2' and keys['accel_bias_x.free'] == 'true'
     assert keys['yaw0.free'] == 'false' and 'accel_bias_x.true_value' not in keys
+    assert keys['accel_bias_x.std_error_coloured'] == '0.012'
     back_rows, back_summary = m.decode_parameters(msg)
     assert back_rows == rows
     assert back_summary == {'converged': True, 'message': 'ok', 'iterations': 7, 'rms': {'x': 0.5}}
