@@ -181,7 +181,8 @@ def _tf_message_type() -> Any:
 
 # ---------------------------------------------------------------------------------------- live mode
 
-_DIAGNOSTICS_PERIOD = 1.0  # s of wall time between /diagnostics messages (also sent after each estimate)
+#: s of wall time between /diagnostics messages; also sent as each estimate starts and ends.
+_DIAGNOSTICS_PERIOD = 1.0
 _TRIGGER_TIMEOUT = 300.0  # s: longest a ~/estimate request waits for its estimate
 _FINAL_ACK_TIMEOUT = 5.0  # s: longest wait at shutdown for subscribers to acknowledge the final estimate
 
@@ -390,6 +391,7 @@ class LiveSession:
                     return
                 number, force = self._requested, self._force
                 self._started, self._force, self.state.busy = number, False, True
+            self.publish_diagnostics()  # busy now, not at the next period: an estimate may take less
             try:
                 outcome = self._estimate_and_publish(0.0 if force else self.settings.live.min_window)
             except Exception as err:  # a bug must not silently stop live estimation
