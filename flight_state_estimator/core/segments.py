@@ -799,12 +799,22 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
             else st.normal_without_defects
         blocks = _SandwichBlocks(st.normal, measured + noise_info.matrix(), n_global, local)
     g = np.arange(n_global)
+    states = _state_covariances(segs, st, parts, blocks, keep, n_samples)
+    rows = [{'t': float(seg.problem.t_origin), 'values': seg.problem.layout.public_values(v)}
+            for seg, v in zip(segs, st.values)]
+    return SegmentedUncertainty(_sym(blocks.n_inv(g, g)), _sym(blocks.sandwich(g, g)), None, None,
+                                _sym(coloured.sandwich(g, g)), lags, states=states, segment_rows=rows)
+
+
+def _state_covariances(segs: list[_Segment], st: _Stacked, parts: list, blocks: _SandwichBlocks,
+                       keep: list[np.ndarray], n_samples: int) -> np.ndarray:
+    """(n_samples, 9, 9) over (phi, v, p) NED at the IMU samples each segment contributes: per segment
+    S C S^T on its covariance grid, plus the integrated IMU noise Q minus its cross terms with the
+    estimate (``parts``: (grid, S, (u, noise cross, Q) or None)), interpolated to the samples."""
     states = np.empty((n_samples, 9, 9))
     pos = 0
-    rows = []
     for s, (seg, (grid, S, noise)) in enumerate(zip(segs, parts)):
-        layout = seg.problem.layout
-        cols = seg.cols[layout.free]
+        cols = seg.cols[seg.problem.layout.free]
         P = S @ blocks.sandwich(cols, cols) @ np.swapaxes(S, 1, 2)
         if noise is not None:
             u, noise_cross, Q = noise
@@ -814,9 +824,7 @@ def _uncertainty(problem: Problem, segs: list[_Segment], st: _Stacked, keep: lis
         k = keep[s] - seg.start
         states[pos:pos + k.size] = _interpolated(t[grid], clip_psd(P), t[k])
         pos += k.size
-        rows.append({'t': float(seg.problem.t_origin), 'values': layout.public_values(st.values[s])})
-    return SegmentedUncertainty(_sym(blocks.n_inv(g, g)), _sym(blocks.sandwich(g, g)), None, None,
-                                _sym(coloured.sandwich(g, g)), lags, states=states, segment_rows=rows)
+    return states
 
 
 def _coloured_measurement_information(segs: list[_Segment], st: _Stacked):
