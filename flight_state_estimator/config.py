@@ -1075,6 +1075,11 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
             if name in wrong_mode:
                 out.append(((key, 'imu.mode'), f"'{key}': parameter '{name}' does not exist with imu.mode "
                             f"'{mode}'"))
+    if values['segments.bias_model'] == 'random_walk':
+        for key in ('imu.accel_bias_random_walk', 'imu.gyro_bias_random_walk'):
+            if values[key] <= 0:
+                out.append(((key, 'segments.bias_model'), f"'{key}' must be > 0 with segments.bias_model "
+                            "'random_walk' (the prior that links the segments' biases); or use 'shared'"))
     if mode == 'platform':
         for key in ('imu.estimate_gyro_scale', 'imu.estimate_gyro_misalignment'):
             if any(values[key]):

@@ -534,6 +534,14 @@ def test_live_min_window_must_fit_in_the_window():
         check(live__min_window=40)
 
 
+def test_random_walk_biases_need_their_random_walk_densities():
+    with pytest.raises(ConfigError, match=r"'imu\.gyro_bias_random_walk' must be > 0 with segments\."):
+        check(segments__bias_model='random_walk', imu__accel_bias_random_walk=0.001)
+    values = check(segments__bias_model='random_walk', imu__accel_bias_random_walk=0.001,
+                   imu__gyro_bias_random_walk=1e-5)
+    assert values['segments.bias_model'] == 'random_walk'
+
+
 def test_live_queue_depth_is_a_positive_integer():
     with pytest.raises(ConfigError, match=r"'live\.queue_depth' must be an integer >= 1, got 0"):
         check(live__queue_depth=0)
