@@ -366,16 +366,15 @@ def noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float, stride
     since the first sample (psd = noise density^2; per interval variance psd * dt): at every IMU sample,
     or with ``stride`` m > 1 at samples 0, m, 2m, ... and the last (``stride_samples``).
 
-    The recursion P_k+1 = F_k P_k F_k^T + Q_k, run in blocks (of about sqrt(N) intervals, or m): within
-    every block at once, then block to block, then (stride 1) each block's start carried into its
-    samples. That is ~5 N small products and O(sqrt N) numpy calls, where a log-depth scan costs
-    3 N log2 N products.
+    The recursion P_k+1 = F_k P_k F_k^T + Q_k, run in blocks of about sqrt(N) intervals: within every
+    block at once, then block to block, then each block's start carried into the samples asked for.
+    That is ~5 N small products and O(sqrt N) numpy calls, where a log-depth scan costs 3 N log2 N.
     """
     F, Q = _noise_steps(traj, gyro_psd, accel_psd)
     n = F.shape[0]
     if n == 0:
         return np.zeros((1, 9, 9))
-    m = stride if stride > 1 else max(1, math.isqrt(n))
+    m = max(1, math.isqrt(n))
     nb = -(-n // m)
     pad = nb * m - n
     if pad:  # identity steps without noise: they change nothing
@@ -388,13 +387,13 @@ def noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float, stride
     for j in range(1, m):
         A[:, j] = F[:, j] @ A[:, j - 1]
         B[:, j] = F[:, j] @ B[:, j - 1] @ np.swapaxes(F[:, j], 1, 2) + Q[:, j]
-    start = np.zeros((nb + 1, 9, 9))  # P at the first sample of each block, and after the last block
-    for b in range(nb):
-        start[b + 1] = A[b, -1] @ start[b] @ A[b, -1].T + B[b, -1]
-    if stride > 1:
-        return start
-    P = A @ start[:-1, None] @ np.swapaxes(A, 2, 3) + B
-    return np.concatenate([np.zeros((1, 9, 9)), P.reshape(-1, 9, 9)[:n]])
+    start = np.zeros((nb, 9, 9))  # P at the first sample of each block
+    for b in range(1, nb):
+        start[b] = A[b - 1, -1] @ start[b - 1] @ A[b - 1, -1].T + B[b - 1, -1]
+    interval = stride_samples(n + 1, stride)[1:] - 1  # sample k ends interval k - 1
+    A, B = A.reshape(-1, 9, 9)[interval], B.reshape(-1, 9, 9)[interval]
+    P = A @ start[interval // m] @ np.swapaxes(A, 1, 2) + B
+    return np.concatenate([np.zeros((1, 9, 9)), P])
 
 
 def stride_samples(n: int, stride: int) -> np.ndarray:
