@@ -34,7 +34,7 @@ def monte_carlo(scenario: str, seeds: range, uncertainty: str | None = None) -> 
     """Per free parameter: rms error, mean reported se and mean Cramer-Rao bound over ``seeds``."""
     from flight_state_estimator.config import load_settings
     from flight_state_estimator.core import estimate
-    from flight_state_estimator.core.frames import wrap_angle
+    from flight_state_estimator.core.results import truth_error
     from flight_state_estimator.simulate import simulate
 
     overrides = {} if uncertainty is None else {'solver.uncertainty': uncertainty}
@@ -47,14 +47,11 @@ def monte_carlo(scenario: str, seeds: range, uncertainty: str | None = None) -> 
         est = estimate(flight.record, options)
         seconds.append(time.perf_counter() - started)
         converged += bool(est.converged)
-        values, se, cr = est.parameter_values(), est.standard_errors(), est.standard_errors(cramer_rao=True)
-        names = [n for n in values if se[n] > 0]
-        err = np.array([values[n] - flight.truth.parameters[n] for n in names])
-        angles = [i for i, n in enumerate(names) if n in ('roll0', 'pitch0', 'yaw0')]
-        err[angles] = wrap_angle(err[angles])
-        errors.append(err)
-        ses.append([se[n] for n in names])
-        crs.append([cr[n] for n in names])
+        rows = [r for r in est.parameter_rows() if r.std_error > 0]
+        names = [r.name for r in rows]
+        errors.append([truth_error(r, flight.truth.parameters[r.name]) for r in rows])
+        ses.append([r.std_error for r in rows])
+        crs.append([r.std_error_cramer_rao for r in rows])
     errors, ses, crs = np.array(errors), np.array(ses), np.array(crs)
     rms = np.sqrt(np.mean(errors**2, axis=0))
     return {'names': names, 'rms': rms, 'se': ses.mean(axis=0), 'cramer_rao': crs.mean(axis=0),

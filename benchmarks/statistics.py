@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
-from flight_state_estimator.simulate import simulate  # noqa: E402
+from flight_state_estimator.simulate import simulate, wake_wind_error  # noqa: E402
 
 WAKE_ROBUST = {'air_data.zero_weight_windows': [], 'solver.robust': 'tukey', 'solver.robust_window': 1.0,
                'solver.robust_scale': 'sigma'}
@@ -45,16 +45,6 @@ def largest_difference(est, ref) -> float:
     return max(abs(v[n] - v0[n]) / se0[n] for n in v0 if se0[n] > 0)
 
 
-def swirl_error(flight, est) -> float:
-    wind = est.outputs().wind
-    t = wind.t - flight.record.imu.t[0]
-    inside = np.zeros(t.size, dtype=bool)
-    for start, end in flight.truth.wake_windows:
-        inside |= (t >= start) & (t <= end)
-    err = wind.velocity[inside] - flight.truth.wind_at_air_data[inside]
-    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
-
-
 def wake(seeds: int) -> None:
     print('\n== wake vortex without the hand-set window: largest |d| / se of the windowed estimate ==')
     rows = {'plain': [], 'robust': []}
@@ -63,7 +53,7 @@ def wake(seeds: int) -> None:
         ref, _ = run(flight, 'wake_vortex')
         for name, overrides in (('plain', {'air_data.zero_weight_windows': []}), ('robust', WAKE_ROBUST)):
             est, dt = run(flight, 'wake_vortex', **overrides)
-            swirl = swirl_error(flight, est) / swirl_error(flight, ref)
+            swirl = wake_wind_error(flight, est.outputs().wind) / wake_wind_error(flight, ref.outputs().wind)
             rows[name].append((largest_difference(est, ref), swirl, len(est.solution.history), dt))
     for name, r in rows.items():
         r = np.array(r)

@@ -81,6 +81,7 @@ from flight_state_estimator.core.records import (
     ImuSeries,
     PoseSeries,
     SourceSeries,
+    WindSeries,
 )
 from flight_state_estimator.errors import BagError, ConfigError
 
@@ -93,9 +94,11 @@ __all__ = [
     'SimulatedFlight',
     'Truth',
     'load_truth',
+    'load_truth_parameters',
     'save_truth',
     'simulate',
     'truth_path',
+    'wake_wind_error',
     'write_simulation',
 ]
 
@@ -1261,6 +1264,17 @@ def load_truth(bag_path: str | os.PathLike[str]) -> Truth | None:
                      wake_windows=windows, attitude_model=str(meta['attitude_model']), gyro_bias=gyro_bias)
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
         raise BagError(f'Reading {path}: {err}') from err
+
+
+def wake_wind_error(flight: SimulatedFlight, wind: WindSeries) -> float:
+    """rms 3-D error (m/s) of an estimated wind (``Estimate.outputs().wind``: ENU at the air-data
+    times) against the true one, inside the truth's wake windows: how well the vortex is recovered."""
+    t = np.asarray(wind.t) - flight.record.imu.t[0]
+    inside = np.zeros(t.size, dtype=bool)
+    for start, end in flight.truth.wake_windows:
+        inside |= (t >= start) & (t <= end)
+    err = np.asarray(wind.velocity)[inside] - flight.truth.wind_at_air_data[inside]
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
 def load_truth_parameters(bag_path: str | os.PathLike[str]) -> dict[str, float] | None:

@@ -11,7 +11,7 @@ The XV-5 and GNSS + AHRS flights take 50 seeds (issue 7), the wake-vortex flight
 import numpy as np
 import pytest
 
-from flight_state_estimator.core.frames import wrap_angle
+from flight_state_estimator.core.results import truth_error
 
 SEEDS = range(30)
 SEEDS_BY_SCENARIO = {'xv5_transition': range(50), 'gnss_ahrs': range(50)}
@@ -22,13 +22,10 @@ def monte_carlo(case, scenario, uncertainty=None, seeds=SEEDS):
     errors, ses = [], []
     for seed in seeds:
         flight, est = case(scenario, seed, uncertainty)
-        values, se = est.parameter_values(), est.standard_errors()
-        names = [n for n in values if se[n] > 0]
-        err = np.array([values[n] - flight.truth.parameters[n] for n in names])
-        angles = [i for i, n in enumerate(names) if n in ('roll0', 'pitch0', 'yaw0')]
-        err[angles] = wrap_angle(err[angles])
-        errors.append(err)
-        ses.append([se[n] for n in names])
+        rows = [r for r in est.parameter_rows() if r.std_error > 0]
+        names = [r.name for r in rows]
+        errors.append([truth_error(r, flight.truth.parameters[r.name]) for r in rows])
+        ses.append([r.std_error for r in rows])
     errors, ses = np.array(errors), np.array(ses)
     return names, np.sqrt(np.mean(errors**2, axis=0)) / ses.mean(axis=0)
 

@@ -17,7 +17,7 @@ import pytest
 
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.simulate import simulate, wake_wind_error
 
 WAKE_ROBUST = {'air_data.zero_weight_windows': (), 'solver.robust': 'tukey', 'solver.robust_window': 1.0,
                'solver.robust_scale': 'sigma'}
@@ -37,17 +37,6 @@ def normalised_differences(est, ref) -> dict[str, float]:
     return {n: (v[n] - v0[n]) / se0[n] for n in v0 if se0[n] > 0}
 
 
-def swirl_error(flight, est) -> float:
-    """rms 3-D error of the wind (vortex velocity) inside the wake windows, m/s."""
-    wind = est.outputs().wind
-    t = wind.t - flight.record.imu.t[0]
-    inside = np.zeros(t.size, dtype=bool)
-    for start, end in flight.truth.wake_windows:
-        inside |= (t >= start) & (t <= end)
-    err = wind.velocity[inside] - flight.truth.wind_at_air_data[inside]
-    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
-
-
 def wake_estimates():
     windowed = cached_run('wake_vortex')
     robust = cached_run('wake_vortex', overrides=tuple(WAKE_ROBUST.items()))
@@ -65,7 +54,8 @@ def test_wake_vortex_without_hand_set_windows_matches_the_windowed_estimate():
     # Down-weighting the wake moves the estimate towards the windowed one (plain: 2.3 se on vz0).
     assert sum(x * x for x in d_robust.values()) < 0.5 * sum(x * x for x in d_plain.values())
     # The swirl is recovered as well as with the hand-set window (0.54 m/s rms against 11.6 m/s peak).
-    assert swirl_error(flight, robust) < 1.15 * swirl_error(flight, windowed)
+    swirl, swirl_windowed = (wake_wind_error(flight, e.outputs().wind) for e in (robust, windowed))
+    assert swirl < 1.15 * swirl_windowed
 
 
 def test_wake_vortex_robust_weighting_rejects_the_wake_and_little_else():
