@@ -11,7 +11,7 @@ For each flight length (default 5, 20 and 60 minutes) this script
 3. runs the baseline the issue asks for, the straightforward approach to the same problem: per-message
    bag decoding (``read_flight(bulk=False)``), single shooting from one initial condition, influence
    functions by forward finite differences (n_free + 1 propagations per iteration,
-   ``core.estimator.evaluate(jacobian=False)``), plain Gauss-Newton with step halving; in a child
+   ``core.evaluation.evaluate(jacobian=False)``), plain Gauss-Newton with step halving; in a child
    process with the same timeout;
 4. times the kernels per 1000 IMU samples: one multiple-shooting Gauss-Newton iteration (every segment
    evaluated with its sensitivities, the defects, the sparse solve), the kinematics alone, the error
@@ -116,7 +116,7 @@ def baseline(bag: str, config: str, sets: list[str], max_iterations: int) -> dic
     """Per-message decoding + single shooting + finite-difference influence functions (Gauss-Newton)."""
     from flight_state_estimator.bagio import read_flight
     from flight_state_estimator.config import load_settings
-    from flight_state_estimator.core.estimator import evaluate
+    from flight_state_estimator.core.evaluation import evaluate
     from flight_state_estimator.core.problem import build_problem, initial_values
 
     timings = {}
@@ -175,8 +175,11 @@ def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3)
     and the finite-difference Jacobian of single shooting (the baseline's kernel)."""
     from flight_state_estimator.config import load_settings
     from flight_state_estimator.core import segments
-    from flight_state_estimator.core.estimator import evaluate, trajectory
+    from flight_state_estimator.core.evaluation import evaluate, trajectory
     from flight_state_estimator.core.problem import build_problem, initial_values
+    from flight_state_estimator.core.segments import plan as segment_plan
+    from flight_state_estimator.core.segments import shooting
+    from flight_state_estimator.core.segments import uncertainty as segment_uncertainty
 
     settings = load_settings(config, sets)
     rows = []
@@ -184,12 +187,13 @@ def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3)
         record = simulate.simulate('long_flight', 0, duration=60.0 * length).record
         problem = build_problem(record, settings.estimator)
         plan = segments.plan_segments(problem.t, settings.estimator, problem.t_shift)
-        segs, n_coords = segments._segments(problem, plan, settings.estimator.segments.bias_model == 'shared')
-        values = segments._initial(segs)
+        shared = settings.estimator.segments.bias_model == 'shared'
+        segs, n_coords = segment_plan.build_segments(problem, plan, shared)
+        values = shooting._initial(segs)
 
         def iteration():
-            st = segments._evaluate(segs, n_coords, values, True)
-            segments._solve_normal(st.normal, st.gradient, 0.0)
+            st = shooting._evaluate(segs, n_coords, values, True)
+            shooting._solve_normal(st.normal, st.gradient, 0.0)
             return st
 
         def kinematics():
@@ -201,8 +205,9 @@ def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3)
             best['iteration'] = min(best['iteration'], _timed(iteration))
             best['kinematics'] = min(best['kinematics'], _timed(kinematics))
         st = iteration()
-        traj, keep = segments._concatenate(segs, st.evaluations, problem)
-        best['error_bars'] = _timed(lambda: segments._uncertainty(problem, segs, st, keep, traj.t.size))
+        traj, keep = shooting._concatenate(segs, st.evaluations, problem)
+        best['error_bars'] = _timed(
+            lambda: segment_uncertainty.segmented_uncertainty(problem, segs, st, keep, traj.t.size))
         single = initial_values(problem)
         r = evaluate(problem, single, jacobian=False).r
         best['fd_jacobian'] = _timed(lambda: finite_difference_jacobian(problem, single, r, evaluate))

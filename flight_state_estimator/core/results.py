@@ -11,13 +11,15 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .estimator import Solution, Uncertainty, conditioning, state_covariance
+from .error_bars import state_covariance
 from .fit_quality import TREND_PIECE, FitQuality, SourceResiduals, assess
 from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
 from .kinematics import states_at
+from .linalg import conditioning
 from .options import plausible_magnitude
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
+from .solution import Solution, Uncertainty
 from .solver import CONVERGED, POOR_FIT
 
 __all__ = ['Estimate', 'display_value', 'fit_summary', 'format_parameter_table', 'truth_error']

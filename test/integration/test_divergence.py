@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from flight_state_estimator import bagio, config, pipeline, simulate
-from flight_state_estimator.core import estimate, estimator
+from flight_state_estimator.core import estimate, estimator, evaluation, single
+from flight_state_estimator.core.segments import shooting
 from flight_state_estimator.errors import EstimationError
 
 
@@ -46,7 +47,7 @@ def all_finite(outputs) -> bool:
 def poisoned_step(monkeypatch):
     """From the 3rd full evaluation on (the one after the 2nd accepted step), the influence functions
     come back non-finite, as an overflowing step would give them."""
-    real = estimator.evaluate
+    real = evaluation.evaluate
     calls = {'full': 0}
 
     def evaluate(problem, values, jacobian=True, weights=None):
@@ -57,11 +58,10 @@ def poisoned_step(monkeypatch):
                 ev = dataclasses.replace(ev, J=np.full_like(ev.J, np.nan))
         return ev
 
-    from flight_state_estimator.core import segments  # binds estimator.evaluate when first imported
-
-    for module in (estimator, segments):  # both, whichever test imported segments first
+    for module in (single, shooting):  # each binds evaluation.evaluate
         monkeypatch.setattr(module, 'evaluate', evaluate)
-        monkeypatch.setattr(module, '_search_heading', lambda problem, values: values)
+    for module in (estimator, shooting):  # each binds single.search_heading
+        monkeypatch.setattr(module, 'search_heading', lambda problem, values: values)
     return calls
 
 
@@ -88,7 +88,7 @@ def test_non_finite_candidates_are_rejected_not_propagated(flight, monkeypatch):
     """Every other trial step evaluates to NaN: the iteration shortens or damps instead and converges
     to the same estimate."""
     reference = estimate(flight.record, settings().estimator).parameter_values()
-    real = estimator.evaluate
+    real = evaluation.evaluate
     trials = {'n': 0}
 
     def evaluate(problem, values, jacobian=True, weights=None):
@@ -99,7 +99,7 @@ def test_non_finite_candidates_are_rejected_not_propagated(flight, monkeypatch):
                 ev = dataclasses.replace(ev, r=np.full_like(ev.r, np.nan))
         return ev
 
-    monkeypatch.setattr(estimator, 'evaluate', evaluate)
+    monkeypatch.setattr(single, 'evaluate', evaluate)
     est = estimate(flight.record, settings().estimator)
     assert est.converged and all_finite(est.outputs())
     se = est.standard_errors()
@@ -162,9 +162,7 @@ def test_a_diverged_trajectory_is_retried_with_segments(flight, poisoned_step, m
     from the data, are tried before giving up (issue 13: a retry before giving up). Here every later
     evaluation is poisoned too, so each retry fails in its turn and the diverged estimate, the last good
     one, is what is reported."""
-    from flight_state_estimator.core import segments
-
-    monkeypatch.setattr(segments, 'evaluate', estimator.evaluate)  # its own binding: poisoned as well
+    assert shooting.evaluate is single.evaluate  # the segments' binding is poisoned as well
     options = config.load_settings('xv5_transition').estimator
     with caplog.at_level('INFO'):
         est = estimate(flight.record, options)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.core import estimate
-from flight_state_estimator.core.estimator import PROGRESS_RECORD
 from flight_state_estimator.core.frames import exp_so3
 from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries
 from flight_state_estimator.core.results import fit_summary
+from flight_state_estimator.core.solver import PROGRESS_RECORD
 from flight_state_estimator.errors import EstimationError, InputError
 from flight_state_estimator.simulate import simulate
 
@@ -68,16 +68,16 @@ def test_poor_first_guess_still_converges_to_the_same_estimate(flight, guess):
 def test_heading_search_recovers_from_a_wrong_ground_track_guess(flight):
     # A flight starting in a hover gives no ground track: the data-derived heading guess is then 0 or
     # anything. The search over headings must land within its 30 deg grid of the truth.
-    from flight_state_estimator.core.estimator import _search_heading
     from flight_state_estimator.core.frames import exp_so3
     from flight_state_estimator.core.problem import build_problem, initial_values
+    from flight_state_estimator.core.single import search_heading
 
     problem = build_problem(flight.record, xv5_options())
     values = initial_values(problem)
     v_n = values.R0 @ values.u0
     values.R0 = exp_so3(np.array([0.0, 0.0, np.radians(150.0)])) @ values.R0
     values.u0 = values.R0.T @ v_n
-    found = _search_heading(problem, values)
+    found = search_heading(problem, values)
     yaw = problem.layout.public_values(found)['yaw0']
     assert abs((yaw - flight.truth.parameters['yaw0'] + np.pi) % (2 * np.pi) - np.pi) < np.radians(16.0)
 

@@ -204,7 +204,7 @@ def test_warm_start_takes_the_previous_state_at_the_new_window_start(flight):
 
 
 def test_a_warm_started_window_starts_near_the_solution_and_ends_at_the_same_estimate(flight):
-    from flight_state_estimator.core.estimator import evaluate
+    from flight_state_estimator.core.evaluation import evaluate
     from flight_state_estimator.core.problem import build_problem, initial_values
 
     b = buffers(window=15.0)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.core import kinematics as K
-from flight_state_estimator.core.estimator import evaluate
+from flight_state_estimator.core.evaluation import evaluate
 from flight_state_estimator.core.frames import (
     ENU_FROM_NED,
     FLU_FROM_FRD,

@@ -9,7 +9,7 @@ import os
 import pytest
 
 from flight_state_estimator import progress as p
-from flight_state_estimator.core import estimator
+from flight_state_estimator.core import solver
 
 
 class Terminal(io.StringIO):
@@ -45,7 +45,7 @@ def test_mode_follows_the_stream_and_quiet():
 
 
 def test_the_record_tag_is_the_one_the_core_sets():
-    assert p.PROGRESS_RECORD == estimator.PROGRESS_RECORD
+    assert p.PROGRESS_RECORD == solver.PROGRESS_RECORD
 
 
 def test_bar_is_redrawn_in_place_below_the_log_lines(logger):

@@ -10,12 +10,15 @@ import pytest
 import scipy.sparse as sp
 
 from flight_state_estimator import config
-from flight_state_estimator.core import coloured
+from flight_state_estimator.core import coloured, linalg
 from flight_state_estimator.core import segments as seg
-from flight_state_estimator.core.estimator import evaluate
-from flight_state_estimator.core.estimator import uncertainty as estimator_uncertainty
+from flight_state_estimator.core.error_bars import uncertainty as estimator_uncertainty
+from flight_state_estimator.core.evaluation import evaluate
 from flight_state_estimator.core.options import EstimatorOptions, SegmentOptions
 from flight_state_estimator.core.problem import build_problem
+from flight_state_estimator.core.segments import plan as seg_plan
+from flight_state_estimator.core.segments import shooting
+from flight_state_estimator.core.segments import uncertainty as seg_uncertainty
 from flight_state_estimator.errors import EstimationError
 from flight_state_estimator.simulate import simulate
 
@@ -71,7 +74,7 @@ def test_selected_inverse_equals_the_dense_inverse_blocks():
     M, local = random_arrow(rng, 5, [9, 15, 9, 12])
     inv = np.linalg.inv(M)
     g = np.arange(5)
-    sel = seg.selected_inverse(sp.csr_matrix(M), g, local)
+    sel = linalg.selected_inverse(sp.csr_matrix(M), g, local)
     assert np.allclose(sel.globals, inv[np.ix_(g, g)], rtol=1e-8, atol=1e-12)
     for j, ix in enumerate(local):
         assert np.allclose(sel.own[j], inv[np.ix_(ix, ix)], rtol=1e-8, atol=1e-12)
@@ -91,8 +94,8 @@ def test_sandwich_blocks_equal_the_dense_sandwich_without_forming_it():
     N, K = N * np.outer(scale, scale), K * np.outer(scale, scale)
     n_inv = np.linalg.inv(N)
     dense = n_inv @ K @ n_inv
-    blocks = seg._SandwichBlocks(sp.csr_matrix(N), sp.csr_matrix(K), 6, local)
-    posterior = seg._SandwichBlocks(sp.csr_matrix(N), None, 6, local)
+    blocks = seg_uncertainty.SandwichBlocks(sp.csr_matrix(N), sp.csr_matrix(K), 6, local)
+    posterior = seg_uncertainty.SandwichBlocks(sp.csr_matrix(N), None, 6, local)
     for s in range(len(local)):
         # a segment's coordinates: some globals, its own block and the next one's (its defect)
         after = local[s + 1][:4] if s + 1 < len(local) else []
@@ -119,19 +122,19 @@ def gnss_problem():
 
 def test_stacked_gradient_matches_central_differences(gnss_problem):
     problem, plan = gnss_problem
-    segs, n = seg._segments(problem, plan, shared_bias=False)
-    values = seg._initial(segs)
+    segs, n = seg_plan.build_segments(problem, plan, shared_bias=False)
+    values = shooting._initial(segs)
     rng = np.random.default_rng(0)
     # Move off the data-derived guess so every defect and bias-walk residual is nonzero.
-    values = seg._stepped(segs, values, 1e-3 * rng.standard_normal(n))
-    st = seg._evaluate(segs, n, values, True)
+    values = shooting._stepped(segs, values, 1e-3 * rng.standard_normal(n))
+    st = shooting._evaluate(segs, n, values, True)
     assert st.r_extra.size == 2 * 9 + 2 * 6 and np.abs(st.r_extra).min() > 0
     for _ in range(6):
         d = rng.standard_normal(n)
         d /= np.linalg.norm(d)
         h = 1e-6
-        plus = seg._evaluate(segs, n, seg._stepped(segs, values, h * d), False).cost
-        minus = seg._evaluate(segs, n, seg._stepped(segs, values, -h * d), False).cost
+        plus = shooting._evaluate(segs, n, shooting._stepped(segs, values, h * d), False).cost
+        minus = shooting._evaluate(segs, n, shooting._stepped(segs, values, -h * d), False).cost
         fd = (plus - minus) / (2 * h)
         assert fd == pytest.approx(st.gradient @ d, rel=1e-5, abs=1e-6 * np.abs(st.gradient).sum())
 
@@ -147,7 +150,7 @@ def test_multiple_shooting_needs_the_imu_noise_densities(gnss_problem):
 def test_state_covariances_on_the_coarse_grid_match_the_exact_ones(gnss_problem, monkeypatch):
     problem, plan = gnss_problem
     _, coarse, _ = seg.solve_segmented(problem, plan)
-    monkeypatch.setattr(seg, 'STATE_COVARIANCE_INTERVAL', 0.0)  # every IMU sample exactly
+    monkeypatch.setattr(seg_uncertainty, 'STATE_COVARIANCE_INTERVAL', 0.0)  # every IMU sample exactly
     _, exact, _ = seg.solve_segmented(problem, plan)
     assert coarse.states.shape == exact.states.shape == (problem.t.size, 9, 9)
     sd_coarse = np.sqrt(np.diagonal(coarse.states, axis1=1, axis2=2))
@@ -173,13 +176,14 @@ def test_posterior_error_bars_are_the_inverse_of_the_normal_matrix(gnss_problem,
 
 def _converged(problem, plan, monkeypatch):
     """The solver's own segments, stacked size and final evaluation (its defect weights are fixed at its
-    first trajectory, so a fresh ``_segments`` would weight them differently)."""
+    first trajectory, so a fresh ``build_segments`` would weight them differently)."""
     made = []
-    segments_of = seg._segments
-    monkeypatch.setattr(seg, '_segments', lambda *a, **k: made.append(segments_of(*a, **k)) or made[-1])
+    segments_of = seg_plan.build_segments
+    monkeypatch.setattr(shooting, 'build_segments',
+                        lambda *a, **k: made.append(segments_of(*a, **k)) or made[-1])
     solution, unc, _ = seg.solve_segmented(problem, plan)
     segs, n = made[-1]
-    return segs, n, seg._evaluate(segs, n, solution.segment_values, True), unc
+    return segs, n, shooting._evaluate(segs, n, solution.segment_values, True), unc
 
 
 def test_coloured_information_over_segments_equals_the_whole_record_sums(gnss_problem, monkeypatch):
@@ -188,12 +192,12 @@ def test_coloured_information_over_segments_equals_the_whole_record_sums(gnss_pr
     # The fit here leaves white residuals (lag 0); the assembly is checked with a coloured kernel.
     lag = 3
     kernel = np.exp(-np.abs(np.arange(-2 * lag, 2 * lag + 1)) / 2.0) * coloured.lag_window(lag)
-    monkeypatch.setattr(seg, 'component_kernel', lambda e, mask: (kernel, lag))
-    white, coloured_info, lags = seg._coloured_measurement_information(segs, st)
+    monkeypatch.setattr(seg_uncertainty, 'component_kernel', lambda e, mask: (kernel, lag))
+    white, coloured_info, lags = seg_uncertainty._coloured_measurement_information(segs, st)
     ref_white, ref_coloured = np.zeros((n, n)), np.zeros((n, n))
     assert len(lags) == 6
     for k, j, _ in lags:
-        parts = [seg._component_rows(ev.terms[k], j) for ev in st.evaluations]
+        parts = [seg_uncertainty._component_rows(ev.terms[k], j) for ev in st.evaluations]
         rows = np.zeros((sum(p[1].shape[0] for p in parts), n))  # every row over the stacked coordinates
         start = 0
         for s_, (_, r, _) in zip(segs, parts):
@@ -201,7 +205,7 @@ def test_coloured_information_over_segments_equals_the_whole_record_sums(gnss_pr
             start += r.shape[0]
         assert 2 * lag < min(p[1].shape[0] for p in parts)  # pairs reach the next segment at most
         ref_white += rows.T @ rows
-        ref_coloured += seg.correlated_gram(rows, kernel)
+        ref_coloured += seg_uncertainty.correlated_gram(rows, kernel)
     scale = np.abs(ref_coloured).max()
     assert np.allclose(white.toarray(), ref_white, atol=1e-10 * scale)
     assert np.allclose(coloured_info.toarray(), ref_coloured, atol=1e-10 * scale)
@@ -226,17 +230,17 @@ def test_a_segment_flying_against_its_track_is_started_again_from_its_data(gnss_
     the fit, that segment starts again from its own data and the fit is run again; the retry is kept
     only if it fits better and no segment opposes its track any more."""
     problem, plan = gnss_problem
-    real_check = seg._against_track
+    real_check = shooting._against_track
     calls = []
 
     def first_one_is_stuck(segs, st):
         calls.append(real_check(segs, st))
         return [1] if len(calls) == 1 else calls[-1]
 
-    monkeypatch.setattr(seg, '_against_track', first_one_is_stuck)
+    monkeypatch.setattr(shooting, '_against_track', first_one_is_stuck)
     started = []
-    real_initial = seg.initial_values
-    monkeypatch.setattr(seg, 'initial_values', lambda p: started.append(p) or real_initial(p))
+    real_initial = shooting.initial_values
+    monkeypatch.setattr(shooting, 'initial_values', lambda p: started.append(p) or real_initial(p))
     with caplog.at_level('WARNING'):
         solution, _, _ = seg.solve_segmented(problem, plan)
     assert solution.converged and calls[0] == []  # really it did not: the restart cannot fit better
@@ -248,8 +252,8 @@ def test_a_segment_flying_against_its_track_is_started_again_from_its_data(gnss_
 def test_against_track_names_the_segment_that_opposes_its_positions(gnss_problem):
     problem, plan = gnss_problem
     solution, _, _ = seg.solve_segmented(problem, plan)
-    segs, n = seg._segments(problem, plan, shared_bias=False)
-    st = seg._evaluate(segs, n, solution.segment_values, False)
-    assert seg._against_track(segs, st) == []
+    segs, n = seg_plan.build_segments(problem, plan, shared_bias=False)
+    st = shooting._evaluate(segs, n, solution.segment_values, False)
+    assert shooting._against_track(segs, st) == []
     st.evaluations[1].traj.v[:, :2] *= -1.0
-    assert seg._against_track(segs, st) == [1]
+    assert shooting._against_track(segs, st) == [1]

@@ -8,9 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from flight_state_estimator.core import estimator, segments
+from flight_state_estimator.core import estimator, segments, single
 from flight_state_estimator.core.options import SolverOptions
-from flight_state_estimator.core.problem import build_problem
+from flight_state_estimator.core.problem import build_problem, initial_values
+from flight_state_estimator.core.segments import shooting
 from flight_state_estimator.core.solver import CONVERGED, DIVERGED, NOT_CONVERGED, Point, iterate
 from flight_state_estimator.simulate import simulate
 
@@ -86,7 +87,7 @@ def test_the_step_tolerance_is_read_by_both_solvers():
 
     options = load_settings('gnss_ahrs', ['solver.step_tolerance=1e12']).estimator
     problem = build_problem(flight.record, options)
-    one = estimator.solve(problem, estimator.initial_values(problem))
+    one = single.solve(problem, initial_values(problem))
     assert one.converged and len(one.history) == 1
     plan = segments.plan_segments(problem.t, dataclasses.replace(
         options, segments=dataclasses.replace(options.segments, length=20.0)))
@@ -100,7 +101,7 @@ def test_multiple_shooting_reports_a_divergence_as_diverged(monkeypatch):
     from flight_state_estimator.config import load_settings
 
     options = load_settings('gnss_ahrs', ['segments.length=20.0']).estimator
-    real = segments._evaluate
+    real = shooting._evaluate
     calls = {'n': 0}
 
     def poisoned(segs, n, values, jacobian, weights=None):
@@ -110,7 +111,7 @@ def test_multiple_shooting_reports_a_divergence_as_diverged(monkeypatch):
             st.gradient = np.full_like(st.gradient, np.nan)
         return st
 
-    monkeypatch.setattr(segments, '_evaluate', poisoned)
+    monkeypatch.setattr(shooting, '_evaluate', poisoned)
     est = estimator.estimate(flight.record, options)
     assert est.status == DIVERGED and est.solution.diverged
     from flight_state_estimator.pipeline import EXIT_CODES
