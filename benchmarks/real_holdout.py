@@ -290,8 +290,8 @@ def run_ours(flight: Flight, method: str = 'ours', extra: dict | None = None,
         repaired = pipeline.repair(withheld_record(flight, record), settings)
         rec, options = localize(repaired.record, repaired.options)
         est = pipeline._estimate(rec, settings, Progress('off'), options)
-        outputs = est.outputs()
-        outputs.summary['diverged'] = bool(est.solution.diverged)
+        fit = dataclasses.replace(est.fit_summary(), diverged=bool(est.solution.diverged))
+        outputs = est.outputs(summary=fit)
     except (FseError, ValueError, np.linalg.LinAlgError) as err:
         # a crash is a finding of this benchmark, not the end of it
         log.warning('%s %s: %s: %s', flight.name, method, type(err).__name__, err)

@@ -140,10 +140,10 @@ def geodetic_track(odometry: OdometrySeries, origin: tuple[float, float, float])
 
 
 def add_geodetic(outputs: OutputSeries, origin: tuple[float, float, float] | None) -> OutputSeries:
-    """Set ``outputs.geodetic`` (and ``summary['map_origin']``) when the map has a geodetic origin."""
+    """Set ``outputs.geodetic`` when the map has a geodetic origin (the summary's ``map_origin``:
+    ``FitSummary.with_geodetic_origin``)."""
     if origin is None:
         return outputs
     origin = tuple(float(x) for x in origin)
-    outputs.summary.setdefault('map_origin', list(origin))
     outputs.geodetic = geodetic_track(outputs.odometry, origin)  # type: ignore[arg-type]
     return outputs

@@ -389,9 +389,9 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
         with np.errstate(all='ignore'):  # the estimator checks finiteness itself (see pipeline)
             # No coarse-to-fine retries: each estimate must keep within its period (docs/ros.md).
             est = estimator.estimate(repaired.record, repaired.options, refine=False)
-            outputs = est.outputs()
-        outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
-        outputs.summary['diverged'] = bool(est.solution.diverged)
+            fit = replace(est.fit_summary(), repairs=[r.as_dict() for r in repaired.repairs],
+                          diverged=bool(est.solution.diverged))
+            outputs = est.outputs(summary=fit.with_geodetic_origin(options.map_origin))
         check_finite_outputs(outputs)
         add_geodetic(outputs, options.map_origin)
         topics, frames, wanted = encode or (None, None, frozenset())

@@ -108,13 +108,15 @@ def _run(settings: Settings, progress: Progress, report_pdf: bool) -> RunResult:
     repaired = repair(record, settings)  # the one place that cleans the recorded data
     record, options = localize(repaired.record, repaired.options)  # GNSS fixes, geodetic sites -> map ENU
     est = _estimate(record, settings, progress, options)
-    outputs = est.outputs()
-    outputs.summary['repairs'] = [r.as_dict() for r in repaired.repairs]
-    outputs.summary['diverged'] = bool(est.solution.diverged)  # also in 'status'; kept for older readers
-    outputs.summary['provenance'] = read
-    compare_references(outputs, record.references)
+    fit = est.fit_summary()
+    outputs = est.outputs(summary=fit)
+    origin = record.map_origin or options.map_origin
+    fit = dataclasses.replace(fit, repairs=[r.as_dict() for r in repaired.repairs],
+                              diverged=bool(est.solution.diverged), provenance=read,
+                              references=compare_references(outputs, record.references))
+    outputs.summary = fit.with_geodetic_origin(origin).as_dict()  # the summary with the run's own fields
     check_finite_outputs(outputs)
-    add_geodetic(outputs, record.map_origin or options.map_origin)  # the trajectory also in WGS-84
+    add_geodetic(outputs, origin)  # the trajectory also in WGS-84
     from . import bagio
 
     settings = config.with_tf_frames(settings, bagio.has_tf_tree(settings.input_bag))
@@ -183,8 +185,9 @@ def _imported(flight: Any, settings: Settings) -> Any:
     return importers.record_for(flight, settings.topics, settings.estimator.sources)
 
 
-def compare_references(outputs: Any, references: Any) -> None:
-    """summary['references']: the estimate against each reference (``core.reference``), logged."""
+def compare_references(outputs: Any, references: Any) -> dict[str, Any] | None:
+    """The estimate against each reference (``core.reference``), logged: the summary's ``references``
+    (None when there is none to compare with)."""
     from .core.reference import compare_with_reference, format_comparison
 
     found = {}
@@ -195,8 +198,7 @@ def compare_references(outputs: Any, references: Any) -> None:
         if c is not None:
             found[ref.name] = c
             log.info('%s', format_comparison(c))
-    if found:
-        outputs.summary['references'] = found
+    return found or None
 
 
 def _write(settings: Settings, outputs: Any, record: Any, progress: Progress, report_pdf: bool) -> list[str]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import cast
 
 import numpy as np
 
@@ -16,11 +17,14 @@ from .fit_quality import TREND_PIECE, FitQuality, SourceResiduals, assess
 from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
 from .kinematics import states_at
 from .linalg import conditioning
+from .measurements import AirDataMeasurement
 from .options import plausible_magnitude
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
 from .solution import Solution, Uncertainty
 from .solver import CONVERGED, POOR_FIT
+from .summary import FitSummary
+from .weighting import Reweighting
 
 __all__ = ['Estimate', 'display_value', 'fit_summary', 'format_parameter_table', 'truth_error']
 
@@ -94,7 +98,7 @@ class Estimate:
         rw = sol.reweighting
         times = sol.sample_times or [m.t for m in self.problem.measurements]
         columns = sol.delay_columns or [None] * len(self.problem.measurements)
-        lev = sol.leverages or [None] * len(self.problem.measurements)
+        lev: list[np.ndarray | None] = [*sol.leverages] or [None] * len(self.problem.measurements)
         starts = np.asarray(sol.segment_starts)
         piece = TREND_PIECE
         if starts.size > 1:  # at least a segment: its defects restart the drift
@@ -265,6 +269,7 @@ class Estimate:
         air = self.problem.air_data
         if air is None:
             return None
+        air = cast(AirDataMeasurement, air)  # always one: measurements.air_data_measurement
         theta = np.concatenate([self.values.blocks.get(b.key, np.zeros(b.size)) for b in air.blocks])
         t_s = np.clip(air.sample_times(theta), self.problem.t[0], self.problem.t[-1])
         st = states_at(self.trajectory, t_s)
@@ -283,7 +288,7 @@ class Estimate:
     def biases(self) -> BiasEstimate:
         values, se = self.parameter_values(), self.standard_errors()
 
-        def vec(names):
+        def vec(names: list[str]) -> tuple[np.ndarray, np.ndarray]:
             return (np.array([values.get(n, 0.0) for n in names]), np.array([se.get(n, 0.0) for n in names]))
 
         accel_names = [f'accel_bias_{a}' for a in 'xyz']
@@ -314,39 +319,48 @@ class Estimate:
                     out[a, b] = self.public_covariance[i, j]
         return 0.5 * (out + out.T)
 
-    def summary(self) -> dict:
+    def fit_summary(self) -> FitSummary:
+        """The typed summary of this estimate: what the core knows of it (adapters add their own fields)."""
         sol = self.solution
         names, corr = self.correlation()
         quality = self.fit_quality()
-        return {
-            'status': self.status,
-            'converged': self.converged,
-            'solver_converged': sol.converged,
-            'message': self.message,
-            'fit_quality': quality.as_dict(),
-            'iterations': len(sol.history),
-            'cost': sol.evaluation.cost,
-            'cost_history': [h.cost for h in sol.history],
-            'free_parameters': len(self.problem.layout.free_names),
-            'imu_samples': int(self.problem.t.size),
-            'duration': float(self.problem.t[-1]),
-            't_start': float(self.t[0]),
-            't_end': float(self.t[-1]),
-            'uncertainty': self.problem.options.solver.uncertainty,
-            'robust': self.problem.options.solver.robust,
-            'noise': self.problem.options.solver.noise,
-            'coloured_lags': self._coloured_lags(),
-            'attitude_model': self.problem.options.pose.attitude_model,
-            'measured': self.measured_components(),
-            'priors': self.priors(),
-            'residuals': self.residual_statistics(),
-            'correlation': {'names': names, 'matrix': np.round(corr, 6).tolist()},
-            'high_correlations': self.high_correlations(),
-            **self.identifiability(),
-            'segments': getattr(self.uncertainty, 'segment_rows', []),
-            'imu_noise': dict(sol.imu_noise),
-            **({'map_origin': list(self.problem.map_origin)} if self.problem.map_origin is not None else {}),
-        }
+        ident = self.identifiability()
+        origin = self.problem.map_origin
+        return FitSummary(
+            status=self.status,
+            converged=self.converged,
+            solver_converged=sol.converged,
+            message=self.message,
+            fit_quality=quality.as_dict(),
+            iterations=len(sol.history),
+            cost=sol.evaluation.cost,
+            cost_history=[h.cost for h in sol.history],
+            free_parameters=len(self.problem.layout.free_names),
+            imu_samples=int(self.problem.t.size),
+            duration=float(self.problem.t[-1]),
+            t_start=float(self.t[0]),
+            t_end=float(self.t[-1]),
+            uncertainty=self.problem.options.solver.uncertainty,
+            robust=self.problem.options.solver.robust,
+            noise=self.problem.options.solver.noise,
+            coloured_lags=self._coloured_lags(),
+            attitude_model=self.problem.options.pose.attitude_model,
+            measured=self.measured_components(),
+            priors=self.priors(),
+            residuals=self.residual_statistics(),
+            correlation={'names': names, 'matrix': np.round(corr, 6).tolist()},
+            high_correlations=self.high_correlations(),
+            condition_number=ident['condition_number'],
+            weak_parameters=ident['weak_parameters'],
+            dependent_parameters=ident['dependent_parameters'],
+            segments=getattr(self.uncertainty, 'segment_rows', []),
+            imu_noise=dict(sol.imu_noise),
+            map_origin=list(origin) if origin is not None else None,
+        )
+
+    def summary(self) -> dict:
+        """``fit_summary`` as the JSON dict of the boundaries (``FitSummary.as_dict``)."""
+        return self.fit_summary().as_dict()
 
     def _coloured_lags(self) -> dict[str, int]:
         """Per fitted component: the lag (samples) at which its residual autocorrelation was truncated
@@ -385,13 +399,16 @@ class Estimate:
         strong = np.abs(corr[i, j]) > limit
         return [(names[a], names[b], float(corr[a, b])) for a, b in zip(i[strong], j[strong])]
 
-    def outputs(self, truth: dict[str, float] | None = None) -> OutputSeries:
-        """Everything the adapters publish, in ROS frames."""
+    def outputs(self, truth: dict[str, float] | None = None,
+                summary: FitSummary | None = None) -> OutputSeries:
+        """Everything the adapters publish, in ROS frames; ``summary``: the ``fit_summary`` with the
+        adapter's own fields set (default: the core's alone), published as its ``as_dict``."""
+        fit = summary if summary is not None else self.fit_summary()
         return OutputSeries(odometry=self.odometry(), wind=self.wind(), biases=self.biases(),
-                            parameters=self.parameter_rows(truth), summary=self.summary())
+                            parameters=self.parameter_rows(truth), summary=fit.as_dict())
 
 
-def _air_velocity_noise(air, theta: np.ndarray, va: np.ndarray) -> np.ndarray:
+def _air_velocity_noise(air: AirDataMeasurement, theta: np.ndarray, va: np.ndarray) -> np.ndarray:
     """(M, 3, 3) covariance (body FRD) of the calibrated air-relative velocity from the air-data noise:
     J diag(sigma^2) J^T, J = d(body velocity) / d(measured components) / (1 + scale). A component with
     sigma 0 (not fitted) adds nothing: its noise is not known."""
@@ -426,7 +443,7 @@ def _wind_covariance(P: np.ndarray, t_imu: np.ndarray, t_air: np.ndarray, Rva: n
     return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
-def _reweighting_statistics(rw, k: int, j: int, sigma: float) -> dict[str, float | int]:
+def _reweighting_statistics(rw: Reweighting, k: int, j: int, sigma: float) -> dict[str, float | int]:
     """What the weights that followed the residuals did to component j of source k."""
     src = rw.sources[k]
     out: dict[str, float | int] = {}
