@@ -39,6 +39,7 @@ def uncertainty(problem: Problem, ev: Evaluation) -> Uncertainty:
     (Morelli-Klein: M^-1 corrected for the residual autocorrelation) or process_noise_coloured (the
     sandwich with M^-1 so corrected). The coloured covariance is computed in every case.
     """
+    assert ev.J is not None  # the converged point, evaluated with its Jacobian
     info = ev.J.T @ ev.J
     try:
         m_inv = np.linalg.inv(info)
@@ -74,6 +75,7 @@ def measurement_adjoint(terms: Sequence[MeasurementTerms], n: int, columns: int,
     for term in terms:
         if term.J is None or term.J.size == 0:
             continue
+        assert term.H is not None  # a measurement's own terms (a segment's or the record's)
         wj = term.weight[:, :, None] * term.J
         if where is not None:
             wj, own = np.zeros(term.J.shape[:2] + (columns,)), wj
@@ -99,6 +101,7 @@ def state_covariance(problem: Problem, ev: Evaluation, unc: Uncertainty) -> np.n
     """
     traj = ev.traj
     layout = problem.layout
+    assert traj.dphi is not None and traj.dv is not None and traj.dp is not None  # with sensitivities
     S = kinematic_jacobian(layout, ev.values, traj.dphi, traj.dv, traj.dp)[:, :, layout.free]
     P = S @ unc.covariance @ np.swapaxes(S, 1, 2)
     if unc.noise_cross is not None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -23,8 +24,9 @@ from .options import AUTO_WALK_LINKS, EstimatorOptions
 from .problem import Problem, build_problem, initial_values
 from .records import FlightRecord
 from .results import Estimate
-from .segments import ImuNoise, Start, plan_segments, solve_segmented
+from .segments import ImuNoise, SegmentPlan, Start, plan_segments, solve_segmented
 from .single import check_identifiable, search_heading, solve, warm_start
+from .solution import Uncertainty
 from .solver import CONVERGED, IterationReport
 
 __all__ = ['estimate', 'first_imu_noise']
@@ -42,7 +44,7 @@ def _warn_weak(ident: dict) -> None:
                     ident['condition_number'], '; '.join(ident['dependent_parameters']))
 
 
-def first_imu_noise(problem: Problem):
+def first_imu_noise(problem: Problem) -> ImuNoise:
     """The IMU noise to start from: the configured densities, and those left at 0 from the samples'
     second differences (``core.noise_estimation``), to be followed by the fit. The platform mode's gyro
     measures nothing and has none."""
@@ -79,13 +81,15 @@ def _segment_lengths(problem: Problem) -> list[float]:
     return lengths
 
 
-def _estimate_at(problem: Problem, length: float, noise, previous, progress):
+def _estimate_at(problem: Problem, length: float, noise: ImuNoise, previous: Estimate | None,
+                 progress: Callable[[IterationReport], None] | None) -> Estimate:
     """One estimate with segments of ``length`` s (0: automatic), from ``previous`` (a coarser estimate)
     or from the data; returns the ``results.Estimate``."""
     so = replace(problem.options.segments, length=length)
     problem = replace(problem, options=replace(problem.options, segments=so))
     plan = plan_segments(problem.t, problem.options, problem.t_shift)
     noise = replace(noise)
+    unc: Uncertainty
     if plan.count > 1:
         model = so.bias_model
         if model == 'auto':  # a walk only where its densities are given: the data do not resolve it
@@ -112,6 +116,7 @@ def _estimate_at(problem: Problem, length: float, noise, previous, progress):
         # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
         # until it cancels the gyro noise): refuse that solution the same way as a singular start.
         J = solution.evaluation.J
+        assert J is not None  # one trajectory keeps its Jacobian
         check_identifiable(problem, J.T @ J)
         unc = uncertainty(problem, solution.evaluation)
     solution.imu_noise = _noise_summary(problem, (noise.estimate_gyro, noise.estimate_accel), plan,
@@ -119,7 +124,8 @@ def _estimate_at(problem: Problem, length: float, noise, previous, progress):
     return Estimate(problem, solution, unc)
 
 
-def _confirm_attitude_model(record: FlightRecord, problem: Problem, length: float, noise, result) -> None:
+def _confirm_attitude_model(record: FlightRecord, problem: Problem, length: float, noise: ImuNoise,
+                            result: Estimate) -> None:
     """A failing attitude-model test of /pose is checked by refitting with the other attitude model: a
     drifting trajectory also leaves attitude residuals that follow the attitude, and only if the other
     model fits the attitude significantly better (F test of the mean squares, effective sample sizes)
@@ -145,18 +151,19 @@ def _confirm_attitude_model(record: FlightRecord, problem: Problem, length: floa
                                'model fits no better: the trajectory drifts', drift=True)
 
 
-def _good(result):
+def _good(result: Estimate | None) -> Estimate | None:
     """The estimate if it converged (whatever its fit quality), else None: what a finer one starts from."""
     return result if result is not None and result.solution.converged else None
 
 
-def _start_from(previous):
+def _start_from(previous: Estimate) -> Start:
     """A coarser estimate of the same window as the start of a finer one (``segments.Start``)."""
     sol = previous.solution
     return Start(previous.trajectory, sol.segment_values or [sol.evaluation.values], sol.segment_starts)
 
 
-def _noise_summary(problem: Problem, estimated: tuple[bool, bool], plan, fitted: dict) -> dict:
+def _noise_summary(problem: Problem, estimated: tuple[bool, bool], plan: SegmentPlan,
+                   fitted: dict[str, tuple[float, float, float]]) -> dict[str, Any]:
     """What the summary says of the IMU noise used and where it came from; ``estimated``: whether the
     gyro and accelerometer densities were estimated; ``fitted``: the defects' estimates, triad ->
     (PSD, its standard error, the samples' PSD); the densities used are at most the samples'."""
@@ -166,7 +173,8 @@ def _noise_summary(problem: Problem, estimated: tuple[bool, bool], plan, fitted:
     def source(estimated: bool) -> str:
         return ('continuity defects' if plan.count > 1 else 'second differences') if estimated else 'config'
 
-    out = {'gyro_noise_density': io.gyro_noise_density, 'accel_noise_density': io.accel_noise_density}
+    out: dict[str, Any] = {'gyro_noise_density': io.gyro_noise_density,
+                           'accel_noise_density': io.accel_noise_density}
     for triad, (psd, se, _) in fitted.items():  # density = sqrt(psd): its error se / (2 sqrt(psd))
         out[f'{triad}_noise_density_from_defects'] = float(np.sqrt(psd))
         out[f'{triad}_noise_density_se'] = float(se / (2.0 * np.sqrt(max(psd, 1e-300))))
@@ -181,7 +189,7 @@ def _noise_summary(problem: Problem, estimated: tuple[bool, bool], plan, fitted:
 
 
 def estimate(record: FlightRecord, options: EstimatorOptions,
-             progress: Callable[[IterationReport], None] | None = None, *, refine: bool = True):
+             progress: Callable[[IterationReport], None] | None = None, *, refine: bool = True) -> Estimate:
     """Estimate states, biases and wind from one recorded flight.
 
     Returns an ``results.Estimate``. Raises InputError for unusable data and EstimationError for
@@ -197,7 +205,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
              problem.layout.free.size, problem.t.size, problem.t[-1], problem.imu_rate,
              ', '.join(problem.layout.free_names))
     noise = first_imu_noise(problem)
-    result = None
+    result: Estimate | None = None
     for length in _segment_lengths(problem)[:None if refine else 1]:
         try:
             candidate = _estimate_at(problem, length, noise, _good(result), progress)
@@ -213,6 +221,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
         if _good(result) and not result.fit_quality().drift:
             break
         log.info('%s: trying shorter segments', result.message)
+    assert result is not None  # the first length either gives one or raises
     solution = result.solution
     quality = result.fit_quality()
     if solution.status == CONVERGED:

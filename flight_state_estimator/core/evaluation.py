@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .kinematics import KIN_ATTITUDE0, Trajectory, imu_calibration, propagate, states_at
+from .measurements import Measurement
 from .parameters import ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem
 from .weighting import Reweighting
@@ -29,7 +30,7 @@ class MeasurementTerms:
 
     r: np.ndarray  # (M, d)
     weight: np.ndarray  # (M, d)
-    H: np.ndarray  # (M, d, 9)
+    H: np.ndarray | None  # (M, d, 9); None in a whole record stacked from segments
     J: np.ndarray | None  # (M, d, n_free)
     index: np.ndarray
     alpha: np.ndarray
@@ -51,7 +52,8 @@ class Evaluation:
         return 0.5 * float(self.r @ self.r)
 
 
-def kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi, dv, dp) -> np.ndarray:
+def kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi: np.ndarray, dv: np.ndarray,
+                       dp: np.ndarray) -> np.ndarray:
     """(M, 9, n_full) d(phi, v, p) / d(internal coordinates) from the kinematic sensitivities: every
     kinematic-side column (initial conditions, IMU biases, IMU calibration terms)."""
     S = np.concatenate([dphi, dv, dp], axis=1)
@@ -84,6 +86,7 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True,
         r, H, Hb = m.residuals(st, theta)
         J = None
         if jacobian:
+            assert st.dphi is not None and st.dv is not None and st.dp is not None  # with sensitivities
             J_full = np.einsum('mij,mjk->mik', H, kinematic_jacobian(layout, values, st.dphi, st.dv, st.dp))
             k = 0
             for b in m.blocks:
@@ -96,7 +99,8 @@ def evaluate(problem: Problem, values: ParameterValues, jacobian: bool = True,
     return _assemble(values, traj, terms, r_prior, J_prior if jacobian else None)
 
 
-def _assemble(values, traj, terms: list[MeasurementTerms], r_prior, J_prior) -> Evaluation:
+def _assemble(values: ParameterValues, traj: Trajectory, terms: list[MeasurementTerms], r_prior: np.ndarray,
+              J_prior: np.ndarray | None) -> Evaluation:
     """The whitened rows sqrt(w) r, sqrt(w) J of every weighted sample, then the prior rows."""
     rows_r, rows_J = [], []
     for term in terms:
@@ -118,13 +122,15 @@ def with_weights(ev: Evaluation, weights: list[np.ndarray]) -> Evaluation:
     return _assemble(ev.values, ev.traj, terms, ev.r[n:], J_prior)
 
 
-def delay_column(m, traj: Trajectory, layout: ParameterLayout, values: ParameterValues) -> np.ndarray | None:
+def delay_column(m: Measurement, traj: Trajectory, layout: ParameterLayout,
+                 values: ParameterValues) -> np.ndarray | None:
     """(M, d) -H x_dot of a measurement at its samples: what a time shift of its source would change
     (None when its delay is estimated: the fit has that column already)."""
     if m.delay:
         return None
     st = states_at(traj, np.clip(m.sample_times(np.zeros(0)), traj.t[0], traj.t[-1]))
     _, H, _ = m.residuals(st, layout.theta(values, m.block_keys))
+    assert st.rates is not None  # states_at gives the rates
     return -np.einsum('mij,mj->mi', H, st.rates)
 
 

@@ -64,7 +64,9 @@ class SparseAssembler:
 
     def __init__(self, n: int):
         self.n = n
-        self.rows, self.cols, self.data = [], [], []
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.data: list[np.ndarray] = []
         self.gradient = np.zeros(n)
 
     def add(self, J: np.ndarray, r: np.ndarray, cols: np.ndarray) -> None:
@@ -118,10 +120,8 @@ class ArrowInverse:
 
     def block(self, a: int | None, b: int | None) -> np.ndarray:
         """The block between local blocks a and b (None: the globals), inside the selected pattern."""
-        if a is None and b is None:
-            return self.globals
         if a is None:
-            return self.cross[b].T
+            return self.globals if b is None else self.cross[b].T
         if b is None:
             return self.cross[a]
         if a == b:
@@ -149,7 +149,8 @@ def selected_inverse(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray], 
     G, A, U, B = _arrow_blocks(M, glob, local)
     if k == 0:
         return ArrowInverse(symmetrised(inv(G)), [], [], [])
-    D_inv, y = [], []
+    D_inv: list[np.ndarray] = []
+    y: list[np.ndarray] = []
     for j in range(k):
         D = A[j] - (U[j - 1].T @ D_inv[-1] @ U[j - 1] if j else 0.0)
         y.append(B[j] - (U[j - 1].T @ D_inv[-1] @ y[-1] if j else 0.0))
@@ -170,7 +171,8 @@ def selected_inverse(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray], 
     return ArrowInverse(cov_g, own, nxt, [-xc for xc in XC])
 
 
-def _arrow_blocks(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray]):
+def _arrow_blocks(M: sp.spmatrix, glob: np.ndarray, local: list[np.ndarray]
+                  ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """The dense blocks of an arrow matrix in one pass over its entries (slicing a sparse matrix per
     block costs O(size) each, O(size^2) in all): G (globals), A_j (local j), U_j (local j, local j+1)
     and B_j (local j, globals). An entry outside that pattern is a ValueError."""

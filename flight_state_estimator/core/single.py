@@ -85,6 +85,7 @@ class _OneTrajectory:
         return is_finite(point.state)
 
     def solve(self, point: Point, damping: float) -> np.ndarray:
+        assert point.gradient is not None  # solver.iterate solves only at linearised points
         return damped_solve(point.normal, point.gradient, damping)
 
     def stepped(self, values: ParameterValues, step: np.ndarray) -> ParameterValues:
@@ -93,7 +94,8 @@ class _OneTrajectory:
     def coordinate_name(self, index: int) -> str:
         return self.problem.layout.free_names[index]
 
-    def reweighted(self, point: Point, weights: list[np.ndarray] | None):
+    def reweighted(self, point: Point, weights: list[np.ndarray] | None
+                   ) -> tuple[float, list[np.ndarray] | None, Point]:
         if not self.reweighting.active:
             return 0.0, weights, point
         change = reweight(self.reweighting, [term.r for term in point.state.terms])
@@ -108,6 +110,7 @@ def solve(problem: Problem, values: ParameterValues,
     if not is_finite(ev):
         raise EstimationError('the initial guess gives non-finite residuals or influence functions: check '
                               'initial_guess.<name> and the data for extreme values')
+    assert ev.J is not None  # evaluated with its Jacobian
     check_identifiable(problem, ev.J.T @ ev.J)
     one = _OneTrajectory(problem)
     outcome = iterate(one, one.point(ev), problem.options.solver, progress)
@@ -140,6 +143,7 @@ def search_heading(problem: Problem, values: ParameterValues) -> ParameterValues
         cand.R0 = exp_so3(np.array([0.0, 0.0, turn])) @ values.R0
         cand.u0 = cand.R0.T @ v_n
         ev = evaluate(problem, cand)
+        assert ev.J is not None  # evaluated with its Jacobian
         if not (np.isfinite(ev.r).all() and np.isfinite(ev.J).all()):
             continue
         step = np.linalg.lstsq(ev.J, -ev.r, rcond=None)[0]

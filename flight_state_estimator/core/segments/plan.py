@@ -11,7 +11,7 @@ import scipy.sparse as sp
 from ...errors import EstimationError
 from ..evaluation import Evaluation
 from ..measurements import DELAY_GUARD, Measurement
-from ..options import EstimatorOptions
+from ..options import EstimatorOptions, ImuOptions
 from ..parameters import KINEMATIC_BLOCKS, ParameterLayout, ParameterValues
 from ..problem import Problem
 from ..repair import find_imu_gaps
@@ -114,7 +114,8 @@ class ImuNoise:
     accel_psd_fitted: float = 0.0
 
     @classmethod
-    def from_options(cls, imu, estimate_gyro: bool = False, estimate_accel: bool = False) -> ImuNoise:
+    def from_options(cls, imu: ImuOptions, estimate_gyro: bool = False,
+                     estimate_accel: bool = False) -> ImuNoise:
         return cls(imu.gyro_noise_density ** 2, imu.accel_noise_density ** 2, imu.gyro_bias_random_walk,
                    imu.accel_bias_random_walk, estimate_gyro, estimate_accel)
 
@@ -122,7 +123,7 @@ class ImuNoise:
     def active(self) -> bool:
         return self.estimate_gyro or self.estimate_accel
 
-    def imu_options(self, imu):
+    def imu_options(self, imu: ImuOptions) -> ImuOptions:
         """``options.ImuOptions`` with these noise levels."""
         return replace(imu, gyro_noise_density=float(np.sqrt(self.gyro_psd)),
                        accel_noise_density=float(np.sqrt(self.accel_psd)),
@@ -148,6 +149,7 @@ class Segment:
     factor_version: int = -1
 
     def factor(self) -> np.ndarray:
+        assert self.noise is not None and self.unit_gyro is not None and self.unit_accel is not None
         cov = self.noise.gyro_psd * self.unit_gyro + self.noise.accel_psd * self.unit_accel
         if self.factor_version != self.noise.version or self.defect_factor is None:
             self.defect_factor = np.linalg.cholesky(cov + 1e-9 * np.trace(cov) * np.eye(9))

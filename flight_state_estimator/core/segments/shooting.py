@@ -43,7 +43,7 @@ from .plan import (
     Stacked,
     build_segments,
 )
-from .uncertainty import SandwichBlocks, grid_sensitivities, segmented_uncertainty
+from .uncertainty import SandwichBlocks, SegmentedUncertainty, grid_sensitivities, segmented_uncertainty
 
 __all__ = ['NOISE_TOLERANCE', 'TRACK_SPEED', 'Start', 'end_noise_covariance', 'solve_segmented']
 
@@ -64,7 +64,8 @@ def end_noise_covariance(traj: Trajectory, gyro_psd: float, accel_psd: float) ->
     return 0.5 * (cov + cov.T)
 
 
-def _defect(prev: Evaluation, prev_seg: Segment, seg: Segment, values: ParameterValues, jacobian: bool):
+def _defect(prev: Evaluation, prev_seg: Segment, seg: Segment, values: ParameterValues, jacobian: bool
+            ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """Whitened continuity defect between two segments, and its Jacobian over their stacked columns."""
     traj = prev.traj
     v0 = values.R0 @ values.u0
@@ -78,6 +79,7 @@ def _defect(prev: Evaluation, prev_seg: Segment, seg: Segment, values: Parameter
     if not jacobian:
         return r, None, None, None
     layout = prev_seg.problem.layout
+    assert traj.dphi is not None and traj.dv is not None and traj.dp is not None  # not freed yet
     K = kinematic_jacobian(layout, prev.values, traj.dphi[-1:], traj.dv[-1:], traj.dp[-1:])[0]
     D_prev = K.copy()
     D_prev[0:3] = right_jacobian_inv(-e_phi) @ K[0:3]  # Log(Exp(a) R_end R0^T) ~ e + Jl^-1(e) a
@@ -95,9 +97,11 @@ def _defect(prev: Evaluation, prev_seg: Segment, seg: Segment, values: Parameter
     return r, J, cols, np.linalg.solve(L, M)
 
 
-def _bias_walk(seg_prev: Segment, seg: Segment, vp: ParameterValues, v: ParameterValues):
+def _bias_walk(seg_prev: Segment, seg: Segment, vp: ParameterValues, v: ParameterValues
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Whitened random-walk prior rows (b_s - b_{s-1}) / (q sqrt(T)) on the free bias coordinates."""
     T = max(seg.problem.t_origin - seg_prev.problem.t_origin, 1e-9)
+    assert seg.noise is not None  # set by _Shooting for every segment
     q = np.concatenate([np.full(3, seg.noise.accel_walk), np.full(3, seg.noise.gyro_walk)])
     idx = [i for i in range(6) if seg.cols[BIAS.start + i] >= 0 and seg_prev.cols[BIAS.start + i] >= 0
            and seg.cols[BIAS.start + i] != seg_prev.cols[BIAS.start + i]]
@@ -117,12 +121,12 @@ def _evaluate(segs: list[Segment], n: int, values: list[ParameterValues], jacobi
               weights: list[list[np.ndarray]] | None = None) -> Stacked:
     """weights: [segment][measurement] (M, d) replacing the configured ones (``core.weighting``)."""
     evaluations, extra, defects, grids, links = [], [], {}, [], []
-    asm = SparseAssembler(n) if jacobian else None
-    asm_defects = SparseAssembler(n) if jacobian else None
+    asm, asm_defects = SparseAssembler(n), SparseAssembler(n)  # used with the Jacobians only
     for s, seg in enumerate(segs):
         ev = evaluate(seg.problem, values[s], jacobian, None if weights is None else weights[s])
         evaluations.append(ev)
         if jacobian:
+            assert ev.J is not None
             asm.add(ev.J, ev.r, seg.cols[seg.problem.layout.free])
             grids.append(grid_sensitivities(seg, ev))
         if s > 0 and seg.linked:
@@ -130,6 +134,7 @@ def _evaluate(segs: list[Segment], n: int, values: list[ParameterValues], jacobi
             extra.append(r)
             links.append(r)
             if jacobian:
+                assert J is not None and cols is not None and H_end is not None
                 asm_defects.add(J, r, cols)
                 defects[s] = (H_end, J, cols)
         if s > 0:
@@ -250,7 +255,8 @@ def _reweighting(problem: Problem, segs: list[Segment]) -> tuple[Reweighting, li
     return rw, [[m.t.size for m in ms] for ms in parts]
 
 
-def _reweighted(rw: Reweighting, counts, st: Stacked) -> tuple[float, list[list[np.ndarray]]]:
+def _reweighted(rw: Reweighting, counts: list[list[int]],
+                st: Stacked) -> tuple[float, list[list[np.ndarray]]]:
     """Update the weights from the residuals of every segment; returns (largest change, weights)."""
     residuals = [np.concatenate([ev.terms[j].r for ev in st.evaluations]) for j in range(len(counts))]
     change = reweight(rw, residuals)
@@ -274,14 +280,17 @@ class _Shooting:
         self.local = [np.unique(s_.cols[s_.cols >= self.n_global]) for s_ in segs[1:]]
         self.noise_settled = False
 
-    def evaluate(self, values: list[ParameterValues], jacobian: bool, weights) -> Point:
+    def evaluate(self, values: list[ParameterValues], jacobian: bool,
+                 weights: list[list[np.ndarray]] | None) -> Point:
         st = _evaluate(self.segs, self.n, values, jacobian, weights)
         return Point(values, st.cost, st, st.normal, st.gradient)
 
     def finite(self, point: Point) -> bool:
-        return bool(np.isfinite(point.cost) and np.isfinite(point.gradient).all())
+        gradient = point.gradient
+        return bool(np.isfinite(point.cost) and gradient is not None and np.isfinite(gradient).all())
 
     def solve(self, point: Point, damping: float) -> np.ndarray:
+        assert point.gradient is not None  # solver.iterate solves only at linearised points
         return _solve_normal(point.normal, point.gradient, damping)
 
     def stepped(self, values: list[ParameterValues], step: np.ndarray) -> list[ParameterValues]:
@@ -290,7 +299,8 @@ class _Shooting:
     def coordinate_name(self, index: int) -> str:
         return _coord_name(self.segs, self.n, index)
 
-    def reweighted(self, point: Point, weights):
+    def reweighted(self, point: Point, weights: list[list[np.ndarray]] | None
+                   ) -> tuple[float, list[list[np.ndarray]] | None, Point]:
         if not (self.reweighting.active or self.noise.active):
             return 0.0, weights, point
         change = 0.0
@@ -337,10 +347,12 @@ class _Shooting:
 NOISE_TOLERANCE = 0.01
 
 
-def _defect_rows(seg: Segment, r: np.ndarray, J: np.ndarray, C: np.ndarray):
+def _defect_rows(seg: Segment, r: np.ndarray, J: np.ndarray, C: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One link's whitened defect r (9,), the leverages of its rows (J C J^T) and each row's variance
     per unit gyro and accelerometer PSD under the current whitening."""
     L_inv = np.linalg.inv(seg.factor())
+    assert seg.unit_gyro is not None and seg.unit_accel is not None  # set with the factor
     g = np.einsum('ij,jk,ik->i', L_inv, seg.unit_gyro, L_inv)
     a = np.einsum('ij,jk,ik->i', L_inv, seg.unit_accel, L_inv)
     return r, np.einsum('ri,ij,rj->r', J, C, J), g, a
@@ -348,7 +360,8 @@ def _defect_rows(seg: Segment, r: np.ndarray, J: np.ndarray, C: np.ndarray):
 
 def solve_segmented(problem: Problem, plan: SegmentPlan,
                     progress: Callable[[IterationReport], None] | None = None,
-                    noise: ImuNoise | None = None, start: Start | None = None):
+                    noise: ImuNoise | None = None, start: Start | None = None
+                    ) -> tuple[Solution, SegmentedUncertainty, Problem]:
     """Multiple-shooting estimate: returns (Solution over the whole record, Uncertainty, the problem with
     the IMU noise the fit ended with in its options). ``noise``: the IMU noise to start from and whether
     it follows the fit (default: the options', fixed); ``start``: a coarser estimate to start from."""
@@ -419,7 +432,8 @@ def _against_track(segs: list[Segment], st: Stacked) -> list[int]:
     return out
 
 
-def _leverages(problem: Problem, segs: list[Segment], st: Stacked):
+def _leverages(problem: Problem, segs: list[Segment],
+               st: Stacked) -> tuple[list[np.ndarray], np.ndarray | None]:
     """Leverages of every measurement row (per measurement, over the segments in order) and of every
     defect row (links, 9), from selected blocks of the posterior N^-1 (``evaluation.leverages``)."""
     n_global = problem.layout.free.size
@@ -438,10 +452,12 @@ def _leverages(problem: Problem, segs: list[Segment], st: Stacked):
     return rows, (np.array(defect_rows) if defect_rows else None)
 
 
-def _fitted_rows(problem: Problem, segs: list[Segment], st: Stacked):
+def _fitted_rows(problem: Problem, segs: list[Segment], st: Stacked
+                 ) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
     """Per measurement, over the segments in order (the rows of the whole solution's terms): the sample
     times from the window start and the delay columns (``evaluation.delay_column``; None when estimated)."""
-    times, columns = [], []
+    times: list[np.ndarray] = []
+    columns: list[np.ndarray | None] = []
     for j, m in enumerate(problem.measurements):
         parts = [seg.problem.measurements[j] for seg in segs]
         times.append(np.concatenate([mp.t + seg.problem.t_origin - problem.t_origin
@@ -474,7 +490,7 @@ def _concatenate(segs: list[Segment], evs: list[Evaluation],
     parts = [(ev.traj, k - seg.start) for seg, ev, k in zip(segs, evs, keep)]
     idx = np.concatenate(keep)
 
-    def cat(name):
+    def cat(name: str) -> np.ndarray:
         return np.concatenate([getattr(tr, name)[i] for tr, i in parts])
 
     rotvec = np.concatenate([tr.rotvec[np.minimum(i, tr.rotvec.shape[0] - 1)] for tr, i in parts])[:-1]
@@ -483,7 +499,8 @@ def _concatenate(segs: list[Segment], evs: list[Evaluation],
 
 
 def _finish(problem: Problem, segs: list[Segment], n: int, st: Stacked, status: str, message: str,
-            history: list[IterationReport], reweighting: Reweighting | None = None):
+            history: list[IterationReport], reweighting: Reweighting | None = None
+            ) -> tuple[Solution, SegmentedUncertainty]:
     traj, keep = _concatenate(segs, st.evaluations, problem)
     terms = []
     for j in range(len(problem.measurements)):

@@ -99,7 +99,8 @@ class SandwichBlocks:
 STATE_COVARIANCE_INTERVAL = 0.1
 
 
-def _noise_inputs(seg: Segment, ev: Evaluation, defect) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _noise_inputs(seg: Segment, ev: Evaluation, defect: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The adjoint of one segment's IMU noise: (union columns u, g_gyro, g_accel) with g (n-1, 3, |u|)
     the gradient of the normal equations' right-hand side J^T r over the columns u with respect to the
     noise of each interval, through this segment's measurements and the defect at its end."""
@@ -137,6 +138,7 @@ def segmented_uncertainty(problem: Problem, segs: list[Segment], st: Stacked, ke
     mode = problem.options.solver.uncertainty
     with_noise = mode in ('process_noise', 'process_noise_coloured')
     local = [np.unique(s_.cols[s_.cols >= n_global]) for s_ in segs[1:]]
+    assert st.normal is not None and st.normal_without_defects is not None  # evaluated with Jacobians
     noise_info = SparseAssembler(st.normal.shape[0])  # F^T S_w F: the IMU noise inside each segment
     parts = []
     for s, seg in enumerate(segs):
@@ -193,11 +195,13 @@ def _state_covariances(segs: list[Segment], st: Stacked, parts: list, blocks: Sa
     return states
 
 
-def _coloured_measurement_information(segs: list[Segment], st: Stacked):
+def _coloured_measurement_information(segs: list[Segment], st: Stacked
+                                      ) -> tuple[sp.csc_matrix, sp.csc_matrix, list[tuple[int, int, int]]]:
     """The measurement rows' part of K twice, over the stacked coordinates: white, sum_i a_i a_i^T, and
     coloured, sum_ij a_i R_e(i - j) a_j^T (``core.coloured``: R_e per source component from the whole
     record's whitened residuals, the pairs across a linked segment boundary included); and the
     truncation lags (measurement, component, lag)."""
+    assert st.normal is not None  # evaluated with Jacobians
     n = st.normal.shape[0]
     white, coloured, lags = SparseAssembler(n), SparseAssembler(n), []
     cols = [seg.cols[seg.problem.layout.free] for seg in segs]
@@ -219,6 +223,7 @@ def _coloured_measurement_information(segs: list[Segment], st: Stacked):
 
 def _component_rows(term: MeasurementTerms, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Whitened residuals (M,), rows (M, n) and valid mask (M,) of component j of one segment's source."""
+    assert term.J is not None  # a segment's terms, evaluated with Jacobians
     sw = np.sqrt(term.weight[:, j])
     return sw * term.r[:, j], sw[:, None] * term.J[:, j], term.weight[:, j] > 0
 
@@ -259,6 +264,7 @@ def grid_sensitivities(seg: Segment, ev: Evaluation) -> tuple[np.ndarray, np.nda
     """The segment's covariance grid (``stride_samples``) and d(states)/d(its free coordinates)
     (G, 9, n) there, taken before its sensitivities are freed."""
     tr, layout = ev.traj, seg.problem.layout
+    assert tr.dphi is not None and tr.dv is not None and tr.dp is not None  # before they are freed
     grid = stride_samples(tr.t.size, _covariance_stride(tr.t))
     S = kinematic_jacobian(layout, ev.values, tr.dphi[grid], tr.dv[grid], tr.dp[grid])[:, :, layout.free]
     return grid, S
