@@ -15,17 +15,28 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
+import json
 import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import __version__, config
+import numpy as np
+
+from . import __version__, bagio, config, importers
 from . import outputs as output_files
+from .bagio import messages as m
 from .config import Settings, check_runnable
+from .core import estimator
+from .core.reference import compare_with_reference, format_comparison
+from .core.repair import repair_record
+from .core.results import format_parameter_table
 from .errors import BagError, EstimationError, FseError, InputError, ReportError
+from .geodesy import add_geodetic, localize
 from .progress import Progress
+from .sensor_frames import to_base_link
 
 __all__ = ['EXIT_CODES', 'EXIT_DIVERGED', 'EXIT_NOT_CONVERGED', 'EXIT_POOR_FIT', 'RunResult',
            'check_finite_outputs', 'compare_references', 'input_paths', 'load_truth', 'load_truth_flight',
@@ -97,13 +108,9 @@ def run(settings: Settings, progress: Progress | None = None, *, report_pdf: boo
 
 def _run(settings: Settings, progress: Progress, report_pdf: bool) -> RunResult:
     record = read_input(settings, progress)
-    from .sensor_frames import to_base_link
-
     record, options = to_base_link(record, settings.estimator, settings.frames.base_link, settings.frames.map,
                                    tuple(settings.values.get('imu.rotation', (0.0, 0.0, 0.0))))
     settings = dataclasses.replace(settings, estimator=options)  # lever arms from the TF tree
-    from .geodesy import add_geodetic, localize
-
     read = provenance(settings, record)
     repaired = repair(record, settings)  # the one place that cleans the recorded data
     record, options = localize(repaired.record, repaired.options)  # GNSS fixes, geodetic sites -> map ENU
@@ -117,8 +124,6 @@ def _run(settings: Settings, progress: Progress, report_pdf: bool) -> RunResult:
     outputs.summary = fit.with_geodetic_origin(origin).as_dict()  # the summary with the run's own fields
     check_finite_outputs(outputs)
     add_geodetic(outputs, origin)  # the trajectory also in WGS-84
-    from . import bagio
-
     settings = config.with_tf_frames(settings, bagio.has_tf_tree(settings.input_bag))
     written = _write(settings, outputs, record, progress, report_pdf)
     return RunResult(outputs, est.status, str(est.message), settings.output_bag, written,
@@ -129,8 +134,6 @@ def provenance(settings: Settings, record: Any) -> dict[str, Any]:
     """Where an estimate came from, for the output bag's summary and the report: package version, the
     parameters files with their SHA-256, every setting that differs from its default, the input bag
     and the samples read per input topic."""
-    import hashlib
-
     files = []
     for path in settings.config_files:
         try:
@@ -141,8 +144,6 @@ def provenance(settings: Settings, record: Any) -> dict[str, Any]:
     defaults = {e.key: e.default for e in config.SCHEMA}
     changed = {key: config.to_text(value) for key, value in sorted(settings.values.items())
                if key != 'input_bag' and (key not in defaults or value != defaults[key])}
-    from .bagio import messages as m
-
     topics = [(settings.topics.imu, m.IMU, record.imu)]
     topics += [(settings.topics.pose, m.POSE_STAMPED, record.pose),
                (settings.topics.air_data, m.VECTOR3_STAMPED, record.air_data)]
@@ -157,8 +158,6 @@ def read_input(settings: Settings, progress: Progress) -> Any:
     """The record of ``settings.input_bag``: an autopilot log or a px4_msgs bag through ``importers``
     (in memory, the topics an imported bag would have), any other bag through ``bagio``; with the
     references it carries (the autopilot's estimate) and its sensors in base_link (``sensor_frames``)."""
-    from . import importers
-
     path = settings.input_bag
     if importers.is_log(path):
         return _imported(importers.read_log(path), settings)
@@ -177,8 +176,6 @@ def read_input(settings: Settings, progress: Progress) -> Any:
 
 def _imported(flight: Any, settings: Settings) -> Any:
     """The record a config asks of an imported flight, its notes logged."""
-    from . import importers
-
     log.info('%s: %s %s log', settings.input_bag, flight.autopilot, flight.log_format)
     for note in flight.notes:
         log.warning('%s', note)
@@ -188,8 +185,6 @@ def _imported(flight: Any, settings: Settings) -> Any:
 def compare_references(outputs: Any, references: Any) -> dict[str, Any] | None:
     """The estimate against each reference (``core.reference``), logged: the summary's ``references``
     (None when there is none to compare with)."""
-    from .core.reference import compare_with_reference, format_comparison
-
     found = {}
     for ref in references:
         if 'orientation' not in ref.data:
@@ -203,7 +198,7 @@ def compare_references(outputs: Any, references: Any) -> dict[str, Any] | None:
 
 def _write(settings: Settings, outputs: Any, record: Any, progress: Progress, report_pdf: bool) -> list[str]:
     """The output bag and the report as one transaction (both or neither); returns the report files."""
-    from . import bagio, report
+    from . import report  # matplotlib: only a run that makes a report loads it
 
     with output_files.Transaction(overwrite=settings.overwrite) as tx:
         if settings.output_bag:
@@ -234,7 +229,7 @@ def _write(settings: Settings, outputs: Any, record: Any, progress: Progress, re
 def output_targets(settings: Settings, report_pdf: bool = False) -> list[Any]:
     """Every ``outputs.Target`` of a run: the output bag and the report's files (ConfigError for a report
     path that is neither .html nor .pdf)."""
-    from . import report
+    from . import report  # matplotlib: only a run that makes a report loads it
 
     targets = [output_files.target(output_files.BAG, settings.output_bag)] if settings.output_bag else []
     if settings.report:
@@ -258,12 +253,12 @@ def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, 
     next), and the record times are handled as ``input.use_record_times`` / ``input.stamp_offset_limit``
     say.
     """
-    from . import bagio
-
     task = progress.task(f'reading {path}', 'messages')
-    extra = {} if settings is None else {'check': False, 'use_record_times': settings.use_record_times,
-                                         'stamp_offset_limit': settings.stamp_offset_limit,
-                                         'max_bad_fraction': settings.estimator.repair.max_bad_fraction}
+    extra: dict[str, Any] = {}
+    if settings is not None:
+        extra = {'check': False, 'use_record_times': settings.use_record_times,
+                 'stamp_offset_limit': settings.stamp_offset_limit,
+                 'max_bad_fraction': settings.estimator.repair.max_bad_fraction}
     record = bagio.read_flight(path, topics, need_pose=need_pose, need_air_data=need_air_data,
                                sources=sources, progress=task.update, **extra)
     task.close()
@@ -272,8 +267,6 @@ def read_record(path: str, topics: Any, progress: Progress, *, need_pose: bool, 
 
 def repair(record: Any, settings: Settings) -> Any:
     """``core.repair.repair_record`` with the topic and frame names of the settings (a ``Repaired``)."""
-    from .core.repair import repair_record
-
     names = {key: getattr(settings.topics, key) for key in ('imu', 'pose', 'air_data')}
     body, world = settings.frames.base_link, settings.frames.map
     frames = {'imu': body, 'pose': world, 'air_data': body}
@@ -285,15 +278,11 @@ def _estimate(record: Any, settings: Settings, progress: Progress, options: Any 
 
     options: the estimator options after ``repair`` and ``geodesy.localize`` (default
     ``settings.estimator``)."""
-    from .core import estimator
-
     task = progress.task('iterating', 'iterations', plain=False)
     most = settings.estimator.solver.max_iterations
 
     def on_iteration(report: Any) -> None:
         task.update(report.iteration, most, f'cost {report.cost:.6g}, step {report.max_step_sigma:.3g} sigma')
-
-    import numpy as np
 
     with np.errstate(all='ignore'):  # overflow in a rejected step: the estimator checks finiteness itself
         try:
@@ -310,10 +299,6 @@ def check_finite_outputs(outputs: Any) -> None:
     The estimator rejects non-finite steps; what can still reach here is an information matrix so
     close to singular at the solution that its inverse (the error bars) overflows.
     """
-    import json
-
-    import numpy as np
-
     o = outputs.odometry
     names = ('position', 'orientation', 'velocity', 'angular_velocity', 'pose_covariance', 'twist_covariance')
     arrays = [(f'odometry.{name}', o.t, getattr(o, name)) for name in names]
@@ -354,7 +339,7 @@ def write_report(path: str, outputs: Any, record: Any, truth: Any, progress: Pro
     """``report.write_report`` of outputs read back from a bag (`fse report`), its figures shown as the
     task 'report' (figures); ``inputs``: the bags it is made from (no report onto them). A summary the
     report cannot use is a ReportError naming the bag (``sources['output bag']``)."""
-    from . import report
+    from . import report  # matplotlib: only a run that makes a report loads it
 
     task = (progress or Progress('off')).task(f'report {path}', 'figures')
     try:
@@ -403,8 +388,6 @@ def load_truth(input_bag: str | Path) -> dict[str, float] | None:
 def parameter_table(result: RunResult, truth: dict[str, float] | None = None) -> str:
     """The parameter table (name, value, standard error, unit; true value beside when known); headed by
     the status when the estimate did not converge or fit poorly: its standard errors do not hold."""
-    from .core.results import format_parameter_table
-
     table = format_parameter_table(result.outputs.parameters, truth=truth)
     if result.status == 'poor_fit':
         return f'POOR FIT (status poor_fit): the standard errors below do not hold\n{table}'

@@ -1,7 +1,8 @@
 """The estimator core: numpy / scipy only, no ROS (a test checks the imports).
 
 Data flows one way: ``records.FlightRecord`` (ROS frames) -> ``problem`` (paper axes) ->
-``estimator`` (paper Eq. 17) -> ``results.Estimate`` -> ``records.OutputSeries`` (ROS frames).
+``estimator`` (paper Eq. 17: ``single`` or ``segments``) -> ``results.Estimate`` (its typed
+``summary.FitSummary``) -> ``records.OutputSeries`` (ROS frames).
 """
 
 from .estimator import estimate
