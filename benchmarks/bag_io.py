@@ -63,6 +63,7 @@ from flight_state_estimator.core.records import (  # noqa: E402
     ParameterRow,
     WindSeries,
 )
+from flight_state_estimator.params.names import DEFAULT_FRAMES  # noqa: E402
 from flight_state_estimator.simulate import simulate  # noqa: E402
 
 
@@ -102,7 +103,7 @@ def best_of(repeat: int, run: Callable[[], object], setup: Callable[[], object] 
 
 def codec_rows(record, outputs, repeat: int) -> list[tuple[str, int, float, float]]:
     """(operation, messages, per-message s, bulk s) of the codecs alone, payloads in memory."""
-    frames = m.DEFAULT_FRAMES
+    frames = DEFAULT_FRAMES
     imu = [bytes(raw) for _, raw in bulk.encode_imu(record.imu, 'base_link')]
     pose = [bytes(raw) for _, raw in bulk.encode_pose(record.pose, 'map')]
     air_data = record.air_data

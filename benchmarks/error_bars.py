@@ -32,9 +32,9 @@ BIASES = ('accel_bias', 'gyro_bias', 'pose_', 'air_data_bias')
 
 def monte_carlo(scenario: str, seeds: range, uncertainty: str | None = None) -> dict:
     """Per free parameter: rms error, mean reported se and mean Cramer-Rao bound over ``seeds``."""
-    from flight_state_estimator.config import load_settings
     from flight_state_estimator.core import estimate
     from flight_state_estimator.core.results import truth_error
+    from flight_state_estimator.params import load_settings
     from flight_state_estimator.simulate import simulate
 
     overrides = {} if uncertainty is None else {'solver.uncertainty': uncertainty}

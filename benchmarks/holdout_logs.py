@@ -269,7 +269,7 @@ def _gps_boot_seconds(msg: dict) -> float:
 def load_husky_bag(path: str | Path, name: str = '') -> LoadedLog:
     """The robot_localization test bag (Husky): ``/imu/data`` rotated into base_link FLU, ``/fix``."""
     from flight_state_estimator import bagio
-    from flight_state_estimator.config import build_settings, validate
+    from flight_state_estimator.params import build_settings, validate
 
     values = validate([('husky', {'topics.imu': '/imu/data', 'sources.names': [GNSS_SOURCE],
                                   f'sources.{GNSS_SOURCE}.type': 'navsatfix',

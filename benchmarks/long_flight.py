@@ -115,9 +115,9 @@ def errors_against_truth(output_bag: Path, input_bag: Path) -> dict:
 def baseline(bag: str, config: str, sets: list[str], max_iterations: int) -> dict:
     """Per-message decoding + single shooting + finite-difference influence functions (Gauss-Newton)."""
     from flight_state_estimator.bagio import read_flight
-    from flight_state_estimator.config import load_settings
     from flight_state_estimator.core.estimator import evaluate
     from flight_state_estimator.core.problem import build_problem, initial_values
+    from flight_state_estimator.params import load_settings
 
     timings = {}
     started = time.perf_counter()
@@ -173,10 +173,10 @@ def kernels(minutes: list[float], config: str, sets: list[str], repeat: int = 3)
     its sensitivities, the defects, the sparse normal-equation solve), the kinematics alone (integration
     + sensitivities of every segment), the error bars (selected sandwich blocks + state covariances),
     and the finite-difference Jacobian of single shooting (the baseline's kernel)."""
-    from flight_state_estimator.config import load_settings
     from flight_state_estimator.core import segments
     from flight_state_estimator.core.estimator import evaluate, trajectory
     from flight_state_estimator.core.problem import build_problem, initial_values
+    from flight_state_estimator.params import load_settings
 
     settings = load_settings(config, sets)
     rows = []

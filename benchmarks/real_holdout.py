@@ -270,7 +270,7 @@ def withheld_record(flight: Flight, record: FlightRecord | None = None) -> Fligh
 
 
 def settings_for(flight: Flight, extra: dict | None = None):
-    from flight_state_estimator.config import load_settings
+    from flight_state_estimator.params import load_settings
 
     return load_settings(flight.config_file, overrides={**flight.config, **(extra or {})})
 

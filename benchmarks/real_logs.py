@@ -26,7 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flight_state_estimator import autoconfig, config, pipeline  # noqa: E402
+from flight_state_estimator import autoconfig, pipeline  # noqa: E402
+from flight_state_estimator import params as config  # noqa: E402
 from flight_state_estimator.errors import FseError  # noqa: E402
 
 LOGS = [ROOT / '..' / 'shared' / 'realdata' / 'gps_interference.ulg',

@@ -152,8 +152,8 @@ def for_input(path: str | Path) -> GeneratedConfig:
 def check_generated(settings: Any, generated: GeneratedConfig) -> None:
     """A one-line error naming what to set when the generated config has nothing to fit (ConfigError) or
     nothing that says where the vehicle went (InputError: the data lack it)."""
-    from .config import check_runnable
     from .errors import ConfigError, InputError
+    from .params import check_runnable
 
     try:
         check_runnable(settings)
@@ -181,6 +181,7 @@ def imported_bag(path: str | Path) -> Any:
     from .bagio.references import read_log_config, read_references
     from .core.options import SOURCE_KINDS, SourceOptions
     from .importers import TOPICS, ImportedFlight
+    from .params.names import TopicNames
 
     found = read_log_config(path)
     if found is None:
@@ -198,7 +199,7 @@ def imported_bag(path: str | Path) -> Any:
         for name, kind in IMPORTED_KINDS.items()
         if TOPICS[name] in present
     ]
-    names = bagio.TopicNames(imu=TOPICS['imu'], pose=TOPICS['pose'], air_data=TOPICS['air_data'])
+    names = TopicNames(imu=TOPICS['imu'], pose=TOPICS['pose'], air_data=TOPICS['air_data'])
     record = bagio.read_flight(path, names, need_pose=False, need_air_data=False, sources=sources)
     record.references = read_references(path)
     origin = next((c.value for c in config if c.key == 'sources.map_origin'), None)

@@ -312,7 +312,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     if (args.more_inputs or args.workers is not None or args.scheduler or args.from_list
             or _is_pattern(args.input)):
         return _estimate_fleet(args)
-    from . import config, pipeline
+    from . import params as config
+    from . import pipeline
 
     if args.input is None:
         from .errors import ConfigError
@@ -452,7 +453,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     """`fse report OUTPUT_BAG [--input IN] -o REPORT`."""
     from pathlib import Path
 
-    from . import bagio, config, pipeline, report
+    from . import bagio, pipeline, report
+    from . import params as config
     from .errors import BagError
 
     settings = config.load_settings(args.config, args.sets)  # topic names (defaults, or a config's)
@@ -488,7 +490,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """`fse export OUTPUT_BAG --format csv|parquet -o FILE`."""
-    from . import bagio, config, export
+    from . import bagio, export
+    from . import params as config
 
     settings = config.load_settings(args.config, args.sets)  # topic names (defaults, or a config's)
     export.check_targets(export.export_targets(args.output, args.format), overwrite=args.overwrite,
@@ -575,7 +578,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     import logging
     from pathlib import Path
 
-    from . import config, pipeline
+    from . import params as config
+    from . import pipeline
     from .errors import BagError
 
     root = Path(args.output)
@@ -598,7 +602,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_config(args: argparse.Namespace) -> int:
     """`fse config [-c CONFIG] [--set K=V]... | --keys | --list`."""
-    from . import config
+    from . import params as config
 
     if args.keys:
         print(config.schema_markdown())

@@ -53,12 +53,12 @@ from typing import Any
 import numpy as np
 
 from . import outputs as output_files
-from .config import LiveSettings, Settings, check_runnable
 from .core.frames import R_nb_from_ros_quaternion, euler_from_R, ros_rpy_from_paper_euler
 from .core.options import EstimatorOptions
 from .core.problem import MIN_IMU_SAMPLES
 from .core.records import AirDataSeries, FlightRecord, ImuSeries, OutputSeries, PoseSeries
 from .errors import ConfigError
+from .params import LiveSettings, Settings, check_runnable
 
 __all__ = ['COUNTERS', 'TOPIC_KEYS', 'LiveBuffers', 'LiveEstimator', 'LiveResult', 'RingBuffer',
            'SeriesPacer', 'Snapshot', 'check_settings', 'estimating_process_init', 'run_estimate',

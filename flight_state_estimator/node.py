@@ -48,9 +48,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import uninstall_signal_handlers
 
-from . import config
+from . import params as config
+from .core.options import PARAMETER_UNITS
 from .errors import ConfigError, FseError, InputError, one_line
 from .outputs import Terminated
+from .params.names import OUTPUT_TYPES
 
 __all__ = ['EstimatorNode', 'main']
 
@@ -141,7 +143,7 @@ def _descriptor(entry: config.Entry) -> ParameterDescriptor:
 
 
 def _dynamic_descriptor(name: str, entry: config.DynamicEntry) -> ParameterDescriptor:
-    unit = entry.unit if entry.unit != 'parameter' else config.PARAMETER_UNITS.get(name.split('.', 1)[1], '')
+    unit = entry.unit if entry.unit != 'parameter' else PARAMETER_UNITS.get(name.split('.', 1)[1], '')
     return ParameterDescriptor(name=name, description=f'{entry.description} [{unit}]',
                                additional_constraints=entry.rule(), read_only=True, dynamic_typing=True)
 
@@ -227,7 +229,6 @@ class _LivePublishers:
 
     def __init__(self, node: Node, settings: config.Settings) -> None:
         from . import bagio, live
-        from .bagio import messages as m
 
         # a live rig has a TF tree of its own: the automatic tf.child is base_link_smoothed
         self.settings = config.with_tf_frames(settings, True)
@@ -237,7 +238,7 @@ class _LivePublishers:
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.publishers: dict[str, Any] = {}
-        for key, msgtype in m.OUTPUT_TYPES.items():
+        for key, msgtype in OUTPUT_TYPES.items():
             topic, kind = getattr(t, key), _message_type(msgtype)
             if kind is not None:  # tf2_msgs only with a ROS install from apt
                 self.publishers[topic] = node.create_publisher(kind, topic,

@@ -21,10 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import __version__, config
+from . import __version__
 from . import outputs as output_files
-from .config import Settings, check_runnable
+from . import params as config
 from .errors import BagError, EstimationError, FseError, InputError, ReportError
+from .params import Settings, check_runnable
 from .progress import Progress
 
 __all__ = ['EXIT_CODES', 'EXIT_DIVERGED', 'EXIT_NOT_CONVERGED', 'EXIT_POOR_FIT', 'RunResult',

@@ -18,18 +18,16 @@ from .info import (
     format_sources,
     suggest_config,
 )
-from .messages import FrameNames, TopicNames, check_series
+from .messages import check_series
 from .reader import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages, read_flight, read_output
 from .writer import bag_layout, latched_topics, output_streams, write_input_bag, write_output
 
 __all__ = [
     'BagInfo',
     'BagTopics',
-    'FrameNames',
     'PoseSummary',
     'RawMessage',
     'SourceCandidate',
-    'TopicNames',
     'TopicSummary',
     'bag_layout',
     'bag_topics',

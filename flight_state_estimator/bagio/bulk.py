@@ -28,9 +28,10 @@ from typing import NamedTuple
 import numpy as np
 
 from flight_state_estimator.core.records import GeodeticSeries, ImuSeries, OdometrySeries, PoseSeries
+from flight_state_estimator.params.names import FrameNames
 
 from . import messages as m
-from .messages import Decoded, FrameNames
+from .messages import Decoded
 
 __all__ = ['ENCODE_CHUNK', 'SCHEMAS', 'EncodedStream', 'JoinedPayloads', 'decode_cdr', 'decode_imu',
            'decode_navsatfix', 'decode_odometry', 'decode_pose', 'decode_twist_covariance', 'decode_vector3',

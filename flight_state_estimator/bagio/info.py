@@ -31,9 +31,9 @@ import numpy as np
 
 from flight_state_estimator.core.repair import Repair
 from flight_state_estimator.errors import BagError
+from flight_state_estimator.params.names import DEFAULT_TOPICS, OUTPUT_TYPES, TopicNames
 
 from . import messages as m
-from .messages import DEFAULT_TOPICS, TopicNames
 from .reader import DEFAULT_MAX_BAD_FRACTION, compare_counts, open_bag, stored_messages
 
 __all__ = ['REFERENCE_TOPICS', 'BagInfo', 'PoseSummary', 'SourceCandidate', 'TopicSummary',
@@ -349,7 +349,7 @@ _RESERVED = ('names', 'map_origin', 'pose', 'air_data', 'imu', 'accel', 'gyro')
 
 def output_topics(topics: TopicNames) -> frozenset[str]:
     """The topics this package writes and publishes (never a measurement source)."""
-    return frozenset(getattr(topics, key) for key in m.OUTPUT_TYPES)
+    return frozenset(getattr(topics, key) for key in OUTPUT_TYPES)
 
 
 def is_output_bag(info: BagInfo) -> bool:

@@ -49,11 +49,11 @@ from flight_state_estimator.core.records import (
 )
 from flight_state_estimator.core.repair import Repair, stamp_offset_repair
 from flight_state_estimator.errors import BagError, InputError
+from flight_state_estimator.params.names import DEFAULT_TOPICS, TopicNames
 
 from . import bulk as bulk_codec
 from . import mcap_bulk
 from . import messages as m
-from .messages import DEFAULT_TOPICS, TopicNames
 
 __all__ = ['DEFAULT_MAX_BAD_FRACTION', 'TF_TOPICS', 'BagTopics', 'ProgressHook', 'RawMessage', 'TopicKind',
            'bag_topics', 'compare_counts', 'has_tf_tree', 'open_bag', 'raw_messages', 'read_flight',

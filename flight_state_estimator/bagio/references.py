@@ -23,6 +23,7 @@ import numpy as np
 
 from flight_state_estimator.core.frames import R_from_quaternion
 from flight_state_estimator.core.records import OdometrySeries, ReferenceSeries
+from flight_state_estimator.params.names import FrameNames
 
 from . import messages as m
 from .reader import open_bag
@@ -46,7 +47,7 @@ MAVROS_ATTITUDE = '/mavros/imu/data'
 _T = m.TYPESTORE.types
 
 
-def encode_reference_odometry(ref: ReferenceSeries, frames: m.FrameNames) -> Iterator[tuple[int, memoryview]]:
+def encode_reference_odometry(ref: ReferenceSeries, frames: FrameNames) -> Iterator[tuple[int, memoryview]]:
     """A reference 'odometry' series as nav_msgs/Odometry (module docstring)."""
     n = ref.t.size
     d = ref.data
@@ -65,7 +66,7 @@ def encode_reference_odometry(ref: ReferenceSeries, frames: m.FrameNames) -> Ite
 
 
 def reference_streams(
-    references: Sequence[ReferenceSeries], frames: m.FrameNames
+    references: Sequence[ReferenceSeries], frames: FrameNames
 ) -> list[tuple[str, str, Iterator[tuple[int, memoryview]]]]:
     """(topic, type, messages) of every reference (odometry; sensor_bias as two Vector3Stamped topics).
     A simulator's truth goes on its own topic as odometry too."""

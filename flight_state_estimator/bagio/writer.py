@@ -39,11 +39,17 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, W
 from flight_state_estimator import outputs as output_files
 from flight_state_estimator.core.records import FlightRecord, OutputSeries, ReferenceSeries
 from flight_state_estimator.errors import BagError, InputError
+from flight_state_estimator.params.names import (
+    DEFAULT_FRAMES,
+    DEFAULT_TOPICS,
+    ONCE_PER_ESTIMATE,
+    FrameNames,
+    TopicNames,
+)
 
 from . import bulk as bulk_codec
 from . import mcap_bulk
 from . import messages as m
-from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
 
 __all__ = ['COMPRESSIONS', 'LATCHED_QOS', 'SERIES_QOS', 'STORAGES', 'bag_layout', 'latched_topics',
            'output_streams', 'write_input_bag', 'write_output']
@@ -80,8 +86,8 @@ class _Stream:
 
 
 def latched_topics(topics: TopicNames) -> frozenset[str]:
-    """The output topics with one message per estimate (``messages.ONCE_PER_ESTIMATE``)."""
-    return frozenset(getattr(topics, key) for key in m.ONCE_PER_ESTIMATE)
+    """The output topics with one message per estimate (``params.names.ONCE_PER_ESTIMATE``)."""
+    return frozenset(getattr(topics, key) for key in ONCE_PER_ESTIMATE)
 
 
 def bag_layout(path: str | Path, storage: str) -> tuple[str, bool]:

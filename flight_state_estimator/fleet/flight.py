@@ -110,7 +110,8 @@ def _estimate(job: FlightJob, batch: Batch, done: Mapping[str, str], staging: Pa
 
 def _settings(batch: Batch, local: Path, output: str) -> Any:
     """The flight's settings: the batch's values, or the config generated from its input (no -c)."""
-    from .. import autoconfig, config
+    from .. import autoconfig
+    from .. import params as config
 
     io = {'input_bag': str(local), 'output_bag': output, 'overwrite': True, 'report': ''}
     if not batch.generated:

@@ -199,7 +199,7 @@ def plan(inputs: Sequence[str], out_dir: str | None, config_name: str | None, se
     The settings are validated once here; OUTDIR is created; the rows it already holds are read. Without
     ``config_name`` each flight's config is generated from its input on its worker (``Batch.generated``).
     """
-    from .. import config
+    from .. import params as config
     from . import table
 
     if not out_dir:

@@ -7,8 +7,8 @@ import functools
 
 import pytest
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import simulate
 
 

@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import SensorErrors, simulate
 
 CALIBRATION_TERMS = ('gyro_scale_', 'wind_', 'air_data_', '_delay', 'platform_drift_', 'accel_bias_',

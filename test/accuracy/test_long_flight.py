@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import simulate
 
 

@@ -16,9 +16,9 @@ import functools
 import numpy as np
 import pytest
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
 from flight_state_estimator.geodesy import localize
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import simulate
 
 SOURCE_BIAS_PREFIXES = ('radar_a_', 'radar_b_', 'baro_', 'radalt_', 'ahrs_')

@@ -15,8 +15,8 @@ import functools
 import numpy as np
 import pytest
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import simulate, wake_wind_error
 
 WAKE_ROBUST = {'air_data.zero_weight_windows': (), 'solver.robust': 'tukey', 'solver.robust_window': 1.0,

@@ -20,9 +20,9 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from flight_state_estimator import bagio, simulate
-from flight_state_estimator.bagio import TopicNames
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
+from flight_state_estimator.params.names import FrameNames, TopicNames
 
 NS = 1_000_000_000
 
@@ -767,14 +767,14 @@ def test_implausible_samples_are_repaired_and_never_reach_the_outputs(flight, cl
 def test_an_imu_that_does_not_fit_physics_is_refused_before_the_solver(flight, capsys, monkeypatch, tmp_path,
                                                                        change, pattern):
     rec = copy(flight.record)
-    frames = bagio.FrameNames()
+    frames = FrameNames()
     bag = tmp_path / 'in'
     if change == 'imu_1hz':
         rec = with_imu(rec, np.arange(0, rec.imu.t.size, 100))
     elif change == 'frd':
         rec.imu.linear_acceleration[:, 1:] *= -1
         rec.imu.angular_velocity[:, 1:] *= -1
-        frames = bagio.FrameNames(base_link='imu_link')
+        frames = FrameNames(base_link='imu_link')
     if change in ('year_2100', 'negative'):  # seconds no int32 ROS time holds, as a recorder wraps them
         write_imu_seconds(bag, rec, 4_102_444_800 if change == 'year_2100' else -5)
     else:

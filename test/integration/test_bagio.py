@@ -13,7 +13,6 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from flight_state_estimator.bagio import (
-    TopicNames,
     bulk,
     describe_bag,
     format_bag_info,
@@ -36,6 +35,7 @@ from flight_state_estimator.core.records import (
     WindSeries,
 )
 from flight_state_estimator.errors import BagError, InputError
+from flight_state_estimator.params.names import TopicNames
 
 with warnings.catch_warnings():  # its module docstring is issued as a (misplaced) DeprecationWarning
     warnings.simplefilter('ignore', DeprecationWarning)

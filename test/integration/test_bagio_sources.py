@@ -9,7 +9,8 @@ import logging
 import numpy as np
 import pytest
 
-from flight_state_estimator import bagio, config
+from flight_state_estimator import bagio
+from flight_state_estimator import params as config
 from flight_state_estimator import simulate as sim
 from flight_state_estimator.core.options import EstimatorOptions, SourceOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries, SourceSeries

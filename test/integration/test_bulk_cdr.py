@@ -13,6 +13,7 @@ from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import reader as bag_reader
 from flight_state_estimator.core.records import ImuSeries
 from flight_state_estimator.errors import BagError
+from flight_state_estimator.params.names import FrameNames
 
 from .test_bagio import make_outputs, make_record
 
@@ -158,8 +159,8 @@ def _bytes(items):
     return [(ns, bytes(raw)) for ns, raw in items]
 
 
-@pytest.mark.parametrize('frames', [m.FrameNames(), m.FrameNames(map='', base_link='a'),
-                                    m.FrameNames(map='world_enu', base_link='body_flu_frame')])
+@pytest.mark.parametrize('frames', [FrameNames(), FrameNames(map='', base_link='a'),
+                                    FrameNames(map='world_enu', base_link='body_flu_frame')])
 def test_bulk_encoders_write_exactly_the_bytes_of_the_rosbags_serializer(frames, monkeypatch):
     monkeypatch.setattr(bulk, 'ENCODE_CHUNK', 7)  # several chunks, the last one partial
     outputs = make_outputs(n=40)

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from flight_state_estimator import bagio
-from flight_state_estimator.bagio import TopicNames
+from flight_state_estimator.params.names import TopicNames
 
 CONTRACT_TOPICS = {
     '/fse/odometry': 'nav_msgs/msg/Odometry',

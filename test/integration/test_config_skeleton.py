@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from flight_state_estimator import autoconfig, config, simulate
+from flight_state_estimator import autoconfig, simulate
+from flight_state_estimator import params as config
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL_LOGS = [

@@ -10,7 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from flight_state_estimator import bagio, config, pipeline, simulate
+from flight_state_estimator import bagio, pipeline, simulate
+from flight_state_estimator import params as config
 from flight_state_estimator.core import estimate, estimator
 from flight_state_estimator.errors import EstimationError
 

@@ -15,10 +15,12 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
-from flight_state_estimator import bagio, cli, config, export, geodesy, pipeline, simulate
+from flight_state_estimator import bagio, cli, export, geodesy, pipeline, simulate
+from flight_state_estimator import params as config
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import writer as bag_writer
 from flight_state_estimator.errors import BagError
+from flight_state_estimator.params.names import FrameNames
 
 LATCHED = {'/fse/bias/accel', '/fse/bias/gyro', '/fse/bias/attitude', '/fse/bias/imu', '/fse/path',
            '/fse/parameters'}
@@ -256,12 +258,12 @@ def test_the_output_tf_loads_beside_a_recorded_tree_without_a_conflict(tmp_path)
     zero = bagio.messages.OdometrySeries(t, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
                                          np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6, 6)),
                                          np.zeros((n, 6, 6)))
-    odom_to_body = m.FrameNames(tf_parent='odom', tf_child='base_link')
+    odom_to_body = FrameNames(tf_parent='odom', tf_child='base_link')
     tree = tmp_path / 'tree.mcap'
     streams = [bag_writer._Stream(topic, msgtype, items) for topic, msgtype, items in (
         ('/imu', m.IMU, bagio.bulk.encode_imu(record.imu, 'base_link')),
         ('/pose', m.POSE_STAMPED, bagio.bulk.encode_pose(record.pose, 'map')),
-        ('/tf', m.TF_MESSAGE, bagio.bulk.encode_tf(zero, m.FrameNames(tf_parent='map', tf_child='odom'))),
+        ('/tf', m.TF_MESSAGE, bagio.bulk.encode_tf(zero, FrameNames(tf_parent='map', tf_child='odom'))),
         ('/tf_static', m.TF_MESSAGE, bagio.bulk.encode_tf(zero, odom_to_body)),
     )]
     bag_writer._write_bag(tree, streams, storage='mcap', overwrite=False)

@@ -20,7 +20,7 @@ from typing import Any
 
 import pytest
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 
 ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = sorted((ROOT / 'launch').glob('*.launch.py'))

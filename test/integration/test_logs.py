@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flight_state_estimator import autoconfig, bagio, cli, config
+from flight_state_estimator import autoconfig, bagio, cli
+from flight_state_estimator import params as config
 from flight_state_estimator.importers import TOPICS, read_log
+from flight_state_estimator.params.names import FrameNames, TopicNames
 
 ROOT = Path(__file__).resolve().parents[2]
 SHARED = ROOT / '..' / 'shared' / 'realdata'
@@ -250,10 +252,10 @@ def test_a_mavros_bag_is_read_with_its_fused_topics_as_references(tmp_path):
         orientation=ekf2.data['orientation'],
     )
     bag = tmp_path / 'mavros'
-    names = bagio.TopicNames(imu='/mavros/imu/data_raw')
+    names = TopicNames(imu='/mavros/imu/data_raw')
     bagio.write_input_bag(bag, FlightRecord(imu=flight.imu, sources=sources), topics=names)
     bagio.write_input_bag(
-        tmp_path / 'fused', FlightRecord(imu=fused), topics=bagio.TopicNames(imu='/mavros/imu/data')
+        tmp_path / 'fused', FlightRecord(imu=fused), topics=TopicNames(imu='/mavros/imu/data')
     )
     merged = _merge([bag, tmp_path / 'fused'], tmp_path / 'merged')
     generated = autoconfig.for_input(merged)
@@ -379,7 +381,7 @@ def test_a_bag_with_a_tf_tree_has_its_imu_rotated_into_base_link(tmp_path):
     t = 100.0 + np.arange(n) * 0.01
     imu = ImuSeries(t, np.tile([0.1, 0.0, 0.0], (n, 1)), np.tile([0.0, 0.0, 9.8], (n, 1)))
     bagio.write_input_bag(
-        tmp_path / 'imu', FlightRecord(imu=imu), frames=bagio.FrameNames(base_link='imu_link')
+        tmp_path / 'imu', FlightRecord(imu=imu), frames=FrameNames(base_link='imu_link')
     )
     T = TYPESTORE.types
     half = np.sqrt(0.5)

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from flight_state_estimator import __version__, config
+from flight_state_estimator import __version__
+from flight_state_estimator import params as config
+from flight_state_estimator.core.options import PARAMETER_UNITS
 
 ROOT = Path(__file__).resolve().parents[2]
 PKG = 'flight_state_estimator'
@@ -71,7 +73,7 @@ def test_docs_document_every_config_key_parameter_name_and_exit_code():
     table = re.search(r'<!-- keys:begin[^>]*-->\n(.*?)\n<!-- keys:end -->', text, re.S)
     assert table and table.group(1) == config.schema_markdown(), (
         'docs/configuration.md key table differs from the schema: paste the output of `fse config --keys`')
-    for name in config.PARAMETER_UNITS:
+    for name in PARAMETER_UNITS:
         assert f'`{name}`' in text, f'docs/configuration.md lacks parameter {name}'
     codes = (ROOT / 'docs' / 'bad-input.md').read_text()
     for code in ('| 0 |', '| 2 |', '| 3 |', '| 4 |', '| 5 |', '| 6 |'):

@@ -291,7 +291,8 @@ def test_time_axes_give_the_bag_time_and_utc_of_the_start(xv5):
 def test_provenance_names_version_config_digest_settings_and_input_topics(xv5, wake):
     import hashlib
 
-    from flight_state_estimator import __version__, config
+    from flight_state_estimator import __version__
+    from flight_state_estimator import params as config
 
     shipped = config.resolve_config('xv5_transition')
     for case in (xv5, wake):  # written by `fse estimate --report`, and by `fse report` from the bag

@@ -18,7 +18,7 @@ import rclpy.parameter
 from rclpy.context import Context
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 from flight_state_estimator.errors import ConfigError
 from flight_state_estimator.node import EstimatorNode
 

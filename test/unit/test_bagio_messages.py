@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.bagio import messages as m
-from flight_state_estimator.bagio.messages import FrameNames, TopicNames, check_series
+from flight_state_estimator.bagio.messages import check_series
 from flight_state_estimator.core.records import ImuSeries, OdometrySeries, ParameterRow, PoseSeries
 from flight_state_estimator.errors import InputError
+from flight_state_estimator.params.names import FrameNames, TopicNames
 
 NS = 1_000_000_000
 

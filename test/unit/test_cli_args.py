@@ -151,7 +151,7 @@ def test_config_command_prints_a_readable_params_file(tmp_path, capsys):
     assert cli.main(['config', '-c', 'wake_vortex', '--set', 'gravity=9.8']) == 0
     path = tmp_path / 'effective.yaml'
     path.write_text(capsys.readouterr().out)
-    from flight_state_estimator import config
+    from flight_state_estimator import params as config
 
     values = config.validate([('x', config.read_params_file(path))])
     assert values['gravity'] == 9.8 and values['parameters.fixed'] == ['x0', 'y0', 'z0']

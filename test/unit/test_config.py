@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 from flight_state_estimator.core.options import (
     AirDataOptions,
     EstimatorOptions,
@@ -21,6 +21,7 @@ from flight_state_estimator.core.options import (
     SolverOptions,
 )
 from flight_state_estimator.errors import ConfigError
+from flight_state_estimator.params.names import FrameNames, TopicNames
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -310,11 +311,10 @@ def test_check_runnable_needs_an_input_bag_and_something_to_fit():
 
 
 def test_build_settings_uses_the_bagio_names():
-    from flight_state_estimator import bagio
 
     s = config.build_settings(check(topics__imu='/a/imu', frames__map='world', output_storage='sqlite3'))
-    assert s.topics == dataclasses.replace(bagio.TopicNames(), imu='/a/imu')
-    assert s.frames == bagio.FrameNames(map='world', base_link='base_link')
+    assert s.topics == dataclasses.replace(TopicNames(), imu='/a/imu')
+    assert s.frames == FrameNames(map='world', base_link='base_link')
     assert s.output_storage == 'sqlite3' and s.values['topics.imu'] == '/a/imu'
 
 

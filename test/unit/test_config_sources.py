@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 from flight_state_estimator.core.options import SourceOptions
 from flight_state_estimator.errors import ConfigError
 

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 from flight_state_estimator.core import estimate
 from flight_state_estimator.core.options import PARAMETER_NAMES
 from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries

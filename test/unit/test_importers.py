@@ -204,8 +204,8 @@ def test_an_accelerometer_sampled_apart_is_interpolated_onto_the_gyro_stamps():
 
 
 def test_record_for_takes_the_configured_sources_by_topic():
-    from flight_state_estimator.bagio import TopicNames
     from flight_state_estimator.core.options import SourceOptions
+    from flight_state_estimator.params.names import TopicNames
 
     flight = px4.flight_from_topics(px4_topics(), {}, source='synthetic', log_format='ulog')
     wanted = [SourceOptions('fix', 'navsatfix', '/gnss/fix', (1.0,) * 3, (False,) * 3)]

@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from flight_state_estimator import config, live, simulate
+from flight_state_estimator import live, simulate
+from flight_state_estimator import params as config
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.errors import BagError, ConfigError
+from flight_state_estimator.params.names import FrameNames, TopicNames
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS
@@ -305,14 +307,13 @@ def test_run_estimate_in_a_spawned_process_gives_the_messages_the_node_publishes
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from flight_state_estimator import bagio
 
     b = buffers()
     feed_flight(b, _cut(flight.record, 8.0))
     snapshot = b.snapshot()[0]
     estimator = live.LiveEstimator(settings().estimator)
     options, warm = estimator.options_for(snapshot)
-    encode = (bagio.TopicNames(), bagio.FrameNames(), frozenset({'/fse/odometry', '/fse/parameters'}))
+    encode = (TopicNames(), FrameNames(), frozenset({'/fse/odometry', '/fse/parameters'}))
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
                              initializer=live.estimating_process_init) as pool:
         result, batches = pool.submit(live.run_estimate, snapshot.record, options, warm, encode).result()

@@ -10,7 +10,8 @@ import re
 import numpy as np
 import pytest
 
-from flight_state_estimator import config, simulate
+from flight_state_estimator import params as config
+from flight_state_estimator import simulate
 from flight_state_estimator.core import plausibility as pl
 from flight_state_estimator.core.options import (
     AirDataOptions,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from flight_state_estimator import config
+from flight_state_estimator import params as config
 from flight_state_estimator.core import coloured
 from flight_state_estimator.core import segments as seg
 from flight_state_estimator.core.estimator import evaluate

@@ -82,7 +82,7 @@ def test_the_step_tolerance_is_read_by_both_solvers():
     """A huge step tolerance stops after the first iteration, for one trajectory and for multiple
     shooting alike (multiple shooting never read it before the one driver)."""
     flight = simulate('gnss_ahrs', 0, duration=60.0)
-    from flight_state_estimator.config import load_settings
+    from flight_state_estimator.params import load_settings
 
     options = load_settings('gnss_ahrs', ['solver.step_tolerance=1e12']).estimator
     problem = build_problem(flight.record, options)
@@ -97,7 +97,7 @@ def test_the_step_tolerance_is_read_by_both_solvers():
 def test_multiple_shooting_reports_a_divergence_as_diverged(monkeypatch):
     """Exit 5 (diverged), as one trajectory does; multiple shooting used to report exit 6."""
     flight = simulate('gnss_ahrs', 0, duration=60.0)
-    from flight_state_estimator.config import load_settings
+    from flight_state_estimator.params import load_settings
 
     options = load_settings('gnss_ahrs', ['segments.length=20.0']).estimator
     real = segments._evaluate
