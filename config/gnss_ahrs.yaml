@@ -128,8 +128,8 @@ estimator:
 
     solver:
       max_iterations: 30         # most Gauss-Newton iterations; default 30
-      cost_tolerance: 1.0e-9     # converged when the relative cost decrease is below this; default 1e-9
-      step_tolerance: 1.0e-6     # ... and every step is below this many standard errors; default 1e-6
+      cost_tolerance: 1.0e-9     # converged when the relative cost decrease is below this (or step_tolerance); default 1e-9
+      step_tolerance: 1.0e-6     # or: every step is below this many standard errors; default 1e-6
       initial_damping: 1.0e-3    # Levenberg-Marquardt damping relative to diag(information); default 1e-3
       condition_limit: 1.0e+12   # refuse above this information-matrix condition number; default 1e12
       uncertainty: process_noise # standard errors: process_noise (honest) | cramer_rao (paper's bound) |

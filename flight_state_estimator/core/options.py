@@ -1,8 +1,11 @@
 """What the estimator is asked to do: the core's view of the configuration (no file formats here).
 
-``flight_state_estimator.config`` turns the YAML / ROS parameters into an ``EstimatorOptions`` after
-validating every key; the core only reads these dataclasses. Units and frames are ROS ones (FLU body,
-ENU world, rad, m, s); attitude sigmas and biases are ROS roll, pitch, yaw.
+``flight_state_estimator.params`` turns the YAML / ROS parameters into an ``EstimatorOptions`` after
+validating every key; the core only reads these dataclasses. Each field is the config key its class
+names (``ImuOptions.mode`` = ``imu.mode``); what a key means, its unit and default are written once, in
+the schema (``params.schema``, listed by ``fse config --keys`` and docs/configuration.md), so the
+comments here say only what a field is. Units and frames are ROS ones (FLU body, ENU world, rad, m, s);
+attitude sigmas and biases are ROS roll, pitch, yaw.
 """
 
 from __future__ import annotations
@@ -41,31 +44,23 @@ MISALIGNMENT_ELEMENTS = {3: ('yx', 'zx', 'zy'), 6: ('xy', 'xz', 'yx', 'yz', 'zx'
 
 @dataclass(frozen=True)
 class ImuOptions:
-    """The IMU: which input errors are estimated and how noisy it is (for honest error bars).
+    """The IMU's error model and noise: the keys ``imu.<field>``.
 
     Error model per triad (body FLU): measured = (I + S) true + bias, S = diag(scale) + cross-coupling
-    (``<triad>_misalignment_<i><j>``: measured axis i reading true axis j). Misalignment flags: 3
-    (yx, zx, zy) or 6 (xy, xz, yx, yz, zx, zy), ``MISALIGNMENT_ELEMENTS``; () = none.
-    Noise densities are of the white noise on each sample: accel in m/s^2/sqrt(Hz), gyro in
-    rad/s/sqrt(Hz) (datasheet 'velocity / angle random walk'): zero means estimated from the data
-    (``core.noise_estimation``; the platform mode's gyro has none). Bias random walks in unit/sqrt(s),
-    zero = unknown.
-    mode: 'strapdown' (body rate gyros drive the attitude) or 'platform' (the paper's inertial
-    platform: accelerations in platform axes, rates not measured; the gyro-bias coordinates are the
-    platform drift rates ``platform_drift_x/y/z``, estimated per ``estimate_gyro_bias``).
+    (``<triad>_misalignment_<i><j>``: measured axis i reading true axis j; ``MISALIGNMENT_ELEMENTS``).
     """
 
-    estimate_accel_bias: Flags3 = (True, True, True)
-    estimate_gyro_bias: Flags3 = (True, True, True)
-    accel_noise_density: float = 0.0
-    gyro_noise_density: float = 0.0
-    estimate_accel_scale: Flags3 = (False, False, False)
+    estimate_accel_bias: Flags3 = (True, True, True)  # estimated bias components, x, y, z
+    estimate_gyro_bias: Flags3 = (True, True, True)  # (platform mode: the drift rates)
+    accel_noise_density: float = 0.0  # m/s^2/sqrt(Hz); 0 = estimated (core.noise_estimation)
+    gyro_noise_density: float = 0.0  # rad/s/sqrt(Hz); 0 = estimated
+    estimate_accel_scale: Flags3 = (False, False, False)  # estimated scale factors, x, y, z
     estimate_gyro_scale: Flags3 = (False, False, False)
-    estimate_accel_misalignment: tuple[bool, ...] = ()
+    estimate_accel_misalignment: tuple[bool, ...] = ()  # 3 or 6 cross-coupling flags, or none
     estimate_gyro_misalignment: tuple[bool, ...] = ()
-    mode: str = 'strapdown'
-    accel_bias_random_walk: float = 0.0  # m/s^2/sqrt(s): bias drift between segments (random_walk model)
-    gyro_bias_random_walk: float = 0.0  # rad/s/sqrt(s)
+    mode: str = 'strapdown'  # or 'platform' (the paper's inertial platform)
+    accel_bias_random_walk: float = 0.0  # m/s^2/sqrt(s); 0 = unknown
+    gyro_bias_random_walk: float = 0.0  # rad/s/sqrt(s); 0 = unknown
 
     def calibration_flags(self) -> dict[str, tuple[bool, ...]]:
         """IMU calibration block key -> exists flags in the block's element order (any True only)."""
@@ -83,44 +78,38 @@ class ImuOptions:
 
 @dataclass(frozen=True)
 class PoseOptions:
-    """The PoseStamped source: position (ENU) and attitude (roll, pitch, yaw) components.
+    """The PoseStamped source, position (ENU) and attitude (roll, pitch, yaw): the keys ``pose.<field>``.
 
-    A sigma of 0 means the component is not measured. ``attitude_model`` is ``euler`` (vertical gyro:
-    constant offsets on roll, pitch, yaw) or ``misalignment`` (AHRS: a constant small rotation between
-    sensor and body; residuals are body-axis rotation vectors, valid at any pitch).
-    ``zero_weight_windows`` are (start, end) in seconds from the first IMU sample.
+    A sigma of 0 means the component is not measured.
     """
 
-    position_sigma: Vec3 = (0.0, 0.0, 0.0)
+    position_sigma: Vec3 = (0.0, 0.0, 0.0)  # m, ENU x, y, z
     estimate_position_bias: Flags3 = (False, False, False)
-    attitude_sigma: Vec3 = (0.0, 0.0, 0.0)
-    attitude_model: str = 'euler'
+    attitude_sigma: Vec3 = (0.0, 0.0, 0.0)  # rad, roll, pitch, yaw
+    attitude_model: str = 'euler'  # or 'misalignment' (AHRS: a small constant rotation)
     estimate_attitude_bias: Flags3 = (True, True, True)
-    zero_weight_windows: Windows = ()
+    zero_weight_windows: Windows = ()  # (start, end) s from the first IMU sample
     robust_position: bool = True  # take part in solver.robust weighting
     robust_attitude: bool = True
-    estimate_delay: bool = False  # a constant time shift of /pose (s, stamp minus true time)
+    estimate_delay: bool = False  # the parameter pose_delay
 
 
 @dataclass(frozen=True)
 class AirDataOptions:
-    """The air-data source: a Vector3Stamped in one of three encodings (``core.measurements``):
-    velocity (body FLU velocity relative to the air mass, the contract), airspeed_angles (x = true
-    airspeed m/s, y = angle of attack rad, z = sideslip rad) or airspeed (x = true airspeed m/s).
+    """The air-data source, a Vector3Stamped in one of three encodings (``core.measurements``): the keys
+    ``air_data.<field>``.
 
-    sigma, estimate_bias and estimate_scale are per component of the encoding (measured = (1 + scale)
-    true + bias); sigma 0 = the component is not used in the fit (it still gives the wind output).
-    estimate_wind: a constant wind, ENU x, y, z (air-relative velocity = R^T (v - wind)).
+    sigma, estimate_bias and estimate_scale are per component of the encoding; sigma 0 = not fitted.
     """
 
-    sigma: Vec3 = (0.0, 0.0, 0.0)
+    sigma: Vec3 = (0.0, 0.0, 0.0)  # per component of the encoding
     estimate_bias: Flags3 = (False, False, False)
-    encoding: str = 'velocity'
+    encoding: str = 'velocity'  # or 'airspeed_angles', 'airspeed'
     estimate_scale: Flags3 = (False, False, False)
-    estimate_wind: Flags3 = (False, False, False)
-    zero_weight_windows: Windows = ()
+    estimate_wind: Flags3 = (False, False, False)  # a constant wind, ENU x, y, z
+    zero_weight_windows: Windows = ()  # (start, end) s from the first IMU sample
     robust: bool = True  # take part in solver.robust weighting
-    estimate_delay: bool = False  # a constant time shift of the air data (s, stamp minus true time)
+    estimate_delay: bool = False  # the parameter air_data_delay
 
 
 @dataclass(frozen=True)
@@ -202,38 +191,27 @@ SIGMA_FLOOR = 1e-6  # m, rad, m/s: the smallest noise sigma a measurement may ha
 
 @dataclass(frozen=True)
 class SourceOptions:
-    """One additional measurement source (``sources.<name>.*``), ROS frames and SI units.
+    """One additional measurement source: the keys ``sources.<name>.<field>`` (``kind`` = ``type``).
 
-    kind: a ``SOURCE_KINDS`` name. sigma: noise per component (``SourceKind.components``; 0 = not
-    measured); sigma_from_covariance: per-sample sigma from the message's covariance where it gives
-    one (pose_covariance, navsatfix; ``sigma`` elsewhere). estimate_bias: per component.
-    zero_weight_windows: (start, end) s from the first IMU sample. lever_arm: m body FLU, IMU to the
-    antenna / reflector. site: radar site m ENU (map), or site_geodetic (lat deg, lon deg, ellipsoidal
-    height m) until ``geodesy.localize`` converts it. reference_pressure: Pa, the baro's zero-altitude
-    pressure (QNH; standard 101325 = pressure altitude); origin_altitude: m, the map origin's altitude in
-    that reference. ground_height: m, ENU z of the ground plane a radio altimeter measures from.
-    estimate_delay: estimate the source's constant time shift, parameter ``<name>_delay`` (s, stamp minus
-    true time). delay: s, a known constant time shift (stamp minus true time, e.g. a GNSS receiver's
-    latency from the autopilot's parameters), taken off the stamps before the fit; an estimated delay
-    comes on top. declination: rad, magnetic north east of true north (magnetometer).
+    Per-component fields follow ``SourceKind.components`` of its kind; ROS frames and SI units.
     """
 
-    name: str
-    kind: str
+    name: str  # the name in sources.names
+    kind: str  # a SOURCE_KINDS name
     topic: str
-    sigma: tuple[float, ...]
-    estimate_bias: tuple[bool, ...]
+    sigma: tuple[float, ...]  # per component; 0 = not measured
+    estimate_bias: tuple[bool, ...]  # per component
     sigma_from_covariance: bool = False
-    zero_weight_windows: Windows = ()
-    lever_arm: Vec3 = (0.0, 0.0, 0.0)
-    site: Vec3 | None = None
-    site_geodetic: Vec3 | None = None
-    reference_pressure: float = STANDARD_PRESSURE
-    origin_altitude: float = 0.0
-    ground_height: float = 0.0
-    estimate_delay: bool = False
-    delay: float = 0.0
-    declination: float = 0.0
+    zero_weight_windows: Windows = ()  # (start, end) s from the first IMU sample
+    lever_arm: Vec3 = (0.0, 0.0, 0.0)  # m, body FLU, IMU to the antenna / reflector
+    site: Vec3 | None = None  # m, map ENU (radar)
+    site_geodetic: Vec3 | None = None  # lat deg, lon deg, height m, until geodesy.localize converts it
+    reference_pressure: float = STANDARD_PRESSURE  # Pa (baro)
+    origin_altitude: float = 0.0  # m (baro)
+    ground_height: float = 0.0  # m, ENU z (altitude)
+    estimate_delay: bool = False  # the parameter <name>_delay
+    delay: float = 0.0  # s, known, taken off the stamps
+    declination: float = 0.0  # rad (magnetometer)
 
     @property
     def spec(self) -> SourceKind:
@@ -257,20 +235,21 @@ def source_parameter_units(sources: tuple[SourceOptions, ...]) -> dict[str, str]
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Gauss-Newton / quasi-linearization control (paper Eq. 17 with Levenberg-Marquardt damping)."""
+    """Gauss-Newton / quasi-linearization control (paper Eq. 17 with Levenberg-Marquardt damping): the
+    keys ``solver.<field>`` (``core.solver``)."""
 
     max_iterations: int = 30
-    cost_tolerance: float = 1e-9  # stop when the relative cost decrease is below this ...
-    step_tolerance: float = 1e-6  # ... and every step is below this many of its standard errors
+    cost_tolerance: float = 1e-9  # relative cost decrease (core.solver: this or step_tolerance)
+    step_tolerance: float = 1e-6  # largest step, in standard errors
     initial_damping: float = 1e-3  # Levenberg-Marquardt lambda, relative to diag of the information
-    condition_limit: float = 1e12  # information matrix condition number above which we refuse
+    condition_limit: float = 1e12  # information-matrix condition number
     uncertainty: str = 'process_noise'  # | cramer_rao | coloured | process_noise_coloured (core.estimator)
-    robust: str = 'none'  # 'none' | 'huber' | 'tukey': iteratively reweighted least squares (core.weighting)
-    robust_tuning: float = 0.0  # c in robust scales; 0 = 1.345 (huber) / 4.685 (tukey)
-    robust_window: float = 0.0  # s: also test the local mean residual over this window (0 = per sample)
-    robust_scale: str = 'mad'  # 'mad' (robust residual scale per component) or 'sigma' (the sigma in use)
-    noise: str = 'config'  # 'config' (the sigmas given) or 'estimated' (maximum-likelihood, from residuals)
-    weight_tolerance: float = 1e-3  # reweighting converged: no robust factor / noise variance moves more
+    robust: str = 'none'  # | huber | tukey (core.weighting)
+    robust_tuning: float = 0.0  # c, in robust scales
+    robust_window: float = 0.0  # s
+    robust_scale: str = 'mad'  # | sigma
+    noise: str = 'config'  # | estimated
+    weight_tolerance: float = 1e-3  # robust factor / noise variance change
 
 
 GAP_POLICIES = ('bridge', 'error', 'split', 'segment')
@@ -280,64 +259,39 @@ AUTO_WALK_LINKS = 10
 
 @dataclass(frozen=True)
 class RepairOptions:
-    """How recorded data are cleaned before the estimate (``core.repair``); see docs/bad-input.md.
+    """How recorded data are cleaned and checked before the estimate (``core.repair``,
+    ``core.plausibility``; docs/bad-input.md): each field's config key is beside it."""
 
-    max_bad_fraction: most samples per topic that may be dropped or re-sorted (non-finite, duplicate
-    or backwards stamps) before the topic is refused. clock_jump (s): a stamp this far behind its
-    predecessor is a clock jump, not a reordering. accel_range (m/s^2), gyro_range (rad/s): the IMU's
-    measuring range, a sample at or beyond it is saturated and dropped; 0 = the physical default of
-    ``core.plausibility`` (16 g, 2000 deg/s: a sample beyond it is implausible and dropped). gap_factor: an
-    IMU interval longer than this many times the local sample interval is a gap. gap_policy: bridge
-    (interpolate across gaps up to max_bridge s), error, split (estimate the longest gap-free part), or
-    segment (keep every part: each gap starts a new, unlinked segment of multiple shooting). The
-    plausibility limits (``core.plausibility``): max_speed (m/s) of the air data, outlier_distance (m)
-    of a position from the track (0 = not checked), max_rotation_step (rad) of the body between two IMU
-    samples (an error beyond it; a warning beyond ``plausibility.CAREFUL_ROTATION_STEP``; 0 = not checked).
-    """
-
-    max_bad_fraction: float = 0.01
-    clock_jump: float = 1.0
-    accel_range: float = 0.0
-    gyro_range: float = 0.0
-    gap_factor: float = 5.0
-    gap_policy: str = 'bridge'
-    max_bridge: float = 0.5
-    max_speed: float = 1000.0
-    outlier_distance: float = 100.0
-    max_rotation_step: float = 0.05
+    max_bad_fraction: float = 0.01  # input.max_bad_fraction: share of a topic's samples repaired
+    clock_jump: float = 1.0  # input.clock_jump, s
+    accel_range: float = 0.0  # imu.accel_range, m/s^2; 0 = the plausibility default
+    gyro_range: float = 0.0  # imu.gyro_range, rad/s; 0 = the plausibility default
+    gap_factor: float = 5.0  # imu.gap_factor, times the local sample interval
+    gap_policy: str = 'bridge'  # imu.gap_policy: one of GAP_POLICIES
+    max_bridge: float = 0.5  # imu.max_bridge, s
+    max_speed: float = 1000.0  # air_data.max_speed, m/s
+    outlier_distance: float = 100.0  # input.outlier_distance, m; 0 = not checked
+    max_rotation_step: float = 0.05  # imu.max_rotation_step, rad; 0 = not checked
 
 
 @dataclass(frozen=True)
 class SegmentOptions:
-    """Multiple shooting (``core.segments``): how the record is split and how the biases link.
+    """Multiple shooting (``core.segments``), how the record is split and how the biases link: the keys
+    ``segments.<field>``."""
 
-    length: s per segment; 0 = automatic: one segment (the paper's method) for records up to
-    ``auto_single`` s, segments of ``auto_length`` s beyond, halved while the fit cannot follow the IMU
-    drift, down to ``min_length`` (``core.estimator``). bias_model: 'shared' (constant biases),
-    'random_walk' (each segment its own, linked by the IMU's bias random walk) or 'auto' (random_walk
-    from ``AUTO_WALK_LINKS`` linked segments on, where both walks are given). windows: manoeuvres as
-    (start, end) s from the first
-    IMU sample, estimated jointly with shared biases; () = the whole record.
-    """
-
-    length: float = 0.0
-    auto_single: float = 90.0
-    auto_length: float = 20.0
-    bias_model: str = 'auto'
-    min_length: float = 2.5
-    windows: Windows = ()
+    length: float = 0.0  # s per segment; 0 = automatic (core.estimator)
+    auto_single: float = 90.0  # s
+    auto_length: float = 20.0  # s
+    bias_model: str = 'auto'  # | shared | random_walk ('auto': from AUTO_WALK_LINKS linked segments on)
+    min_length: float = 2.5  # s
+    windows: Windows = ()  # manoeuvres, (start, end) s from the first IMU sample; () = the whole record
 
 
 @dataclass(frozen=True)
 class EstimatorOptions:
-    """All the estimator needs to know besides the data.
+    """All the estimator needs to know besides the data; the config key of each field is beside it.
 
-    fixed: public parameter names held at their initial guess. initial_guess: public name -> value,
-    overriding the guess derived from the data. prior: public name -> (value, sigma) (paper's Q, gamma_0).
-    window: (start, end) s from the first IMU sample, or None for the whole record.
-    sources: the additional measurement sources, in config order. map_origin: (lat deg, lon deg,
-    ellipsoidal height m) of the map frame for geodetic sources, or None = the first GNSS fix (used by
-    ``geodesy.localize`` before the core sees the record).
+    map_origin is used by ``geodesy.localize`` before the core sees the record.
     """
 
     imu: ImuOptions = field(default_factory=ImuOptions)
@@ -345,13 +299,13 @@ class EstimatorOptions:
     air_data: AirDataOptions = field(default_factory=AirDataOptions)
     solver: SolverOptions = field(default_factory=SolverOptions)
     segments: SegmentOptions = field(default_factory=SegmentOptions)
-    fixed: tuple[str, ...] = ()
-    initial_guess: dict[str, float] = field(default_factory=dict)
-    prior: dict[str, tuple[float, float]] = field(default_factory=dict)
-    window: tuple[float, float] | None = None
-    gravity: float = 9.80665  # m/s^2
-    sources: tuple[SourceOptions, ...] = ()
-    map_origin: tuple[float, float, float] | None = None
+    fixed: tuple[str, ...] = ()  # parameters.fixed: public parameter names
+    initial_guess: dict[str, float] = field(default_factory=dict)  # initial_guess.<name>
+    prior: dict[str, tuple[float, float]] = field(default_factory=dict)  # prior.<name>: (value, sigma)
+    window: tuple[float, float] | None = None  # window.start, window.end, s; None = the whole record
+    gravity: float = 9.80665  # gravity, m/s^2
+    sources: tuple[SourceOptions, ...] = ()  # sources.names, in that order
+    map_origin: tuple[float, float, float] | None = None  # sources.map_origin; None = the first GNSS fix
     repair: RepairOptions = field(default_factory=RepairOptions)
 
 

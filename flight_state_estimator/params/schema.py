@@ -292,10 +292,12 @@ SCHEMA: tuple[Entry, ...] = (
           'estimated, e.g. [x0, y0, z0] when no position is measured.'),
     Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
           minimum=1),
-    Entry('solver.cost_tolerance', 'float', 1e-9, '', 'Converged when the relative cost decrease is '
-          'below this ...', minimum=0.0, exclusive=True),
-    Entry('solver.step_tolerance', 'float', 1e-6, 'std errors', '... and every parameter step is below '
-          'this many of its standard errors.', minimum=0.0, exclusive=True),
+    Entry('solver.cost_tolerance', 'float', 1e-9, '', 'Converged when an iteration lowers the cost by less '
+          'than this fraction of it, or when no step is predicted to lower it by more; either this or '
+          'solver.step_tolerance suffices.', minimum=0.0, exclusive=True),
+    Entry('solver.step_tolerance', 'float', 1e-6, 'std errors', 'Converged when every parameter step is '
+          'below this many of its standard errors; either this or solver.cost_tolerance suffices.',
+          minimum=0.0, exclusive=True),
     Entry('solver.initial_damping', 'float', 1e-3, '', 'Initial Levenberg-Marquardt damping, relative '
           'to the diagonal of the information matrix; 0 = plain Gauss-Newton.', minimum=0.0),
     Entry('solver.condition_limit', 'float', 1e12, '', 'Information-matrix condition number above which '
