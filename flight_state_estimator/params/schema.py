@@ -20,6 +20,7 @@ from ..core.options import GAP_POLICIES, PARAMETER_UNITS, SOURCE_KINDS, STANDARD
 __all__ = [
     'DYNAMIC',
     'SCHEMA',
+    'SECTIONS',
     'SOURCE_FIELDS',
     'DynamicEntry',
     'Entry',
@@ -77,6 +78,7 @@ class DynamicEntry:
     kind: str  # 'float' (a value) or 'prior' ([value, sigma > 0])
     unit: str  # 'parameter' = the unit of that parameter (PARAMETER_UNITS)
     description: str
+    example: tuple[str, Any] = ('', None)  # (parameter name, value), shown where the group is empty
 
     def rule(self) -> str:
         """The validation rule in words."""
@@ -347,10 +349,29 @@ SCHEMA: tuple[Entry, ...] = (
 
 DYNAMIC: tuple[DynamicEntry, ...] = (
     DynamicEntry('initial_guess', 'float', 'parameter', 'Initial guess of one parameter, replacing the '
-                 'one derived from the data (also the value of a fixed parameter).'),
+                 'one derived from the data (also the value of a fixed parameter).', example=('yaw0', 0.5)),
     DynamicEntry('prior', 'prior', 'parameter', 'Prior information on one parameter: [value, sigma] '
-                 '(the paper\'s gamma_0 and Q = 1/sigma^2).'),
+                 '(the paper\'s gamma_0 and Q = 1/sigma^2).', example=('gyro_bias_z', [0.0, 0.01])),
 )
+
+#: What each group of keys is about (the comment of its map in a parameters file).
+SECTIONS: dict[str, str] = {
+    'live': 'Live mode (no input_bag): subscribe, buffer a window of the latest data, estimate, publish.',
+    'live.qos': 'QoS of the input subscriptions.',
+    'topics': 'Topic names, in and out.',
+    'frames': 'Frame ids.',
+    'tf': 'The /tf transforms of the smoothed trajectory.',
+    'window': 'The estimated part of the record.',
+    'imu': 'The IMU: what is estimated, its noise, the checks of its samples.',
+    'input': 'Repairs of recorded data (docs/bad-input.md).',
+    'pose': 'The /pose source.',
+    'air_data': 'The /air_data source.',
+    'sources': 'Additional measurement sources, each configured under sources.<name>.',
+    'parameters': 'Which parameters are estimated.',
+    'solver': 'The Gauss-Newton (quasi-linearization) solver.',
+    'segments': 'Multiple shooting for long records (core/segments).',
+    **{d.prefix: d.description for d in DYNAMIC},
+}
 
 ENTRIES_BY_KEY: dict[str, Entry] = {e.key: e for e in SCHEMA}
 DYNAMIC_BY_PREFIX: dict[str, DynamicEntry] = {d.prefix: d for d in DYNAMIC}

@@ -32,7 +32,17 @@ from .schema import (
     is_source_parameter,
 )
 
-__all__ = ['MAX_SHOWN', 'cut', 'did_you_mean', 'dimension_rule', 'listed', 'pairs', 'to_text', 'validate']
+__all__ = [
+    'MAX_SHOWN',
+    'cut',
+    'did_you_mean',
+    'dimension_rule',
+    'listed',
+    'pairs',
+    'source_parameter_names',
+    'to_text',
+    'validate',
+]
 
 MAX_SHOWN = 60  # characters of a value or key quoted in a message
 
@@ -457,7 +467,7 @@ def _check_source_value(key: str, f: SourceField, spec: SourceKind, value: Any) 
     raise AssertionError(f.kind)  # pragma: no cover - every kind is handled above
 
 
-def _source_parameter_names(values: Mapping[str, Any]) -> dict[str, str]:
+def source_parameter_names(values: Mapping[str, Any]) -> dict[str, str]:
     """Public name -> unit of every bias of the configured sources."""
     out: dict[str, str] = {}
     for name in values.get('sources.names', []):
@@ -487,7 +497,7 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
     model, mode = values['pose.attitude_model'], values['imu.mode']
     wrong = _MISALIGNMENT_ONLY if model == 'euler' else _EULER_ONLY
     wrong_mode = _STRAPDOWN_ONLY if mode == 'platform' else _PLATFORM_ONLY
-    source_parameters = _source_parameter_names(values)
+    source_parameters = source_parameter_names(values)
     for key in ['parameters.fixed'] + [k for k in values if k.startswith(('initial_guess.', 'prior.'))]:
         names = values[key] if key == 'parameters.fixed' else [key.split('.', 1)[1]]
         for name in names:
