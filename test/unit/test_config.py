@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import math
 import re
+import sys
 import time
+import typing
 from pathlib import Path
 
 import pytest
@@ -310,12 +313,31 @@ def test_check_runnable_needs_an_input_bag_and_something_to_fit():
     config.check_runnable(config.build_settings(check(input_bag='x', air_data__sigma=[0.3, 0.3, 0.3])))
 
 
-def test_build_settings_uses_the_bagio_names():
-
+def test_build_settings_uses_the_topic_and_frame_names():
     s = config.build_settings(check(topics__imu='/a/imu', frames__map='world', output_storage='sqlite3'))
     assert s.topics == dataclasses.replace(TopicNames(), imu='/a/imu')
     assert s.frames == FrameNames(map='world', base_link='base_link')
     assert s.output_storage == 'sqlite3' and s.values['topics.imu'] == '/a/imu'
+    hints = typing.get_type_hints(config.Settings)
+    assert (hints['topics'], hints['frames']) == (TopicNames, FrameNames)
+
+
+def test_params_imports_no_bag_io_node_or_cli():
+    allowed = {'flight_state_estimator.core.options', 'flight_state_estimator.errors', 'yaml'}
+    package = ROOT / 'flight_state_estimator' / 'params'
+    for path in package.glob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 2:
+                names = [f'flight_state_estimator.{node.module or node.names[0].name}']
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or '']
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue  # within params (level 1)
+            for name in names:
+                ok = name in allowed or name.split('.')[0] in sys.stdlib_module_names
+                assert ok, f'{path.name} imports {name}: params may use the core options and errors only'
 
 
 # ------------------------------------------------------------------------------------------ files
