@@ -277,9 +277,6 @@ def _unquote(text: str) -> str:
     return text
 
 
-
-
-
 def _config_dirs() -> list[Path]:
     """Where shipped configs live: the source checkout this code runs from (its configs are the ones
     that match this code), then the installed share/ folders."""
@@ -311,7 +308,6 @@ def resolve_config(name_or_path: str) -> Path:
     names = ', '.join(shipped) or 'none found'
     raise ConfigError(f"config '{name_or_path}' is neither a file nor a shipped config "
                       f'(shipped: {names}){did_you_mean(stem, shipped)}')
-
 
 
 def to_params_yaml(values: Mapping[str, Any], node_name: str = NODE_NAME) -> str:

@@ -494,7 +494,6 @@ def entry_by_key(key: str) -> Entry | DynamicEntry | None:
     return None
 
 
-
 def _bound_text(entry: Entry) -> str:
     if entry.minimum is None:
         return ''

@@ -42,6 +42,7 @@ __all__ = [
     'with_tf_frames',
 ]
 
+
 @dataclass(frozen=True)
 class LiveSettings:
     """Live mode (no input bag): the ``live.*`` keys. Times in s, rate in Hz; qos: topic key ->
@@ -204,8 +205,6 @@ def check_runnable(settings: Settings, *, need_input_bag: bool = True) -> None:
                         'xv5_transition)')
     if problems:
         raise ConfigError('; '.join(problems))
-
-
 
 
 def load_settings(config: str | Path | None = None, sets: Sequence[str] = (),

@@ -171,8 +171,6 @@ def _bound_ok(entry: Entry, x: float) -> bool:
     return x > entry.minimum if entry.exclusive else x >= entry.minimum
 
 
-
-
 def _fail(entry: Entry, value: Any) -> tuple[str, None]:
     return f"'{entry.key}' must be {entry.rule()}, got {to_text(value)}", None
 
@@ -527,8 +525,6 @@ def _cross_checks(values: Mapping[str, Any]) -> list[tuple[tuple[str, ...], str]
                 out.append(((key, 'imu.mode'), f"'{key}' needs measured rates: imu.mode 'platform' has "
                             'none (set it to false / [])'))
     return out
-
-
 
 
 def cut(text: str, limit: int = MAX_SHOWN) -> str:
