@@ -25,16 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, bagio, config, importers
+from . import __version__, bagio, importers
 from . import outputs as output_files
+from . import params as config
 from .bagio import messages as m
-from .config import Settings, check_runnable
 from .core import estimator
 from .core.reference import compare_with_reference, format_comparison
 from .core.repair import repair_record
 from .core.results import format_parameter_table
 from .errors import BagError, EstimationError, FseError, InputError, ReportError
 from .geodesy import add_geodetic, localize
+from .params import Settings, check_runnable
 from .progress import Progress
 from .sensor_frames import to_base_link
 
