@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import EstimationError, InputError
 from .error_bars import uncertainty
 from .fit_quality import attitude_f_test
+from .holdout import holdout_test
 from .noise_estimation import imu_white_noise
 from .options import AUTO_WALK_LINKS, EstimatorOptions
 from .problem import Problem, build_problem, initial_values
@@ -27,7 +28,7 @@ from .results import Estimate
 from .segments import ImuNoise, SegmentPlan, Start, plan_segments, solve_segmented
 from .single import check_identifiable, search_heading, solve, warm_start
 from .solution import Uncertainty
-from .solver import CONVERGED, IterationReport
+from .solver import CONVERGED, IterationReport, checking, say
 
 __all__ = ['estimate', 'first_imu_noise']
 
@@ -96,11 +97,11 @@ def _estimate_at(problem: Problem, length: float, noise: ImuNoise, previous: Est
             walk = noise.gyro_walk > 0 and noise.accel_walk > 0
             model = 'random_walk' if walk and sum(plan.linked) >= AUTO_WALK_LINKS else 'shared'
         problem = replace(problem, options=replace(problem.options, segments=replace(so, bias_model=model)))
-        log.info('multiple shooting: %d segments (%d linked) of about %.3g s, biases %s', plan.count,
+        say('multiple shooting: %d segments (%d linked) of about %.3g s, biases %s', plan.count,
                  sum(plan.linked), float(problem.t[plan.stop[0]] - problem.t[plan.start[0]]), model)
         start = None if previous is None else _start_from(previous)
         solution, unc, problem = solve_segmented(problem, plan, progress, noise, start)
-        log.info(solution.message)
+        say(solution.message)
         fitted = {}
         if noise.estimate_gyro and np.isfinite(noise.gyro_psd_se):
             fitted['gyro'] = (noise.gyro_psd_fitted, noise.gyro_psd_se, noise.gyro_psd_samples)
@@ -112,7 +113,7 @@ def _estimate_at(problem: Problem, length: float, noise: ImuNoise, previous: Est
         problem = replace(problem, options=replace(problem.options, imu=imu))
         values = warm_start(problem, search_heading(problem, initial_values(problem)), progress)
         solution = solve(problem, values, progress)
-        log.info(solution.message)
+        say(solution.message)
         # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
         # until it cancels the gyro noise): refuse that solution the same way as a singular start.
         J = solution.evaluation.J
@@ -149,6 +150,24 @@ def _confirm_attitude_model(record: FlightRecord, problem: Problem, length: floa
     else:
         quality.reassign(test, f'{test.subject} residuals follow the attitude over time, and the {other} '
                                'model fits no better: the trajectory drifts', drift=True)
+
+
+def _check_between_fixes(problem: Problem, result: Estimate, length: float, noise: ImuNoise) -> None:
+    """The hold-out check (``core.holdout``) of an estimate the gate passed: refitted from it, at the same
+    segment length, without the fixes of the withheld windows; its verdict joins the gate's."""
+
+    def refit(withheld: Problem) -> Estimate | None:
+        try:
+            with checking():
+                return _estimate_at(withheld, length, noise, result, None)
+        except (EstimationError, InputError) as err:
+            log.info('hold-out check skipped: the fit without the withheld fixes failed: %s', err)
+            return None
+
+    result.set_holdout(holdout_test(problem, refit))
+    if result.holdout:
+        test = result.holdout[0]
+        log.info('hold-out check: %s (p = %.2g)', test.cause, test.p_value)
 
 
 def _good(result: Estimate | None) -> Estimate | None:
@@ -219,7 +238,11 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
         if result is None or _good(candidate) or not _good(result):
             result = candidate
         if _good(result) and not result.fit_quality().drift:
-            break
+            if refine and problem.options.solver.holdout_check and result.holdout is None \
+                    and result.fit_quality().passed:
+                _check_between_fixes(problem, result, length, noise)
+            if not result.fit_quality().drift:
+                break
         log.info('%s: trying shorter segments', result.message)
     assert result is not None  # the first length either gives one or raises
     solution = result.solution

@@ -67,14 +67,14 @@ _MIN_SAMPLES = 8
 TREND_PIECE = 10.0
 #: Which failing test names the cause: the specific diagnostics first (a delay or a wrong attitude model
 #: also inflates the residuals and the defects), the generic symptoms last.
-CAUSE_ORDER = ('delay', 'attitude_model', 'imu_biases', 'imu_noise', 'bias', 'defects', 'scale')
+CAUSE_ORDER = ('delay', 'attitude_model', 'imu_biases', 'imu_noise', 'bias', 'defects', 'holdout', 'scale')
 
 
 @dataclass
 class Test:
     """One statistic against its sampling distribution: p-value of the deviation the gate looks for."""
 
-    name: str  # 'scale', 'bias', 'delay', 'attitude_model', 'defects', 'imu_biases'
+    name: str  # one of CAUSE_ORDER
     subject: str  # the component, source or defect block
     value: float  # the statistic in its natural unit (rms/sigma, mean/sigma, s, ...)
     p_value: float
@@ -93,6 +93,7 @@ class FitQuality:
     defects: dict[str, dict] = field(default_factory=dict)
     chi2_per_dof: float = 1.0
     threshold: float = ALPHA
+    holdout: dict = field(default_factory=dict)  # ``core.holdout.HoldoutResult.as_dict`` where it ran
 
     @property
     def failed(self) -> list[Test]:
@@ -144,6 +145,7 @@ class FitQuality:
             'chi2_per_dof': self.chi2_per_dof,
             'components': self.components,
             'defects': self.defects,
+            'holdout': self.holdout,
             'tests': [{'name': t.name, 'subject': t.subject, 'value': t.value, 'p_value': t.p_value}
                       for t in self.tests],
         }
@@ -517,11 +519,12 @@ def assess(sources: Sequence[SourceResiduals], traj: Trajectory, public: dict[st
            defects: np.ndarray | None = None, robust: tuple[str, float] = ('none', 0.0),
            defect_leverages: np.ndarray | None = None,
            imu_noise: dict[str, tuple[float, float, float]] | None = None,
-           errors: dict[str, float] | None = None) -> FitQuality:
+           errors: dict[str, float] | None = None, extra: Sequence[Test] = ()) -> FitQuality:
     """Run every test on one estimate (module docstring); ``robust``: (function, tuning) of
     ``solver.robust`` for the consistency of robust-weighted mean squares; ``imu_noise``: the PSDs the
     defects gave where they were estimated, triad -> (PSD, standard error, the samples' PSD); ``errors``:
-    the public standard errors of the parameters (for the IMU biases' plausibility)."""
+    the public standard errors of the parameters (for the IMU biases' plausibility); ``extra``: tests
+    made outside the residuals (``core.holdout``)."""
     kappa = consistency(*robust) if robust[0] != 'none' else 1.0
     tests: list[Test] = []
     components: dict[str, dict] = {}
@@ -538,6 +541,7 @@ def assess(sources: Sequence[SourceResiduals], traj: Trajectory, public: dict[st
         _defect_tests(defects, defect_leverages, defect_stats, tests)
     _imu_noise_tests(imu_noise or {}, tests)
     _imu_bias_test(public, errors or {}, tests)
+    tests.extend(extra)
     threshold = ALPHA / max(len(tests), 1)
     passed = all(t.p_value >= threshold for t in tests)
     return FitQuality(passed, tests, components, defect_stats, total / max(count, 1.0), threshold)

@@ -21,15 +21,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any, Protocol
 
 import numpy as np
 from scipy import special
 
 from .fit_quality import Test
+from .kinematics import Trajectory
 from .measurements import Measurement
 from .problem import Problem
+from .solution import Solution
 
-__all__ = ['POSITION_KINDS', 'WINDOWS', 'HoldoutResult', 'holdout_test', 'holdout_windows',
+__all__ = ['POSITION_KINDS', 'WINDOWS', 'Fit', 'HoldoutResult', 'holdout_test', 'holdout_windows',
            'prediction_scores', 'withheld_problem']
 
 #: Measurement kinds whose fixes are withheld: where the vehicle is.
@@ -41,6 +44,15 @@ MIN_WINDOW = 5.0
 MAX_WINDOW = 20.0
 #: Fewest fixes with a weight for the check to run (fewer: their gaps are the whole flight).
 MIN_FIXES = 20
+
+
+class Fit(Protocol):
+    """What the check reads of a refit (a ``results.Estimate``, which imports this module)."""
+
+    solution: Solution
+    trajectory: Trajectory
+
+    def state_covariance(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -57,7 +69,7 @@ class HoldoutResult:
     p_high: float
     p_low: float
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return {'windows': [list(w) for w in self.windows], 'coverage_h': self.coverage_h,
                 'coverage_v': self.coverage_v, 'statistic': self.statistic, 'dof': self.dof,
                 'p_high': self.p_high, 'p_low': self.p_low}
@@ -93,13 +105,13 @@ def withheld_problem(problem: Problem, windows: tuple[tuple[float, float], ...])
     return replace(problem, measurements=measurements)
 
 
-def prediction_scores(problem: Problem, refit, windows: tuple[tuple[float, float], ...]
+def prediction_scores(problem: Problem, refit: Fit, windows: tuple[tuple[float, float], ...]
                       ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per position measurement: (times (Q,) s, z-scores (Q, 3), NaN where the fix had no weight) of the
     withheld fixes: the refit's residual over the square root of its position variance there plus the
     fix's own. ``refit``: the ``results.Estimate`` of ``withheld_problem(problem, windows)``."""
     sol = refit.solution
-    times = sol.sample_times or [m.t for m in refit.problem.measurements]
+    times = sol.sample_times or [m.t for m in problem.measurements]
     P = refit.state_covariance()  # (N, 9, 9) over (phi, v, p) NED at the IMU samples
     t_grid = refit.trajectory.t
     out = []
@@ -143,7 +155,8 @@ def _judge(scores: list[tuple[np.ndarray, np.ndarray]], windows: tuple[tuple[flo
                          float(special.chdtrc(dof, total)), float(special.chdtr(dof, total)))
 
 
-def holdout_test(problem: Problem, refit: Callable[[Problem], object]) -> tuple[Test, HoldoutResult] | None:
+def holdout_test(problem: Problem, refit: Callable[[Problem], Fit | None]
+                 ) -> tuple[Test, HoldoutResult] | None:
     """The check as a test of the gate (and its figures), or None where it cannot run (too few fixes,
     or the refit without them fails). ``refit(problem)`` fits a problem the way the estimate was fitted
     and returns its ``results.Estimate``."""

@@ -243,13 +243,14 @@ class SolverOptions:
     step_tolerance: float = 1e-6  # largest step, in standard errors
     initial_damping: float = 1e-3  # Levenberg-Marquardt lambda, relative to diag of the information
     condition_limit: float = 1e12  # information-matrix condition number
-    uncertainty: str = 'process_noise'  # | cramer_rao | coloured | process_noise_coloured (core.estimator)
+    uncertainty: str = 'process_noise'  # | cramer_rao | coloured | process_noise_coloured (core.error_bars)
     robust: str = 'none'  # | huber | tukey (core.weighting)
     robust_tuning: float = 0.0  # c, in robust scales
     robust_window: float = 0.0  # s
     robust_scale: str = 'mad'  # | sigma
     noise: str = 'config'  # | estimated
     weight_tolerance: float = 1e-3  # robust factor / noise variance change
+    holdout_check: bool = True  # refit without the fixes of 5 windows (core.holdout)
 
 
 GAP_POLICIES = ('bridge', 'error', 'split', 'segment')

@@ -13,8 +13,9 @@ from typing import cast
 import numpy as np
 
 from .error_bars import state_covariance
-from .fit_quality import TREND_PIECE, FitQuality, SourceResiduals, assess
+from .fit_quality import TREND_PIECE, FitQuality, SourceResiduals, Test, assess
 from .frames import ENU_FROM_NED, FLU_FROM_FRD, euler_from_R, ros_quaternion_from_R_nb, skew
+from .holdout import HoldoutResult
 from .kinematics import states_at
 from .linalg import conditioning
 from .measurements import AirDataMeasurement
@@ -58,6 +59,12 @@ class Estimate:
         coloured = unc.coloured if unc.coloured is not None else np.zeros_like(unc.cramer_rao)
         self.public_covariance_coloured = T @ coloured @ T.T
         self._fit_quality: FitQuality | None = None
+        self.holdout: tuple[Test, HoldoutResult] | None = None  # ``core.holdout``, where it ran
+
+    def set_holdout(self, check: tuple[Test, HoldoutResult] | None) -> None:
+        """The hold-out check's test and figures, judged with the gate's other tests from now on."""
+        self.holdout = check
+        self._fit_quality = None
 
     @property
     def status(self) -> str:
@@ -84,7 +91,10 @@ class Estimate:
             sol = self.solution
             self._fit_quality = assess(self._fitted_sources(), self.trajectory, self.parameter_values(),
                                        sol.defects, self._robust(), sol.defect_leverages, sol.imu_noise_fit,
-                                       self.standard_errors())
+                                       self.standard_errors(),
+                                       extra=[self.holdout[0]] if self.holdout else [])
+            if self.holdout:
+                self._fit_quality.holdout = self.holdout[1].as_dict()
         return self._fit_quality
 
     def _robust(self) -> tuple[str, float]:

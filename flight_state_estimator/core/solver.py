@@ -26,8 +26,10 @@ The status is one of ``STATUSES``; ``poor_fit`` is given later, by the fit-quali
 
 from __future__ import annotations
 
+import contextlib
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -47,6 +49,23 @@ STATUSES = (CONVERGED, NOT_CONVERGED, DIVERGED, POOR_FIT)
 #: LogRecord attribute marking a progress line (per iteration): a front end that shows the same
 #: progress as a bar may leave these records out (``flight_state_estimator.progress``).
 PROGRESS_RECORD = 'fse_progress'
+#: Whether the iterations are a check's refit (``core.holdout``), logged at debug level, not progress.
+_CHECKING: ContextVar[bool] = ContextVar('fse_checking', default=False)
+
+
+@contextlib.contextmanager
+def checking() -> Iterator[None]:
+    """Within it, the iterations of a refit made to check an estimate are not progress lines."""
+    token = _CHECKING.set(True)
+    try:
+        yield
+    finally:
+        _CHECKING.reset(token)
+
+
+def say(message: str, *args: object) -> None:
+    """An info line of the estimate, or a debug line within ``checking``."""
+    (log.debug if _CHECKING.get() else log.info)(message, *args)
 
 _DAMPING_LIMIT = 1e10  # damping beyond this: no step lowers the cost, the iteration diverged
 _SHORTENED = (1.0, 0.5, 0.25, 0.125)
@@ -215,9 +234,12 @@ def iterate(problem: Linearized, start: Point, options: SolverOptions,
         report = IterationReport(iteration, point.cost, float(sigma_steps[worst]),
                                  problem.coordinate_name(worst), used_damping)
         history.append(report)
-        log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e', iteration,
-                 point.cost, report.max_step_sigma, report.largest_step, used_damping,
-                 extra={PROGRESS_RECORD: 'iteration'})
+        if _CHECKING.get():
+            log.debug('check refit, iteration %d: cost %.6g', iteration, point.cost)
+        else:
+            log.info('iteration %d: cost %.6g, largest step %.3g sigma (%s), damping %.1e', iteration,
+                     point.cost, report.max_step_sigma, report.largest_step, used_damping,
+                     extra={PROGRESS_RECORD: 'iteration'})
         if progress is not None:
             progress(report)
         damping, growth = relaxed_damping(damping, actual, predicted, options.initial_damping), 2.0

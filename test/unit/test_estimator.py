@@ -34,7 +34,7 @@ def flight():
 
 def test_core_imports_no_ros_and_no_adapter():
     allowed = {'numpy', 'scipy', '__future__', 'dataclasses', 'logging', 'math', 'collections', 'typing',
-               'functools'}
+               'functools', 'contextlib', 'contextvars'}
     for path in CORE.glob('*.py'):
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):

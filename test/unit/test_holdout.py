@@ -9,7 +9,6 @@ import functools
 import numpy as np
 import pytest
 
-from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimator
 from flight_state_estimator.core.holdout import (
     WINDOWS,
@@ -19,6 +18,7 @@ from flight_state_estimator.core.holdout import (
     withheld_problem,
 )
 from flight_state_estimator.core.problem import build_problem
+from flight_state_estimator.params import load_settings
 from flight_state_estimator.simulate import simulate
 
 
