@@ -178,7 +178,8 @@ def imported_bag(path: str | Path) -> Any:
     """A bag `fse import` wrote (it carries /autopilot/parameters) as the ImportedFlight it came from, so
     that its generated config is the log's; None for any other bag."""
     from . import bagio
-    from .bagio.references import read_log_config, read_references
+    from .bagio.log_config import read_log_config
+    from .bagio.references import read_references
     from .core.options import SOURCE_KINDS, SourceOptions
     from .importers import TOPICS, ImportedFlight
 
@@ -452,8 +453,8 @@ def for_bag(path: str | Path) -> GeneratedConfig:
 
 
 def _bag_imu_noise(imu: Any) -> dict:
+    from .bagio.log_config import ConfigValue
     from .core.imu_noise import estimate_imu_noise
-    from .importers import ConfigValue
 
     try:
         noise = estimate_imu_noise(imu)

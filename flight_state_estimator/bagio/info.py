@@ -34,7 +34,8 @@ from flight_state_estimator.errors import BagError
 
 from . import messages as m
 from .messages import DEFAULT_TOPICS, TopicNames
-from .reader import DEFAULT_MAX_BAD_FRACTION, compare_counts, open_bag, stored_messages
+from .opening import open_bag, stored_messages
+from .reader import DEFAULT_MAX_BAD_FRACTION, compare_counts
 
 __all__ = ['REFERENCE_TOPICS', 'BagInfo', 'PoseSummary', 'SourceCandidate', 'TopicSummary',
            'choose_imu_topic', 'describe_bag', 'format_bag_info', 'format_sources', 'is_output_bag',

@@ -19,7 +19,7 @@ import numpy as np
 
 from flight_state_estimator.errors import InputError
 
-from .reader import ROSBAGS_ERRORS, open_bag
+from .opening import ROSBAGS_ERRORS, open_bag
 
 __all__ = ['PX4_PREFIX', 'px4_topic_names', 'read_px4_topics']
 

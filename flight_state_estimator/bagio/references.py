@@ -1,5 +1,5 @@
-"""The autopilot's own estimate and the log's config values in a bag (written by `fse import`, read back
-by `fse estimate` / `fse info`), and the references of other stacks' bags (MAVROS).
+"""References in a bag: the autopilot's own estimate (written by `fse import`, read back by `fse estimate`
+/ `fse info`) and the references of other stacks' bags (MAVROS). The log's config values: ``log_config``.
 
 * ``/reference/odometry`` nav_msgs/Odometry, frame map, child base_link: orientation (FLU -> ENU),
   position (ENU) and the velocity in body FLU, as /fse/odometry has them. What the reference does not
@@ -7,14 +7,10 @@ by `fse estimate` / `fse info`), and the references of other stacks' bags (MAVRO
   orientation): a reference without position has pose.covariance[0] = -1, without velocity
   twist.covariance[0] = -1.
 * ``/reference/bias/accel``, ``/reference/bias/gyro`` geometry_msgs/Vector3Stamped, base_link FLU.
-* ``/autopilot/parameters`` diagnostic_msgs/DiagnosticArray, once: status ``autopilot/parameters``
-  (every parameter of the log, name -> value), ``fse/log_config`` (config key -> JSON
-  {"value", "origin"}: what ``importers`` derived from them) and ``fse/log_notes``.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,14 +21,11 @@ from flight_state_estimator.core.frames import R_from_quaternion
 from flight_state_estimator.core.records import OdometrySeries, ReferenceSeries
 
 from . import messages as m
-from .reader import open_bag
+from .opening import open_bag
 
 __all__ = [
-    'LOG_CONFIG_TOPIC',
     'ODOMETRY_TOPIC',
-    'encode_log_config',
     'encode_reference_odometry',
-    'read_log_config',
     'read_references',
     'reference_streams',
     'references_of',
@@ -41,7 +34,6 @@ __all__ = [
 ODOMETRY_TOPIC = '/reference/odometry'
 ACCEL_BIAS_TOPIC = '/reference/bias/accel'
 GYRO_BIAS_TOPIC = '/reference/bias/gyro'
-LOG_CONFIG_TOPIC = '/autopilot/parameters'
 MAVROS_ATTITUDE = '/mavros/imu/data'
 _T = m.TYPESTORE.types
 
@@ -91,73 +83,6 @@ def reference_streams(
     return out
 
 
-def encode_log_config(
-    t: float, parameters: dict[str, float], config: Sequence[Any], notes: Sequence[str]
-) -> Iterator[tuple[int, memoryview]]:
-    """The log's parameters, derived config values (``importers.ConfigValue``) and notes, once at t (s)."""
-    KeyValue, Status = _T['diagnostic_msgs/msg/KeyValue'], _T['diagnostic_msgs/msg/DiagnosticStatus']
-    Header, Time = _T['std_msgs/msg/Header'], _T['builtin_interfaces/msg/Time']
-    ns = int(m.seconds_to_ns(np.array([t]), name='log_config.t')[0])
-    statuses = [
-        Status(
-            level=Status.OK,
-            name='autopilot/parameters',
-            message='',
-            hardware_id='',
-            values=[KeyValue(key=k, value=repr(float(v))) for k, v in parameters.items()],
-        ),
-        Status(
-            level=Status.OK,
-            name='fse/log_config',
-            message='',
-            hardware_id='',
-            values=[
-                KeyValue(key=c.key, value=json.dumps({'value': c.value, 'origin': c.origin})) for c in config
-            ],
-        ),
-        Status(
-            level=Status.OK,
-            name='fse/log_notes',
-            message='',
-            hardware_id='',
-            values=[KeyValue(key=str(i), value=n) for i, n in enumerate(notes)],
-        ),
-    ]
-    msg = _T[m.DIAGNOSTIC_ARRAY](
-        header=Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=''),
-        status=statuses,
-    )
-    yield ns, m.TYPESTORE.serialize_cdr(msg, m.DIAGNOSTIC_ARRAY)
-
-
-def read_log_config(path: str | Path) -> tuple[dict[str, float], list[Any], list[str]] | None:
-    """(parameters, config values, notes) of a bag `fse import` wrote, else None."""
-    from flight_state_estimator.importers import ConfigValue
-
-    with open_bag(path) as reader:
-        connections = [
-            c for c in reader.connections if c.topic == LOG_CONFIG_TOPIC and c.msgtype == m.DIAGNOSTIC_ARRAY
-        ]
-        if not connections:
-            return None
-        msg = None
-        for c, _, raw in reader.messages(connections=connections):
-            msg = reader.deserialize(raw, c.msgtype)
-    if msg is None:
-        return None
-    parameters, config, notes = {}, [], []
-    for status in msg.status:
-        if status.name == 'autopilot/parameters':
-            parameters = {kv.key: float(kv.value) for kv in status.values}
-        elif status.name == 'fse/log_config':
-            for kv in status.values:
-                item = json.loads(kv.value)
-                config.append(ConfigValue(kv.key, item['value'], item['origin']))
-        elif status.name == 'fse/log_notes':
-            notes = [kv.value for kv in status.values]
-    return parameters, config, notes
-
-
 def read_references(path: str | Path) -> tuple[ReferenceSeries, ...]:
     """The references a bag carries: /reference/odometry (and any /reference/* Odometry) as written by
     `fse import`, else MAVROS's /mavros/imu/data orientation (the autopilot's attitude)."""
@@ -166,7 +91,7 @@ def read_references(path: str | Path) -> tuple[ReferenceSeries, ...]:
 
 
 def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
-    """``read_references`` of an open bag (``reader.open_bag``)."""
+    """``read_references`` of an open bag (``opening.open_bag``)."""
     out = []
     odometry = [c for c in reader.connections
                 if c.topic.startswith('/reference/') and c.msgtype == m.ODOMETRY]

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from . import messages as m
-from .reader import open_bag
+from .opening import open_bag
 
 __all__ = ['read_static_transforms', 'static_transforms']
 
@@ -21,7 +21,7 @@ def read_static_transforms(path: str | Path) -> list[tuple[str, str, np.ndarray,
 
 
 def static_transforms(reader: Any) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
-    """``read_static_transforms`` of an open bag (``reader.open_bag``)."""
+    """``read_static_transforms`` of an open bag (``opening.open_bag``)."""
     connections = [c for c in reader.connections
                    if c.topic in ('/tf_static', '/tf') and c.msgtype == m.TF_MESSAGE]
     if not connections:  # rosbags reads every message for an empty list

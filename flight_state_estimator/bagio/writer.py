@@ -43,7 +43,9 @@ from flight_state_estimator.errors import BagError, InputError
 from . import bulk as bulk_codec
 from . import mcap_bulk
 from . import messages as m
+from .log_config import LOG_CONFIG_TOPIC, encode_log_config
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
+from .references import reference_streams
 
 __all__ = ['COMPRESSIONS', 'LATCHED_QOS', 'SERIES_QOS', 'STORAGES', 'bag_layout', 'latched_topics',
            'output_streams', 'write_input_bag', 'write_output']
@@ -397,8 +399,6 @@ def output_streams(
 
 
 def _reference_streams(references: Sequence[ReferenceSeries], frames: FrameNames) -> list:
-    from .references import reference_streams
-
     for ref in references:
         for name, values in ref.data.items():
             _array(f'references.{ref.name}.{name}', values, (len(ref.t),) + np.shape(values)[1:])
@@ -471,7 +471,7 @@ def write_input_bag(
     repeated stamps; unordered stamps end up sorted, as record time = stamp), to make faulty bags for
     tests. Atomic like write_output (and ``staged`` as there). ``bulk=False``: per-message encoding (the
     same bytes, slower). record.references (the autopilot's estimate) go on their topics
-    (``bagio.references``), and ``log_config`` (parameters, ``importers.ConfigValue`` list, notes of an
+    (``bagio.references``), and ``log_config`` (parameters, ``log_config.ConfigValue`` list, notes of an
     imported log) on /autopilot/parameters, so that the bag's generated config is the log's.
     """
     _plugin(bag_layout(path, storage)[0])
@@ -501,8 +501,6 @@ def write_input_bag(
     streams += [_Stream(topic, msgtype, _Listed(items))
                 for topic, msgtype, items in _reference_streams(record.references, frames)]
     if log_config is not None:
-        from .references import LOG_CONFIG_TOPIC, encode_log_config
-
         streams.append(_Stream(LOG_CONFIG_TOPIC, m.DIAGNOSTIC_ARRAY,
                                _Listed(encode_log_config(float(record.imu.t[0]), *log_config))))
     _write_bag(path, streams, storage=storage, overwrite=overwrite, kind='input', staged=staged)

@@ -27,16 +27,27 @@ topic                      what                                    config
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
 from pathlib import Path
 from typing import Any
 
+from .. import bagio
+from ..bagio import px4 as px4_bag
+from ..bagio.log_config import LOG_CONFIG_TOPIC, ConfigValue
+from ..bagio.tf import read_static_transforms
+from ..core.options import SOURCE_KINDS
 from ..core.records import FlightRecord
+from ..core.transform_tree import TransformTree
+from ..errors import BagError, InputError
+from .common import rate
+from .dataflash import read_dataflash
+from .flight import TOPICS, ImportedFlight
+from .px4 import flight_from_topics
+from .ulog import read_ulog
 
 __all__ = [
     'LOG_SUFFIXES',
     'TOPICS',
-    'ConfigValue',
     'ImportedFlight',
     'is_log',
     'open_flight',
@@ -49,53 +60,6 @@ __all__ = [
 
 #: File name endings read as autopilot logs (anything else is a bag).
 LOG_SUFFIXES = ('.ulg', '.bin', '.log')
-
-#: Source name -> topic of an imported flight (see the module docstring).
-TOPICS = {
-    'imu': '/imu',
-    'gnss': '/gnss/fix',
-    'gnss_velocity': '/gnss/velocity',
-    'baro': '/baro',
-    'mag': '/mag',
-    'air_data': '/air_data',
-    'pose': '/pose',
-    'reference_odometry': '/reference/odometry',
-    'reference_accel_bias': '/reference/bias/accel',
-    'reference_gyro_bias': '/reference/bias/gyro',
-    'autopilot_parameters': '/autopilot/parameters',
-}
-
-
-@dataclass(frozen=True)
-class ConfigValue:
-    """One config value a log gives: key, value, and where it came from (a parameter name and value)."""
-
-    key: str
-    value: Any
-    origin: str
-
-
-@dataclass
-class ImportedFlight:
-    """An autopilot log read into the contract.
-
-    record: the flight (sources named as ``TOPICS``; references: the autopilot's estimate);
-    autopilot: e.g. 'PX4 v1.16.0 (CUAV_7_NANO)'; parameters: the log's parameters (name -> value);
-    config: the config values they give; notes: what a user must know (one line each: a GNSS without a
-    fix, a source replaced by another, ...); gnss_status: 'fixed', 'no_fix' or 'absent'.
-    """
-
-    record: FlightRecord
-    log_format: str
-    autopilot: str = ''
-    parameters: dict[str, float] = field(default_factory=dict)
-    config: list[ConfigValue] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-    gnss_status: str = 'absent'
-
-    def source_named(self, name: str) -> Any:
-        return self.record.source_named(name)
-
 
 def is_log(path: str | Path) -> bool:
     """Whether ``path`` is an autopilot log (by its ending; a bag otherwise)."""
@@ -110,16 +74,10 @@ def read_log(path: str | Path) -> ImportedFlight:
     IMU, each one line naming the file.
     """
     path = Path(path)
-    from ..errors import BagError
-
     if not path.exists():
         raise BagError(f'{path}: no such log (give a PX4 .ulg or ArduPilot .bin / .log, or a bag)')
     if path.suffix.lower() == '.ulg':
-        from .ulog import read_ulog
-
         return read_ulog(path)
-    from .dataflash import read_dataflash
-
     return read_dataflash(path)
 
 
@@ -130,11 +88,6 @@ def record_for(flight: ImportedFlight, topics: Any, sources: Any = ()) -> Flight
 
     Raises InputError naming the topic when the log has no series there (or one of another type).
     """
-    import dataclasses
-
-    from ..core.options import SOURCE_KINDS
-    from ..errors import InputError
-
     r = flight.record
     present = _present(flight)
     if topics.imu != TOPICS['imu']:
@@ -182,9 +135,6 @@ def read_px4_bag(path: str | Path) -> ImportedFlight | None:
     """A bag of px4_msgs topics (``bagio.px4``) as an ImportedFlight mapped like a ULog, or None when the
     bag has none or also has a sensor_msgs/Imu topic (then it is read as a ROS bag). The GNSS antenna
     offset comes from the bag's static TF: base_link to the first frame named like 'gps' / 'gnss'."""
-    from ..bagio import px4 as px4_bag
-    from .px4 import flight_from_topics
-
     path = Path(path)
     if not path.exists() or is_log(path):
         return None
@@ -198,15 +148,11 @@ def read_px4_bag(path: str | Path) -> ImportedFlight | None:
         log_format='px4_msgs',
         autopilot='PX4 (px4_msgs bag)',
     )
-    from ..bagio.tf import read_static_transforms
-
     _gnss_lever_arm_from_tf(flight, read_static_transforms(path))
     return flight
 
 
 def _gnss_lever_arm_from_tf(flight: ImportedFlight, edges: list) -> None:
-    from ..core.transform_tree import TransformTree
-
     if not edges:
         return
     tree = TransformTree(edges)
@@ -231,8 +177,6 @@ def open_flight(path: str | Path) -> ImportedFlight | None:
 
 def describe(flight: ImportedFlight) -> str:
     """A readable summary of an imported flight (for `fse info LOG`): what was found, on which topic."""
-    from .common import rate
-
     r = flight.record
     imu = r.imu
     lines = [
@@ -265,9 +209,6 @@ def import_log(
 ) -> str:
     """`fse import`: the log (or px4_msgs bag) as a rosbag2 bag on ``TOPICS``; returns what was written,
     one line. The bag's own generated config is the log's (the parameters go along)."""
-    from .. import bagio
-    from ..errors import BagError
-
     source, target = Path(path), Path(output)
     if not source.exists():
         raise BagError(f'{source}: no such log (give a PX4 .ulg, an ArduPilot .bin / .log or a px4_msgs bag)')
@@ -298,5 +239,3 @@ def import_log(
     )
     return f'{flight.log_format}, {flight.autopilot}: {", ".join(topics)}, {LOG_CONFIG_TOPIC}'
 
-
-LOG_CONFIG_TOPIC = '/autopilot/parameters'

@@ -24,6 +24,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from ..bagio.log_config import ConfigValue
 from ..core.frames import (
     FLU_FROM_FRD,
     R_from_euler,
@@ -33,8 +34,9 @@ from ..core.frames import (
 )
 from ..core.records import AirDataSeries, FlightRecord, ImuSeries, ReferenceSeries, SourceSeries
 from ..errors import InputError
-from . import TOPICS, ConfigValue, ImportedFlight
+from ..geodesy import enu_from_geodetic
 from .common import common_config, gnss_fix_series
+from .flight import TOPICS, ImportedFlight
 
 __all__ = [
     'MILLIGAUSS',
@@ -232,8 +234,6 @@ def reference_series(
         }
         ekf_origin = _message(messages, 'ORGN')
         if origin is not None and ekf_origin is not None:
-            from ..geodesy import enu_from_geodetic
-
             kind = np.asarray(ekf_origin.get('Type', np.zeros(1)))
             i = int(np.flatnonzero(kind == 0)[0]) if (kind == 0).any() else 0
             offset = enu_from_geodetic(

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..bagio.log_config import ConfigValue
 from ..core.atmosphere import pressure_altitude
 from ..core.imu_noise import estimate_imu_noise
 from ..core.records import FlightRecord, SourceSeries
-from . import TOPICS, ConfigValue
+from .flight import TOPICS
 
 __all__ = ['common_config', 'gnss_fix_series', 'rate']
 

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import BagError
-from . import ImportedFlight
 from .ardupilot import Messages, flight_from_messages
+from .flight import ImportedFlight
 
 __all__ = ['DATAFLASH_MESSAGES', 'read_dataflash', 'read_messages']
 

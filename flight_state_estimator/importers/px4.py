@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from ..bagio.log_config import ConfigValue
 from ..core.frames import (
     ENU_FROM_NED,
     FLU_FROM_FRD,
@@ -45,8 +46,9 @@ from ..core.frames import (
 )
 from ..core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries, ReferenceSeries, SourceSeries
 from ..errors import InputError
-from . import TOPICS, ConfigValue, ImportedFlight
+from ..geodesy import enu_from_geodetic
 from .common import common_config, gnss_fix_series, rate
+from .flight import TOPICS, ImportedFlight
 
 __all__ = [
     'GAUSS',
@@ -402,8 +404,6 @@ def _local_position_in_map(f: Fields, origin: tuple[float, float, float] | None,
     ]
     if not np.isfinite(ref).all():
         return None
-    from ..geodesy import enu_from_geodetic
-
     offset = enu_from_geodetic(np.array([ref[0]]), np.array([ref[1]]), np.array([ref[2] + geoid]), origin)[0]
     return t, p_enu + offset, v_enu
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BagError
-from . import ImportedFlight
+from .flight import ImportedFlight
 from .px4 import Topics, flight_from_topics
 
 __all__ = ['PX4_TOPICS', 'read_topics', 'read_ulog']
