@@ -56,6 +56,7 @@ from flight_state_estimator.bagio import (  # noqa: E402
 from flight_state_estimator.bagio import messages as m  # noqa: E402
 from flight_state_estimator.bagio import reader as bag_reader  # noqa: E402
 from flight_state_estimator.bagio import writer as bag_writer  # noqa: E402
+from flight_state_estimator.bagio.decoding import decode_imu, decode_pose, decode_vector3
 from flight_state_estimator.core.records import (  # noqa: E402
     BiasEstimate,
     OdometrySeries,
@@ -110,9 +111,9 @@ def codec_rows(record, outputs, repeat: int) -> list[tuple[str, int, float, floa
     ts = m.TYPESTORE
 
     def decode_slow():
-        m.decode_imu(ts.deserialize_cdr(r, m.IMU) for r in imu)
-        m.decode_pose(ts.deserialize_cdr(r, m.POSE_STAMPED) for r in pose)
-        m.decode_vector3(ts.deserialize_cdr(r, m.VECTOR3_STAMPED) for r in air)
+        decode_imu(ts.deserialize_cdr(r, m.IMU) for r in imu)
+        decode_pose(ts.deserialize_cdr(r, m.POSE_STAMPED) for r in pose)
+        decode_vector3(ts.deserialize_cdr(r, m.VECTOR3_STAMPED) for r in air)
 
     def decode_fast():
         bulk.decode_imu(imu), bulk.decode_pose(pose), bulk.decode_vector3(air)

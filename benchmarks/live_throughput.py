@@ -52,7 +52,7 @@ estimator:
 
 def payloads(rate: float, seconds: float, t0_ns: int, rng: np.random.Generator) -> tuple[list, list]:
     """Serialized (stamp ns, CDR) of a stationary IMU at ``rate`` and a 20 Hz pose at the origin."""
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import encoding as m
     from flight_state_estimator.core.records import ImuSeries, PoseSeries
 
     n = int(rate * seconds)

@@ -253,7 +253,7 @@ class LiveBuffers:
 
 def _seconds(ns: np.ndarray | int) -> Any:
     """Integer ns -> float s exactly as the bag reader converts (``bagio.messages.ns_to_seconds``)."""
-    from .bagio.messages import ns_to_seconds
+    from .bagio.stamps import ns_to_seconds
 
     out = ns_to_seconds(ns)
     return float(out) if np.ndim(out) == 0 else out

@@ -335,7 +335,7 @@ class LiveSession:
         from geometry_msgs.msg import PoseStamped, Vector3Stamped
         from sensor_msgs.msg import Imu
 
-        from .bagio import messages as m
+        from .bagio import cdr as m
 
         live = self.settings.live
         specs = (('imu', Imu, m.imu_sample_from_cdr), ('pose', PoseStamped, m.pose_sample_from_cdr),

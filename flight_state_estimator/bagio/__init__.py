@@ -7,6 +7,7 @@ on the topics, frames and types of the interface contract (docs/frames-and-outpu
 
 from __future__ import annotations
 
+from .checks import check_series
 from .info import (
     BagInfo,
     PoseSummary,
@@ -18,7 +19,7 @@ from .info import (
     format_sources,
     suggest_config,
 )
-from .messages import FrameNames, TopicNames, check_series
+from .messages import FrameNames, TopicNames
 from .reader import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages, read_flight, read_output
 from .writer import bag_layout, latched_topics, output_streams, write_input_bag, write_output
 

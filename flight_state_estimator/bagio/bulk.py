@@ -30,7 +30,10 @@ import numpy as np
 from flight_state_estimator.core.records import GeodeticSeries, ImuSeries, OdometrySeries, PoseSeries
 
 from . import messages as m
-from .messages import Decoded, FrameNames
+from .decoding import Decoded
+from .encoding import NAVSAT_COVARIANCE_KNOWN, NAVSAT_SERVICE_NONE, NAVSAT_STATUS_FIX
+from .messages import FrameNames
+from .stamps import seconds_to_ns
 
 __all__ = ['ENCODE_CHUNK', 'SCHEMAS', 'EncodedStream', 'JoinedPayloads', 'decode_cdr', 'decode_imu',
            'decode_navsatfix', 'decode_odometry', 'decode_pose', 'decode_twist_covariance', 'decode_vector3',
@@ -225,7 +228,7 @@ def _stamps(f: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def decode_imu(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_imu`` (the same fields and orientation rule) from CDR, or None."""
+    """Bulk ``decoding.decode_imu`` (the same fields and orientation rule) from CDR, or None."""
     f = decode_cdr(m.IMU, payloads)
     if f is None:
         return None
@@ -237,7 +240,7 @@ def decode_imu(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
 
 
 def decode_pose(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_pose`` from CDR, or None."""
+    """Bulk ``decoding.decode_pose`` from CDR, or None."""
     f = decode_cdr(m.POSE_STAMPED, payloads)
     if f is None:
         return None
@@ -246,13 +249,13 @@ def decode_pose(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
 
 
 def decode_vector3(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_vector3`` from CDR, or None."""
+    """Bulk ``decoding.decode_vector3`` from CDR, or None."""
     f = decode_cdr(m.VECTOR3_STAMPED, payloads)
     return None if f is None else Decoded(_stamps(f), {'vector': f['vector']})
 
 
 def decode_odometry(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_odometry`` from CDR (covariances (N, 6, 6)), or None."""
+    """Bulk ``decoding.decode_odometry`` from CDR (covariances (N, 6, 6)), or None."""
     f = decode_cdr(m.ODOMETRY, payloads)
     if f is None:
         return None
@@ -264,7 +267,7 @@ def decode_odometry(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
 
 
 def decode_twist_covariance(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_twist_covariance`` from CDR, or None."""
+    """Bulk ``decoding.decode_twist_covariance`` from CDR, or None."""
     f = decode_cdr(m.TWIST_WITH_COVARIANCE_STAMPED, payloads)
     if f is None:
         return None
@@ -274,7 +277,7 @@ def decode_twist_covariance(payloads: Sequence[bytes | memoryview]) -> Decoded |
 
 
 def decode_navsatfix(payloads: Sequence[bytes | memoryview]) -> Decoded | None:
-    """Bulk ``messages.decode_navsatfix`` from CDR (the same fields, as float64), or None."""
+    """Bulk ``decoding.decode_navsatfix`` from CDR (the same fields, as float64), or None."""
     f = decode_cdr(m.NAV_SAT_FIX, payloads)
     if f is None:
         return None
@@ -350,8 +353,8 @@ def _f8(array: np.ndarray, width: int) -> np.ndarray:
 
 
 def encode_imu(imu: ImuSeries, frame_id: str) -> EncodedStream:
-    """Bulk ``messages.encode_imu``: the same bytes."""
-    ns = m.seconds_to_ns(imu.t, name='imu.t')
+    """Bulk ``encoding.encode_imu``: the same bytes."""
+    ns = seconds_to_ns(imu.t, name='imu.t')
     values = {'angular_velocity': _f8(imu.angular_velocity, 3),
               'linear_acceleration': _f8(imu.linear_acceleration, 3)}
     constants = {}
@@ -363,22 +366,22 @@ def encode_imu(imu: ImuSeries, frame_id: str) -> EncodedStream:
 
 
 def encode_pose(pose: PoseSeries, frame_id: str) -> EncodedStream:
-    """Bulk ``messages.encode_pose``: the same bytes."""
-    ns = m.seconds_to_ns(pose.t, name='pose.t')
+    """Bulk ``encoding.encode_pose``: the same bytes."""
+    ns = seconds_to_ns(pose.t, name='pose.t')
     return EncodedStream(m.POSE_STAMPED, ns, {'frame_id': frame_id},
                     {'pose.position': _f8(pose.position, 3), 'pose.orientation': _f8(pose.orientation, 4)})
 
 
 def encode_vector3(t: np.ndarray, vectors: np.ndarray, frame_id: str, *,
                    name: str = 't') -> EncodedStream:
-    """Bulk ``messages.encode_vector3``: the same bytes."""
-    ns = m.seconds_to_ns(t, name=name)
+    """Bulk ``encoding.encode_vector3``: the same bytes."""
+    ns = seconds_to_ns(t, name=name)
     return EncodedStream(m.VECTOR3_STAMPED, ns, {'frame_id': frame_id}, {'vector': _f8(vectors, 3)})
 
 
 def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
-    """Bulk ``messages.encode_odometry``: the same bytes."""
-    ns = m.seconds_to_ns(odom.t, name='odometry.t')
+    """Bulk ``encoding.encode_odometry``: the same bytes."""
+    ns = seconds_to_ns(odom.t, name='odometry.t')
     return EncodedStream(m.ODOMETRY, ns, {'frame_id': frames.map, 'child_frame_id': frames.base_link}, {
         'pose.pose.position': _f8(odom.position, 3), 'pose.pose.orientation': _f8(odom.orientation, 4),
         'pose.covariance': _f8(odom.pose_covariance, 36), 'twist.twist.linear': _f8(odom.velocity, 3),
@@ -388,8 +391,8 @@ def encode_odometry(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
 
 
 def encode_tf(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
-    """Bulk ``messages.encode_tf`` (one ``frames.tf_frames`` transform per message): the same bytes."""
-    ns = m.seconds_to_ns(odom.t, name='odometry.t')
+    """Bulk ``encoding.encode_tf`` (one ``frames.tf_frames`` transform per message): the same bytes."""
+    ns = seconds_to_ns(odom.t, name='odometry.t')
     parent, child = frames.tf_frames
     return EncodedStream(m.TF_MESSAGE, ns, {'frame_id': parent, 'child_frame_id': child}, {
         'transform.translation': _f8(odom.position, 3), 'transform.rotation': _f8(odom.orientation, 4),
@@ -398,8 +401,8 @@ def encode_tf(odom: OdometrySeries, frames: FrameNames) -> EncodedStream:
 
 def encode_twist_covariance(t: np.ndarray, linear: np.ndarray, covariance: np.ndarray, frame_id: str, *,
                             name: str = 't') -> EncodedStream:
-    """Bulk ``messages.encode_twist_covariance``: the same bytes."""
-    ns = m.seconds_to_ns(t, name=name)
+    """Bulk ``encoding.encode_twist_covariance``: the same bytes."""
+    ns = seconds_to_ns(t, name=name)
     full = np.zeros((len(ns), 6, 6))
     full[:, :3, :3] = np.asarray(covariance, dtype=np.float64).reshape(-1, 3, 3)
     return EncodedStream(m.TWIST_WITH_COVARIANCE_STAMPED, ns, {'frame_id': frame_id}, {
@@ -407,15 +410,15 @@ def encode_twist_covariance(t: np.ndarray, linear: np.ndarray, covariance: np.nd
 
 
 def encode_geodetic(track: GeodeticSeries, frame_id: str) -> EncodedStream:
-    """Bulk ``messages.encode_geodetic``: the same bytes."""
-    ns = m.seconds_to_ns(track.t, name='geodetic.t')
+    """Bulk ``encoding.encode_geodetic``: the same bytes."""
+    ns = seconds_to_ns(track.t, name='geodetic.t')
     return EncodedStream(m.NAV_SAT_FIX, ns, {'frame_id': frame_id}, {
         'latitude': np.asarray(track.latitude, dtype=np.float64),
         'longitude': np.asarray(track.longitude, dtype=np.float64),
         'altitude': np.asarray(track.altitude, dtype=np.float64),
         'position_covariance': _f8(track.position_covariance, 9),
-    }, {'status.status': m.NAVSAT_STATUS_FIX, 'status.service': m.NAVSAT_SERVICE_NONE,
-        'position_covariance_type': m.NAVSAT_COVARIANCE_KNOWN})
+    }, {'status.status': NAVSAT_STATUS_FIX, 'status.service': NAVSAT_SERVICE_NONE,
+        'position_covariance_type': NAVSAT_COVARIANCE_KNOWN})
 
 
 def _pose_stamped_layout(frame_length: int, start: int) -> np.dtype:
@@ -428,13 +431,13 @@ def _pose_stamped_layout(frame_length: int, start: int) -> np.dtype:
 
 
 def encode_path(t_stamp: float, odom: OdometrySeries, frame_id: str) -> list[tuple[int, bytes]]:
-    """Bulk ``messages.encode_path``: the same bytes, as a one-message list of (stamp ns, payload).
+    """Bulk ``encoding.encode_path``: the same bytes, as a one-message list of (stamp ns, payload).
 
     After the first pose every PoseStamped starts 8-aligned and has one size, so poses 2..N are one
     structured array; the first one, 4- or 8-aligned after the Path header, gets its own layout.
     """
-    ns = int(m.seconds_to_ns(t_stamp, name='path.t'))
-    stamps = m.seconds_to_ns(odom.t, name='odometry.t')
+    ns = int(seconds_to_ns(t_stamp, name='path.t'))
+    stamps = seconds_to_ns(odom.t, name='odometry.t')
     frame = frame_id.encode() + b'\0'
     head = np.zeros(1, dtype=_layout(m.VECTOR3_STAMPED, (len(frame),)))  # header fields in place
     head['encapsulation'], head['sec'], head['nanosec'] = _ENCAPSULATION_LE, ns // _NS, ns % _NS

@@ -33,9 +33,11 @@ from flight_state_estimator.core.repair import Repair
 from flight_state_estimator.errors import BagError
 
 from . import messages as m
+from .decoding import Decoded, decode_pose
 from .messages import DEFAULT_TOPICS, TopicNames
 from .opening import open_bag, stored_messages
 from .reader import DEFAULT_MAX_BAD_FRACTION, compare_counts
+from .stamps import header_stamp_ns, ns_to_seconds
 
 __all__ = ['REFERENCE_TOPICS', 'BagInfo', 'PoseSummary', 'SourceCandidate', 'TopicSummary',
            'choose_imu_topic', 'describe_bag', 'format_bag_info', 'format_sources', 'is_output_bag',
@@ -154,7 +156,7 @@ def _topic_summary(name: str, msgtype: str, stamps: np.ndarray, source: str,
         return TopicSummary(name, msgtype, 0, None, None, 0.0, 0.0, 0.0, 0, 0, source, listed)
     non_increasing = int(np.count_nonzero(np.diff(stamps) <= 0))
     ordered = np.sort(stamps)
-    first, last = float(m.ns_to_seconds(ordered[0])), float(m.ns_to_seconds(ordered[-1]))
+    first, last = float(ns_to_seconds(ordered[0])), float(ns_to_seconds(ordered[-1]))
     duration = (int(ordered[-1]) - int(ordered[0])) * 1e-9
     intervals = np.diff(ordered) * 1e-9
     if count < 2:
@@ -184,7 +186,7 @@ def _ros_yaw(q: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-def _pose_summary(decoded: m.Decoded) -> PoseSummary:
+def _pose_summary(decoded: Decoded) -> PoseSummary:
     p, q = decoded.fields['pose.position'], decoded.fields['pose.orientation']
     finite = np.all(np.isfinite(p), axis=1) & np.all(np.isfinite(q), axis=1)
     p, q = p[finite], q[finite]
@@ -244,7 +246,7 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                 sec, nanosec = (little if raw[1] else big).unpack_from(raw, 4)
                 ns = sec * 1_000_000_000 + nanosec
             elif how == 'deserialize':
-                ns = m.header_stamp_ns(msg.header)
+                ns = header_stamp_ns(msg.header)
             else:
                 ns = record_ns
             stamps[c.topic].append(ns)
@@ -284,7 +286,7 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         start=min(firsts) if firsts else None,
         end=max(lasts) if lasts else None,
         topics=summaries,
-        pose=_pose_summary(m.decode_pose(pose_msgs)) if pose_msgs else None,
+        pose=_pose_summary(decode_pose(pose_msgs)) if pose_msgs else None,
         air_data_count=air.count if air else 0,
         topic_names=topics,
         sources=_source_candidates(summaries, looks, topics),

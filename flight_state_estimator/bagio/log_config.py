@@ -19,6 +19,7 @@ import numpy as np
 
 from . import messages as m
 from .opening import open_bag
+from .stamps import seconds_to_ns
 
 __all__ = ['LOG_CONFIG_TOPIC', 'ConfigValue', 'encode_log_config', 'read_log_config']
 
@@ -41,7 +42,7 @@ def encode_log_config(
     """The log's parameters, derived config values and notes, once at t (s)."""
     KeyValue, Status = _T['diagnostic_msgs/msg/KeyValue'], _T['diagnostic_msgs/msg/DiagnosticStatus']
     Header, Time = _T['std_msgs/msg/Header'], _T['builtin_interfaces/msg/Time']
-    ns = int(m.seconds_to_ns(np.array([t]), name='log_config.t')[0])
+    ns = int(seconds_to_ns(np.array([t]), name='log_config.t')[0])
     statuses = [
         Status(
             level=Status.OK,

@@ -10,7 +10,7 @@ in one buffer, no Python object per message; from anything else, or when that de
 rosbags' ``AnyReader.messages``, one message at a time), decode them (in bulk with numpy over the CDR
 bytes, ``bulk.decode_*``, where the bag is rosbag2, the type's definition in the bag is Jazzy's and
 every payload fits the layout; else ``TopicKind.decode_messages`` per deserialized message), then
-``messages.check_series`` applies the input rules.
+``checks.check_series`` applies the input rules.
 Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
 """
 
@@ -44,9 +44,33 @@ from flight_state_estimator.errors import BagError, InputError
 from . import bulk as bulk_codec
 from . import mcap_bulk
 from . import messages as m
+from .checks import check_series, source_fields, usable_samples
+from .decoding import (
+    Decoded,
+    air_data_series,
+    decode_fluid_pressure,
+    decode_imu,
+    decode_magnetic_field,
+    decode_navsatfix,
+    decode_odometry,
+    decode_parameters,
+    decode_point,
+    decode_pose,
+    decode_pose_with_covariance,
+    decode_range,
+    decode_triple,
+    decode_twist,
+    decode_twist_covariance,
+    decode_vector3,
+    imu_series,
+    odometry_series,
+    pose_series,
+    source_series,
+)
 from .messages import DEFAULT_TOPICS, TopicNames
 from .opening import ROSBAGS_ERRORS, one_line, open_bag, stored_messages
 from .references import references_of
+from .stamps import format_stamp, header_stamp_ns, ns_to_seconds
 from .tf import static_transforms
 
 __all__ = ['DEFAULT_MAX_BAD_FRACTION', 'TF_TOPICS', 'BagTopics', 'ProgressHook', 'RawMessage', 'TopicKind',
@@ -69,13 +93,13 @@ class TopicKind:
 
     key: str
     msgtype: str
-    decode_messages: Callable[[Iterable[Any]], m.Decoded]
-    decode_cdr: Callable[[Sequence[bytes]], m.Decoded | None] | None = None
+    decode_messages: Callable[[Iterable[Any]], Decoded]
+    decode_cdr: Callable[[Sequence[bytes]], Decoded | None] | None = None
 
 
-IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu, bulk_codec.decode_imu)
-POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose, bulk_codec.decode_pose)
-AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
+IMU_KIND = TopicKind('imu', m.IMU, decode_imu, bulk_codec.decode_imu)
+POSE_KIND = TopicKind('pose', m.POSE_STAMPED, decode_pose, bulk_codec.decode_pose)
+AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, decode_vector3, bulk_codec.decode_vector3)
 
 
 def _same_type(reader: AnyReader, kind: TopicKind) -> str:
@@ -170,7 +194,7 @@ def _same_definition(reader: AnyReader, msgtype: str) -> bool:
 
 
 def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: Sequence[bytes],
-            bulk_ok: bool = True) -> m.Decoded:
+            bulk_ok: bool = True) -> Decoded:
     """One topic's payloads decoded: in bulk where it applies, else per message (see module docstring)."""
     if bulk_ok and kind.decode_cdr is not None and reader.is2 and _same_definition(reader, msgtype):
         result = kind.decode_cdr(payloads)
@@ -230,7 +254,7 @@ def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, li
                  progress: ProgressHook | None = None, *, bulk_ok: bool = True,
                  record_ns: dict[str, Sequence[int]] | None = None,
                  summary: mcap_bulk.Summary | None = None,
-                 frame_ids: dict[str, str] | None = None) -> dict[str, m.Decoded]:
+                 frame_ids: dict[str, str] | None = None) -> dict[str, Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic.
 
     Several keys may select the same topic (two sources on one topic): each gets the payloads.
@@ -252,7 +276,7 @@ def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, li
         counter.finish()
     else:
         raws.update(_read_messages(reader, selected, all_connections, times, _Counter(listed, progress)))
-    decoded: dict[str, m.Decoded] = {}
+    decoded: dict[str, Decoded] = {}
     for key, (_, kind, conns) in selected.items():
         if frame_ids is not None and len(raws[key]):
             frame_ids[key] = _frame_id(reader, conns[0].msgtype, raws[key][0])
@@ -302,20 +326,20 @@ def _read_messages(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, 
 
 
 #: Decoder per additional source type (``core.options.SOURCE_KINDS``; imu_orientation reads an Imu).
-_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], m.Decoded]] = {
-    'pose': m.decode_pose,
-    'pose_covariance': m.decode_pose_with_covariance,
-    'point': m.decode_point,
-    'navsatfix': m.decode_navsatfix,
-    'radar': m.decode_triple,
-    'baro': m.decode_fluid_pressure,
-    'altitude': m.decode_range,
-    'imu_orientation': m.decode_imu,
-    'gnss_velocity': m.decode_twist,
-    'magnetometer': m.decode_magnetic_field,
+_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], Decoded]] = {
+    'pose': decode_pose,
+    'pose_covariance': decode_pose_with_covariance,
+    'point': decode_point,
+    'navsatfix': decode_navsatfix,
+    'radar': decode_triple,
+    'baro': decode_fluid_pressure,
+    'altitude': decode_range,
+    'imu_orientation': decode_imu,
+    'gnss_velocity': decode_twist,
+    'magnetometer': decode_magnetic_field,
 }
 #: Bulk decoders of the additional sources whose type has a fixed layout (``bulk.SCHEMAS``).
-_SOURCE_BULK: dict[tuple[str, str], Callable[[Sequence[bytes]], m.Decoded | None]] = {
+_SOURCE_BULK: dict[tuple[str, str], Callable[[Sequence[bytes]], Decoded | None]] = {
     ('pose', m.POSE_STAMPED): bulk_codec.decode_pose,
     ('imu_orientation', m.IMU): bulk_codec.decode_imu,
 }
@@ -341,7 +365,7 @@ def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list
     return connections
 
 
-def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int,
+def _source_series(path: Path, source: SourceOptions, decoded: Decoded, listed: int,
                    check: bool = True) -> SourceSeries:
     """Apply the source's validity rules (dropped samples are counted) and, with ``check``, the input
     rules (else ``core.repair`` repairs what it can)."""
@@ -351,7 +375,7 @@ def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed
             '(orientation_covariance[0] = -1, or zero quaternions); remove the source or record the AHRS '
             'orientation in the Imu messages'
         )
-    decoded, dropped, why = m.usable_samples(source.kind, decoded)
+    decoded, dropped, why = usable_samples(source.kind, decoded)
     if dropped:
         _log.warning('%s: source %s (%s): %d of %d samples %s dropped', path, source.name, source.topic,
                      dropped, dropped + len(decoded.stamps_ns), why)
@@ -360,9 +384,9 @@ def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed
             raise InputError(f'{path}: source {source.name} ({source.topic}): every sample is {why}')
         raise InputError(_empty_text(path, source.topic, listed))
     if check:
-        m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded),
+        check_series(source.topic, decoded.stamps_ns, source_fields(source.kind, decoded),
                        source=str(path))
-    return m.source_series(source.name, source.kind, source.topic, decoded)
+    return source_series(source.name, source.kind, source.topic, decoded)
 
 
 def compare_counts(path: Path, topic: str, record_ns: Sequence[int] | np.ndarray, listed: int,
@@ -411,8 +435,8 @@ def _lost_span(times: np.ndarray, bag_span_ns: tuple[int, int] | None) -> tuple[
     length, start, end = max(spans) if spans else (0, 0, 0)
     if length <= 1.5 * typical or length <= 0:
         return None, ''
-    return float(m.ns_to_seconds(start)), (f'; the largest stretch without it: record times '
-                                            f'{m.format_stamp(start)} to {m.format_stamp(end)}')
+    return float(ns_to_seconds(start)), (f'; the largest stretch without it: record times '
+                                            f'{format_stamp(start)} to {format_stamp(end)}')
 
 
 def read_flight(
@@ -494,21 +518,21 @@ def read_flight(
             if len(d.stamps_ns) == 0:
                 raise InputError(_empty_text(path, topic, listed[kind.key]))
             if check:
-                m.check_series(topic, d.stamps_ns, d.fields, source=str(path))
+                check_series(topic, d.stamps_ns, d.fields, source=str(path))
         except InputError as err:
             if required:
                 raise
             _log.warning('%s (topic not needed: ignored)', err)
             continue
         series[kind.key] = d
-    imu = m.imu_series(series['imu'])
+    imu = imu_series(series['imu'])
     imu.frame_id = frame_ids.get('imu', '')
-    air_data = m.air_data_series(series['air_data']) if 'air_data' in series else None
+    air_data = air_data_series(series['air_data']) if 'air_data' in series else None
     if air_data is not None:
         air_data.frame_id = frame_ids.get('air_data', '')
     return FlightRecord(
         imu=imu,
-        pose=m.pose_series(series['pose']) if 'pose' in series else None,
+        pose=pose_series(series['pose']) if 'pose' in series else None,
         air_data=air_data,
         source=str(path),
         sources=extra,
@@ -519,9 +543,9 @@ def read_flight(
     )
 
 
-def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[str, Sequence[int]],
+def _stamps_against_record_times(decoded: dict[str, Decoded], record_ns: dict[str, Sequence[int]],
                                  topics: dict[str, str], use_record_times: bool, limit: float | None,
-                                 repairs: list[Repair]) -> dict[str, m.Decoded]:
+                                 repairs: list[Repair]) -> dict[str, Decoded]:
     """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""
     if limit is None and not use_record_times:
         return decoded
@@ -529,12 +553,12 @@ def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[
     for key, d in decoded.items():
         recorded = np.asarray(record_ns[key], dtype=np.int64)
         with np.errstate(invalid='ignore'):
-            repair = stamp_offset_repair(topics[key], m.ns_to_seconds(d.stamps_ns), m.ns_to_seconds(recorded),
+            repair = stamp_offset_repair(topics[key], ns_to_seconds(d.stamps_ns), ns_to_seconds(recorded),
                                          limit if limit is not None else float('inf'), use_record_times)
         if repair is not None:
             _log.warning('%s: %s: %s', repair.topic, repair.kind, repair.detail)
             repairs.append(repair)
-        out[key] = m.Decoded(recorded, d.fields) if use_record_times else d
+        out[key] = Decoded(recorded, d.fields) if use_record_times else d
     return out
 
 
@@ -564,11 +588,11 @@ def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Co
     return [(np.asarray(t, dtype=np.int64), raws) for t, raws in zip(times, out, strict=True)]
 
 
-_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, m.decode_odometry, bulk_codec.decode_odometry)
-_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
+_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, decode_odometry, bulk_codec.decode_odometry)
+_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, decode_vector3, bulk_codec.decode_vector3)
 _WIND_COVARIANCE_KIND = TopicKind('wind_covariance', m.TWIST_WITH_COVARIANCE_STAMPED,
-                                  m.decode_twist_covariance, bulk_codec.decode_twist_covariance)
-_FIX_KIND = TopicKind('fix', m.NAV_SAT_FIX, m.decode_navsatfix, bulk_codec.decode_navsatfix)
+                                  decode_twist_covariance, bulk_codec.decode_twist_covariance)
+_FIX_KIND = TopicKind('fix', m.NAV_SAT_FIX, decode_navsatfix, bulk_codec.decode_navsatfix)
 
 
 def _vector(msg: Any) -> np.ndarray:
@@ -629,14 +653,14 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         bias_imu = reader.deserialize(bias_imu_raw[-1], m.IMU) if bias_imu_raw else None
         parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
     odometry_stamps = odometry.stamps_ns
-    odometry = m.odometry_series(odometry)
+    odometry = odometry_series(odometry)
     if not len(odometry.t):
         raise BagError(f'Reading {path}: topic {topics.odometry} has no message: not the output of a '
                        'finished estimate')
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
     try:
-        rows, summary = m.decode_parameters(parameter_msgs[-1])
+        rows, summary = decode_parameters(parameter_msgs[-1])
     except (ValueError, TypeError) as err:
         raise BagError(f'Reading {path}: topic {topics.parameters}: unparsable value '
                        f'({one_line(err)[:80]})') from err
@@ -646,12 +670,12 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         covariance = None
         if wind_cov is not None and np.array_equal(wind_cov.stamps_ns, wind_decoded.stamps_ns):
             covariance = np.ascontiguousarray(wind_cov.fields['twist.covariance'][:, :3, :3])
-        wind = WindSeries(t=m.ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'],
+        wind = WindSeries(t=ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'],
                           covariance=covariance)
     geodetic = None
     if fix is not None and np.array_equal(fix.stamps_ns, odometry_stamps):
         f = fix.fields
-        geodetic = GeodeticSeries(t=m.ns_to_seconds(fix.stamps_ns), latitude=f['latitude'],
+        geodetic = GeodeticSeries(t=ns_to_seconds(fix.stamps_ns), latitude=f['latitude'],
                                   longitude=f['longitude'], altitude=f['altitude'],
                                   position_covariance=np.ascontiguousarray(f['position_covariance']))
 
@@ -665,9 +689,9 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         if any(name in std for name in ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'))
         else ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
     )
-    stamps = [m.header_stamp_ns(msgs[-1].header) for msgs in bias_msgs.values() if msgs]
+    stamps = [header_stamp_ns(msgs[-1].header) for msgs in bias_msgs.values() if msgs]
     t_bias = (
-        float(m.ns_to_seconds(max(stamps))) if stamps else float(odometry.t[-1]) if len(odometry.t) else 0.0
+        float(ns_to_seconds(max(stamps))) if stamps else float(odometry.t[-1]) if len(odometry.t) else 0.0
     )
     biases = BiasEstimate(
         t=t_bias,
@@ -686,7 +710,7 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
 
 
 def _bias_covariances(msg: Any) -> dict[str, np.ndarray]:
-    """accel_cov, gyro_cov, attitude_cov from the bias Imu (``messages.encode_bias_imu``); none where the
+    """accel_cov, gyro_cov, attitude_cov from the bias Imu (``encoding.encode_bias_imu``); none where the
     message is absent or says 'no estimate' (element 0 = -1)."""
     if msg is None:
         return {}

@@ -21,7 +21,10 @@ from flight_state_estimator.core.frames import R_from_quaternion
 from flight_state_estimator.core.records import OdometrySeries, ReferenceSeries
 
 from . import messages as m
+from .decoding import decode_imu, decode_odometry
+from .encoding import encode_odometry, encode_vector3
 from .opening import open_bag
+from .stamps import ns_to_seconds
 
 __all__ = [
     'ODOMETRY_TOPIC',
@@ -53,7 +56,7 @@ def encode_reference_odometry(ref: ReferenceSeries, frames: m.FrameNames) -> Ite
     odometry = OdometrySeries(t=ref.t, position=p, orientation=q, velocity=v_body,
                               angular_velocity=np.zeros((n, 3)), pose_covariance=pose_cov,
                               twist_covariance=twist_cov)
-    return m.encode_odometry(odometry, frames, name=f'references.{ref.name}.t')
+    return encode_odometry(odometry, frames, name=f'references.{ref.name}.t')
 
 
 def reference_streams(
@@ -70,14 +73,14 @@ def reference_streams(
                 (
                     ACCEL_BIAS_TOPIC,
                     m.VECTOR3_STAMPED,
-                    m.encode_vector3(ref.t, ref.data['accel_bias'], frames.base_link, name='reference.t'),
+                    encode_vector3(ref.t, ref.data['accel_bias'], frames.base_link, name='reference.t'),
                 )
             )
             out.append(
                 (
                     GYRO_BIAS_TOPIC,
                     m.VECTOR3_STAMPED,
-                    m.encode_vector3(ref.t, ref.data['gyro_bias'], frames.base_link, name='reference.t'),
+                    encode_vector3(ref.t, ref.data['gyro_bias'], frames.base_link, name='reference.t'),
                 )
             )
     return out
@@ -102,19 +105,19 @@ def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
         msgs.setdefault(c.topic, []).append(reader.deserialize(raw, c.msgtype))
     for topic, items in msgs.items():
         if topic == MAVROS_ATTITUDE:
-            d = m.decode_imu(items)
+            d = decode_imu(items)
             if 'orientation' in d.fields:
                 out.append(
                     ReferenceSeries(
                         'odometry',
                         topic,
-                        m.ns_to_seconds(d.stamps_ns),
+                        ns_to_seconds(d.stamps_ns),
                         {'orientation': d.fields['orientation']},
                         'MAVROS /mavros/imu/data',
                     )
                 )
             continue
-        d = m.decode_odometry(items)
+        d = decode_odometry(items)
         q = d.fields['pose.pose.orientation']
         data = {'orientation': q}
         if items and float(items[0].pose.covariance[0]) != -1.0:
@@ -122,5 +125,5 @@ def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
         if items and float(items[0].twist.covariance[0]) != -1.0:
             data['velocity'] = np.einsum('mij,mj->mi', R_from_quaternion(q), d.fields['twist.twist.linear'])
         name = 'odometry' if topic == ODOMETRY_TOPIC else topic.rsplit('/', 1)[-1]
-        out.append(ReferenceSeries(name, topic, m.ns_to_seconds(d.stamps_ns), data, topic))
+        out.append(ReferenceSeries(name, topic, ns_to_seconds(d.stamps_ns), data, topic))
     return tuple(out)

@@ -12,7 +12,7 @@ messages (Imu, PoseStamped, Vector3Stamped, Odometry, TFMessage) are encoded in 
 (``bulk.encode_*``, the same bytes as rosbags' serializer), and an mcap bag whose streams are all arrays
 (those, plus the few messages encoded one by one, held as a list) is written by ``mcap_bulk.write_bag``
 (the same file as rosbags' writer, without a Python call per message). ``bulk=False`` takes the
-per-message ``messages.encode_*`` path and rosbags' writer instead (the reference, kept for comparison
+per-message ``encoding.encode_*`` path and rosbags' writer instead (the reference, kept for comparison
 and benchmarks); sqlite3 bags, and streams with decreasing stamps, always go through rosbags' writer.
 
 Output bags carry the QoS profiles their topics are offered with (``offered_qos_profiles``, in
@@ -41,11 +41,14 @@ from flight_state_estimator.core.records import FlightRecord, OutputSeries, Refe
 from flight_state_estimator.errors import BagError, InputError
 
 from . import bulk as bulk_codec
-from . import mcap_bulk
+from . import encoding, mcap_bulk
 from . import messages as m
+from .checks import check_series
+from .encoding import encode_bias_imu, encode_parameters, encode_path, encode_source, encode_vector3
 from .log_config import LOG_CONFIG_TOPIC, encode_log_config
 from .messages import DEFAULT_FRAMES, DEFAULT_TOPICS, FrameNames, TopicNames
 from .references import reference_streams
+from .stamps import seconds_to_ns
 
 __all__ = ['COMPRESSIONS', 'LATCHED_QOS', 'SERIES_QOS', 'STORAGES', 'bag_layout', 'latched_topics',
            'output_streams', 'write_input_bag', 'write_output']
@@ -265,7 +268,7 @@ def _times(name: str, value: object, *, finite: bool = True) -> np.ndarray:
 
 def _increasing(name: str, t: np.ndarray) -> None:
     """Stamps strictly increasing at ns resolution (as written), else InputError naming the sample."""
-    steps = np.diff(m.seconds_to_ns(t, name=name))
+    steps = np.diff(seconds_to_ns(t, name=name))
     if np.any(steps <= 0):
         i = int(np.argmax(steps <= 0)) + 1
         raise InputError(
@@ -295,7 +298,7 @@ def _check_outputs(outputs: OutputSeries) -> None:
             _array('outputs.wind.covariance', outputs.wind.covariance, (len(tw), 3, 3))
         _increasing('outputs.wind.t', tw)
     b = outputs.biases
-    m.seconds_to_ns(_array('outputs.biases.t', b.t, ()), name='outputs.biases.t')
+    seconds_to_ns(_array('outputs.biases.t', b.t, ()), name='outputs.biases.t')
     for name in ('accel', 'accel_std', 'gyro', 'gyro_std', 'attitude', 'attitude_std'):
         _array(f'outputs.biases.{name}', getattr(b, name), (3,))
     for name in ('accel_cov', 'gyro_cov', 'attitude_cov'):
@@ -336,7 +339,7 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
                     f'record.{key}.{name}', getattr(series, name), (n, width), finite=False
                 )
         if validate:
-            m.check_series(topic, m.seconds_to_ns(t, name=f'record.{key}.t'), fields, source='record')
+            check_series(topic, seconds_to_ns(t, name=f'record.{key}.t'), fields, source='record')
     for series in record.sources:
         t = _times(f'record.sources.{series.name}.t', series.t, finite=validate)
         for name, values in series.data.items():
@@ -344,7 +347,7 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
                 raise InputError(f'record.sources.{series.name}.data[{name!r}] has shape {np.shape(values)}, '
                                  f'expected ({len(t)}, ...)')
         if validate:
-            m.check_series(series.topic, m.seconds_to_ns(t, name=f'record.sources.{series.name}.t'),
+            check_series(series.topic, seconds_to_ns(t, name=f'record.sources.{series.name}.t'),
                            series.data, source='record')
 
 
@@ -368,7 +371,7 @@ def output_streams(
     """
     _check_outputs(outputs)
     o, b, w = outputs.odometry, outputs.biases, outputs.wind
-    codec = bulk_codec if bulk else m
+    codec = bulk_codec if bulk else encoding
     t_bias = np.array([b.t], dtype=np.float64)
     streams = [
         (topics.odometry, m.ODOMETRY, codec.encode_odometry(o, frames)),
@@ -385,14 +388,14 @@ def output_streams(
                                                           name='wind.t')))
     for key in ('accel', 'gyro', 'attitude'):
         streams.append((getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED,
-                        _Listed(m.encode_vector3(t_bias, getattr(b, key), frames.base_link,
+                        _Listed(encode_vector3(t_bias, getattr(b, key), frames.base_link,
                                                  name='biases.t'))))
     model = str(outputs.summary.get('attitude_model', 'euler'))
-    streams.append((topics.bias_imu, m.IMU, _Listed(m.encode_bias_imu(b, frames.base_link, model))))
-    path = bulk_codec.encode_path(b.t, o, frames.map) if bulk else m.encode_path(b.t, o, frames.map)
+    streams.append((topics.bias_imu, m.IMU, _Listed(encode_bias_imu(b, frames.base_link, model))))
+    path = bulk_codec.encode_path(b.t, o, frames.map) if bulk else encode_path(b.t, o, frames.map)
     streams.append((topics.path, m.NAV_PATH, _Listed(path)))
     streams.append((topics.parameters, m.DIAGNOSTIC_ARRAY,
-                    _Listed(m.encode_parameters(b.t, outputs.parameters, outputs.summary))))
+                    _Listed(encode_parameters(b.t, outputs.parameters, outputs.summary))))
     streams += [(topic, msgtype, _Listed(items))
                 for topic, msgtype, items in _reference_streams(references, frames)]
     return streams
@@ -426,7 +429,7 @@ def write_output(
     TwistWithCovarianceStamped; skipped when outputs.wind is None), bias accel / gyro / attitude
     (Vector3Stamped body FLU in base_link, once at outputs.biases.t) and all three as one Imu with
     covariances, the trajectory as NavSatFix (with outputs.geodetic) and as one Path, and parameters
-    (DiagnosticArray once at outputs.biases.t, see ``messages.encode_parameters``), each with its
+    (DiagnosticArray once at outputs.biases.t, see ``encoding.encode_parameters``), each with its
     offered QoS. storage: 'mcap' or 'sqlite3' (a path ending in .mcap / .db3: that single file, see
     ``bag_layout``); compression: 'zstd' or 'none' (mcap chunks). Raises InputError for a non-finite
     or misshaped value (nothing written), BagError for an existing target without overwrite or any
@@ -476,7 +479,7 @@ def write_input_bag(
     """
     _plugin(bag_layout(path, storage)[0])
     _check_record(record, topics, validate=validate)
-    codec = bulk_codec if bulk else m
+    codec = bulk_codec if bulk else encoding
     streams = [_Stream(topics.imu, m.IMU, codec.encode_imu(record.imu, frames.base_link))]
     if record.pose is not None:
         streams.append(_Stream(topics.pose, m.POSE_STAMPED, codec.encode_pose(record.pose, frames.map)))
@@ -496,7 +499,7 @@ def write_input_bag(
         positions = series.kind in ('pose', 'pose_covariance', 'point')
         frame = series.frame_id or (frames.map if positions else series.name)
         msgtype = m.SOURCE_WRITE_TYPES[series.kind]
-        items = m.encode_source(series, frame)
+        items = encode_source(series, frame)
         streams.append(_Stream(series.topic, msgtype, _Listed(items) if bulk else items))
     streams += [_Stream(topic, msgtype, _Listed(items))
                 for topic, msgtype, items in _reference_streams(record.references, frames)]

@@ -22,6 +22,8 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from flight_state_estimator import bagio, simulate
 from flight_state_estimator.bagio import TopicNames
 from flight_state_estimator.bagio import messages as m
+from flight_state_estimator.bagio.encoding import encode_imu, encode_pose, encode_vector3
+from flight_state_estimator.bagio.stamps import seconds_to_ns
 from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
 
 NS = 1_000_000_000
@@ -148,7 +150,7 @@ def test_stamps_going_backwards_and_repeated_are_sorted_and_dropped(flight, clea
     for a in (rec.pose.t, rec.pose.position, rec.pose.orientation):
         a[[50, 51]] = a[[51, 50]]  # a pose sample recorded late
     bag, out = tmp_path / 'in', tmp_path / 'out'
-    write_recorded(bag, rec, lambda key, t: m.seconds_to_ns(t[0]) + np.arange(t.size))  # in arrival order
+    write_recorded(bag, rec, lambda key, t: seconds_to_ns(t[0]) + np.arange(t.size))  # in arrival order
     proc = estimate(run_fse, bag, out)
     assert_repaired(proc, out, clean, {'duplicate': '/imu', 'out_of_order': '/pose'})
 
@@ -228,7 +230,7 @@ def test_header_stamps_far_from_record_times_warn_and_record_times_can_be_used(f
     rec = copy(flight.record)
     rec.pose.t -= 100.0  # the pose source stamps on a clock 100 s behind; recorded on time
     bag = tmp_path / 'in'
-    write_recorded(bag, rec, lambda key, t: m.seconds_to_ns(t + (100.0 if key == 'pose' else 0.0)))
+    write_recorded(bag, rec, lambda key, t: seconds_to_ns(t + (100.0 if key == 'pose' else 0.0)))
     out = tmp_path / 'out'
     proc = estimate(run_fse, bag, out)
     assert_one_line_error(proc, out, 3, r'/pose: no samples inside the estimated IMU window')
@@ -259,10 +261,10 @@ def test_an_imu_rate_that_changes_mid_flight_needs_no_repair(flight, clean, run_
 def write_recorded(path: Path, record: FlightRecord, record_ns, storage: str = 'mcap') -> None:
     """A bag whose record times are ``record_ns(key, t)`` (int ns) instead of the header stamps."""
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
-    streams = [('imu', '/imu', m.IMU, record.imu.t, m.encode_imu(record.imu, 'base_link')),
-               ('pose', '/pose', m.POSE_STAMPED, record.pose.t, m.encode_pose(record.pose, 'map')),
+    streams = [('imu', '/imu', m.IMU, record.imu.t, encode_imu(record.imu, 'base_link')),
+               ('pose', '/pose', m.POSE_STAMPED, record.pose.t, encode_pose(record.pose, 'map')),
                ('air_data', '/air_data', m.VECTOR3_STAMPED, record.air_data.t,
-                m.encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'))]
+                encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'))]
     messages = []
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         for key, topic, msgtype, t, encoded in streams:
@@ -794,8 +796,8 @@ def write_imu_seconds(path: Path, record: FlightRecord, first_sec: int) -> None:
 
     offset = first_sec - int(record.imu.t[0])
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        streams = [('/imu', m.IMU, m.encode_imu(record.imu, 'base_link')),
-                   ('/pose', m.POSE_STAMPED, m.encode_pose(record.pose, 'map'))]
+        streams = [('/imu', m.IMU, encode_imu(record.imu, 'base_link')),
+                   ('/pose', m.POSE_STAMPED, encode_pose(record.pose, 'map'))]
         messages = []
         for topic, msgtype, encoded in streams:
             conn = writer.add_connection(topic, msgtype, typestore=m.TYPESTORE)

@@ -16,6 +16,7 @@ from flight_state_estimator.bagio import (
     TopicNames,
     bulk,
     describe_bag,
+    encoding,
     format_bag_info,
     read_flight,
     read_output,
@@ -24,6 +25,10 @@ from flight_state_estimator.bagio import (
     write_output,
 )
 from flight_state_estimator.bagio import messages as m
+from flight_state_estimator.bagio.cdr import vector3_sample_from_cdr
+from flight_state_estimator.bagio.decoding import decode_imu, imu_series
+from flight_state_estimator.bagio.encoding import encode_imu
+from flight_state_estimator.bagio.stamps import seconds_to_ns
 from flight_state_estimator.core.records import (
     AirDataSeries,
     BiasEstimate,
@@ -119,7 +124,7 @@ def make_outputs(n=50, *, wind=True):
 
 
 def assert_ns_equal(a, b):
-    assert np.array_equal(m.seconds_to_ns(a), m.seconds_to_ns(b))
+    assert np.array_equal(seconds_to_ns(a), seconds_to_ns(b))
 
 
 def leftovers(directory: Path):
@@ -169,7 +174,7 @@ def test_epoch_stamps_keep_nanoseconds_in_the_bag(tmp_path):
     stamps = [
         x.ros_msg.header.stamp for x in read_ros2_messages(str(tmp_path / 'b' / 'b.mcap'), topics=['/imu'])
     ]
-    assert [s.sec * NS + s.nanosec for s in stamps] == m.seconds_to_ns(record.imu.t).tolist()
+    assert [s.sec * NS + s.nanosec for s in stamps] == seconds_to_ns(record.imu.t).tolist()
     back = read_flight(tmp_path / 'b', need_pose=False, need_air_data=False)
     assert_ns_equal(back.imu.t, record.imu.t)  # float64 at epoch: ~0.24 us resolution, but same ns here
 
@@ -180,7 +185,7 @@ def test_header_stamps_win_over_record_times(tmp_path):
     imu = make_record(n=20).imu
     with Writer(tmp_path / 'b', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         conn = writer.add_connection('/imu', m.IMU, typestore=typestore)
-        for i, (_, raw) in enumerate(m.encode_imu(imu, 'base_link')):
+        for i, (_, raw) in enumerate(encode_imu(imu, 'base_link')):
             writer.write(conn, 10**15 + 7 * i, raw)  # record times unrelated to the stamps
     back = read_flight(tmp_path / 'b', need_pose=False, need_air_data=False)
     assert_ns_equal(back.imu.t, imu.t)
@@ -194,7 +199,7 @@ def test_reads_ros1_bags(tmp_path):
         conn = writer.add_connection('/imu', 'sensor_msgs/msg/Imu', typestore=ros1)
         for i, (ns, w, a) in enumerate(
             zip(
-                m.seconds_to_ns(imu.t).tolist(),
+                seconds_to_ns(imu.t).tolist(),
                 imu.angular_velocity.tolist(),
                 imu.linear_acceleration.tolist(),
                 strict=True,
@@ -348,7 +353,7 @@ def test_output_bag_decoded_by_the_independent_mcap_reader(tmp_path):
     for key in ('accel', 'gyro', 'attitude'):
         (msg,) = by_topic[f'/fse/bias/{key}']
         assert msg.header.frame_id == 'base_link'
-        assert msg.header.stamp.sec * NS + msg.header.stamp.nanosec == m.seconds_to_ns(outputs.biases.t)
+        assert msg.header.stamp.sec * NS + msg.header.stamp.nanosec == seconds_to_ns(outputs.biases.t)
         np.testing.assert_array_equal(
             [msg.vector.x, msg.vector.y, msg.vector.z], getattr(outputs.biases, key)
         )
@@ -376,7 +381,7 @@ def test_nan_in_outputs_writes_nothing(tmp_path):
 
 @pytest.mark.parametrize('use_bulk', [True, False])
 def test_failure_mid_write_leaves_no_target_and_no_temporary(tmp_path, monkeypatch, use_bulk):
-    codec = bulk if use_bulk else m
+    codec = bulk if use_bulk else encoding
     real = codec.encode_odometry
 
     def failing(odom, frames):
@@ -564,7 +569,7 @@ def test_stamps_going_back_are_an_error(tmp_path):
     imu.t[200] = imu.t[198] - 0.0005
     with Writer(tmp_path / 'b', version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
         conn = writer.add_connection('/imu', m.IMU, typestore=m.TYPESTORE)
-        for i, (_, raw) in enumerate(m.encode_imu(imu, 'base_link')):
+        for i, (_, raw) in enumerate(encode_imu(imu, 'base_link')):
             writer.write(conn, 5 * NS + i * 10_000_000, raw)
     with pytest.raises(
         InputError,
@@ -694,12 +699,12 @@ def test_raw_messages_yield_every_message_in_record_time_order(tmp_path):
     info = bag_topics(tmp_path / 'in')
     assert info.topics == {'/imu': (m.IMU, 100), '/pose': (m.POSE_STAMPED, 10),
                            '/air_data': (m.VECTOR3_STAMPED, 20)}
-    assert (info.start_ns, info.end_ns) == tuple(m.seconds_to_ns(record.imu.t[[0, -1]]))
+    assert (info.start_ns, info.end_ns) == tuple(seconds_to_ns(record.imu.t[[0, -1]]))
     messages = list(raw_messages(tmp_path / 'in'))
     stamps = [msg.ns for msg in messages]
     assert len(messages) == 130 and stamps == sorted(stamps)
     imu = [m.TYPESTORE.deserialize_cdr(msg.data, m.IMU) for msg in messages if msg.topic == '/imu']
-    back = m.imu_series(m.decode_imu(imu))
+    back = imu_series(decode_imu(imu))
     np.testing.assert_array_equal(back.angular_velocity, record.imu.angular_velocity)
     later = list(raw_messages(tmp_path / 'in', ['/pose'], start_ns=stamps[50]))
     assert {msg.topic for msg in later} == {'/pose'} and all(msg.ns >= stamps[50] for msg in later)
@@ -721,5 +726,5 @@ def test_raw_messages_of_a_ros1_bag_are_cdr(tmp_path):
             writer.write(conn, (5 + i) * NS, ros1.serialize_ros1(msg, m.VECTOR3_STAMPED))
     messages = list(raw_messages(tmp_path / 'flight.bag'))
     assert [(msg.topic, msg.ns) for msg in messages] == [('/air_data', (5 + i) * NS) for i in range(3)]
-    assert [m.vector3_sample_from_cdr(msg.data) for msg in messages] == [
+    assert [vector3_sample_from_cdr(msg.data) for msg in messages] == [
         ((5 + i) * NS + 7, (float(i), 2.0, 3.0)) for i in range(3)]

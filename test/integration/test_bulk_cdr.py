@@ -8,9 +8,23 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from flight_state_estimator.bagio import bulk, read_flight, read_output, write_input_bag, write_output
+from flight_state_estimator.bagio import (
+    bulk,
+    encoding,
+    read_flight,
+    read_output,
+    write_input_bag,
+    write_output,
+)
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import reader as bag_reader
+from flight_state_estimator.bagio.encoding import (
+    encode_imu,
+    encode_odometry,
+    encode_pose,
+    encode_tf,
+    encode_vector3,
+)
 from flight_state_estimator.core.records import ImuSeries
 from flight_state_estimator.errors import BagError
 
@@ -42,11 +56,11 @@ def _write(path, storage, topics):
 def _mixed_frame_bag(path, storage, *, little_endian=True, imu_orientation=True):
     record = make_record(imu_orientation=imu_orientation)
     topics = {
-        '/imu': (m.IMU, _reframed(m.encode_imu(record.imu, 'base_link'), m.IMU, little_endian=little_endian)),
-        '/pose': (m.POSE_STAMPED, _reframed(m.encode_pose(record.pose, 'map'), m.POSE_STAMPED,
+        '/imu': (m.IMU, _reframed(encode_imu(record.imu, 'base_link'), m.IMU, little_endian=little_endian)),
+        '/pose': (m.POSE_STAMPED, _reframed(encode_pose(record.pose, 'map'), m.POSE_STAMPED,
                                             little_endian=little_endian)),
         '/air_data': (m.VECTOR3_STAMPED, _reframed(
-            m.encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'), m.VECTOR3_STAMPED,
+            encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'), m.VECTOR3_STAMPED,
             little_endian=little_endian)),
     }
     _write(path, storage, topics)
@@ -105,8 +119,8 @@ def test_big_endian_payloads_take_the_per_message_path(tmp_path, deserialized):
 
 def test_one_irregular_payload_sends_its_topic_to_the_per_message_path(tmp_path, deserialized):
     record = make_record()
-    imu = [(ns, bytes(raw)) for ns, raw in m.encode_imu(record.imu, 'base_link')]
-    air = list(m.encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'))
+    imu = [(ns, bytes(raw)) for ns, raw in encode_imu(record.imu, 'base_link')]
+    air = list(encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'))
     ns, raw = imu[5]
     imu[5] = ns, bytes(m.TYPESTORE.serialize_cdr(m.TYPESTORE.deserialize_cdr(raw, m.IMU), m.IMU,
                                                  little_endian=False))
@@ -119,7 +133,7 @@ def test_one_irregular_payload_sends_its_topic_to_the_per_message_path(tmp_path,
 
 def test_a_payload_with_trailing_bytes_is_refused_by_both_paths(tmp_path):
     record = make_record()
-    imu = [(ns, bytes(raw)) for ns, raw in m.encode_imu(record.imu, 'base_link')]
+    imu = [(ns, bytes(raw)) for ns, raw in encode_imu(record.imu, 'base_link')]
     imu[3] = imu[3][0], imu[3][1] + b'\0' * 8
     assert bulk.decode_imu([raw for _, raw in imu]) is None
     _write(tmp_path / 'bad', 'mcap', {'/imu': (m.IMU, imu)})
@@ -129,7 +143,7 @@ def test_a_payload_with_trailing_bytes_is_refused_by_both_paths(tmp_path):
 
 
 def test_decode_cdr_refuses_what_does_not_fit_the_layout():
-    ((_, raw),) = m.encode_vector3(np.array([1.0]), np.array([[1.0, 2.0, 3.0]]), 'map')
+    ((_, raw),) = encode_vector3(np.array([1.0]), np.array([[1.0, 2.0, 3.0]]), 'map')
     good = bytes(raw)
     assert bulk.decode_cdr(m.VECTOR3_STAMPED, [good])['vector'].tolist() == [[1.0, 2.0, 3.0]]
     zero_length = good[:12] + (0).to_bytes(4, 'little') + good[16:]
@@ -166,13 +180,13 @@ def test_bulk_encoders_write_exactly_the_bytes_of_the_rosbags_serializer(frames,
     record = make_record(n=100, imu_orientation=True)
     no_orientation = replace(record.imu, orientation=None)
     pairs = [
-        (m.encode_odometry(outputs.odometry, frames), bulk.encode_odometry(outputs.odometry, frames)),
-        (m.encode_tf(outputs.odometry, frames), bulk.encode_tf(outputs.odometry, frames)),
-        (m.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map),
+        (encode_odometry(outputs.odometry, frames), bulk.encode_odometry(outputs.odometry, frames)),
+        (encode_tf(outputs.odometry, frames), bulk.encode_tf(outputs.odometry, frames)),
+        (encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map),
          bulk.encode_vector3(outputs.wind.t, outputs.wind.velocity, frames.map)),
-        (m.encode_imu(record.imu, frames.base_link), bulk.encode_imu(record.imu, frames.base_link)),
-        (m.encode_imu(no_orientation, frames.base_link), bulk.encode_imu(no_orientation, frames.base_link)),
-        (m.encode_pose(record.pose, frames.map), bulk.encode_pose(record.pose, frames.map)),
+        (encode_imu(record.imu, frames.base_link), bulk.encode_imu(record.imu, frames.base_link)),
+        (encode_imu(no_orientation, frames.base_link), bulk.encode_imu(no_orientation, frames.base_link)),
+        (encode_pose(record.pose, frames.map), bulk.encode_pose(record.pose, frames.map)),
     ]
     for reference, fast in pairs:
         expected = _bytes(reference)
@@ -199,6 +213,6 @@ def test_bulk_encoding_refuses_unrepresentable_stamps_like_the_per_message_path(
                     linear_acceleration=np.zeros((2, 3)))
     from flight_state_estimator.errors import InputError
 
-    for codec in (m, bulk):
+    for codec in (encoding, bulk):
         with pytest.raises(InputError, match=r'imu\.t\[1\] is nan'):
             list(codec.encode_imu(imu, 'base_link'))

@@ -18,6 +18,8 @@ from mcap_ros2.reader import read_ros2_messages
 from flight_state_estimator import bagio, cli, config, export, geodesy, pipeline, simulate
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import writer as bag_writer
+from flight_state_estimator.bagio.stamps import seconds_to_ns
+from flight_state_estimator.core.records import OdometrySeries
 from flight_state_estimator.errors import BagError
 
 LATCHED = {'/fse/bias/accel', '/fse/bias/gyro', '/fse/bias/attitude', '/fse/bias/imu', '/fse/path',
@@ -160,7 +162,7 @@ def test_wind_bias_and_path_messages_carry_the_estimate_and_its_covariance(estim
     positions = [[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses]
     np.testing.assert_array_equal(positions, outputs.odometry.position)
     assert stamp(path) == stamp(msgs['/fse/parameters'][0])
-    assert [stamp(p) for p in path.poses] == m.seconds_to_ns(outputs.odometry.t).tolist()
+    assert [stamp(p) for p in path.poses] == seconds_to_ns(outputs.odometry.t).tolist()
 
 
 def test_the_geodetic_trajectory_is_the_odometry_in_wgs84(estimate, decoded):
@@ -253,9 +255,9 @@ def test_the_output_tf_loads_beside_a_recorded_tree_without_a_conflict(tmp_path)
     flight = simulate.simulate('xv5_transition', 0, duration=20.0)
     record, t = flight.record, flight.record.imu.t[::10]
     n = t.size
-    zero = bagio.messages.OdometrySeries(t, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
-                                         np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6, 6)),
-                                         np.zeros((n, 6, 6)))
+    zero = OdometrySeries(t, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
+                          np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6, 6)),
+                          np.zeros((n, 6, 6)))
     odom_to_body = m.FrameNames(tf_parent='odom', tf_child='base_link')
     tree = tmp_path / 'tree.mcap'
     streams = [bag_writer._Stream(topic, msgtype, items) for topic, msgtype, items in (

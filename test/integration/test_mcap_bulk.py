@@ -31,6 +31,8 @@ from flight_state_estimator.bagio import (
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import reader as bag_reader
 from flight_state_estimator.bagio import writer as bag_writer
+from flight_state_estimator.bagio.encoding import encode_imu, encode_pose, encode_vector3
+from flight_state_estimator.bagio.stamps import seconds_to_ns
 from flight_state_estimator.core.records import FlightRecord, SourceSeries
 from flight_state_estimator.errors import BagError
 
@@ -113,7 +115,7 @@ def test_the_bulk_writer_writes_rosbags_file_byte_for_byte(tmp_path, monkeypatch
 
 def _listed_vector3(t: np.ndarray, frame_ids: list[str]):
     """Vector3Stamped payloads of varying length (frame ids), as the writer holds irregular messages."""
-    msgs = m.encode_vector3(t, np.arange(3 * len(t), dtype=float).reshape(-1, 3), 'x')
+    msgs = encode_vector3(t, np.arange(3 * len(t), dtype=float).reshape(-1, 3), 'x')
     out = []
     for (ns, raw), frame in zip(msgs, frame_ids, strict=True):
         msg = m.TYPESTORE.deserialize_cdr(raw, m.VECTOR3_STAMPED)
@@ -241,14 +243,14 @@ def _messages(n: int, seed: int):
     rng = np.random.default_rng(seed)
     record = make_record(n=n, imu_orientation=True)
     out = []
-    for i, (ns, raw) in enumerate(m.encode_imu(record.imu, 'base_link')):
+    for i, (ns, raw) in enumerate(encode_imu(record.imu, 'base_link')):
         msg = m.TYPESTORE.deserialize_cdr(raw, m.IMU)
         msg.header.frame_id = 'imu' + 'x' * (i % 30)
         out.append(('/imu', m.IMU, ns + int(rng.integers(-3, 3)) * 10_000_000, bytes(
             m.TYPESTORE.serialize_cdr(msg, m.IMU))))
-    for ns, raw in m.encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'):
+    for ns, raw in encode_vector3(record.air_data.t, record.air_data.velocity, 'base_link'):
         out.append(('/air_data', m.VECTOR3_STAMPED, ns, bytes(raw)))
-    for ns, raw in m.encode_pose(record.pose, 'map'):
+    for ns, raw in encode_pose(record.pose, 'map'):
         out.append(('/pose', m.POSE_STAMPED, ns, bytes(raw)))
     return out
 
@@ -442,7 +444,7 @@ def test_streams_with_decreasing_stamps_take_rosbags_writer(tmp_path, bulk_write
     write_output(tmp_path / 'slow', make_outputs(), bulk=False)
     assert bulk_writes == []
     back = read_flight(tmp_path / 'unordered', need_pose=True, need_air_data=True, check=False)
-    assert np.array_equal(m.seconds_to_ns(back.imu.t), np.sort(m.seconds_to_ns(t)))  # record time = stamp
+    assert np.array_equal(seconds_to_ns(back.imu.t), np.sort(seconds_to_ns(t)))  # record time = stamp
 
 
 @pytest.mark.parametrize('error', [OSError('No space left on device'), KeyboardInterrupt()])

@@ -118,7 +118,7 @@ def rig():
 
 def serialized(record, start: float = -np.inf, end: float = np.inf) -> list[tuple[int, str, bytes]]:
     """The record's messages with stamps in [start, end) (s from its first IMU sample), in stamp order."""
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import encoding as m
 
     t0 = record.imu.t[0]
     streams = [('imu', m.encode_imu(record.imu, 'base_link')), ('pose', m.encode_pose(record.pose, 'map')),

@@ -106,7 +106,7 @@ def diagnostics(msg) -> dict[str, str]:
 
 def assert_odometry_matches(received, reference, factor: float = 0.05) -> None:
     """Same stamps; position, attitude and velocity within ``factor`` of the reference standard errors."""
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
     from flight_state_estimator.core.frames import R_from_quaternion, log_so3
 
     ref = reference.odometry
@@ -126,7 +126,7 @@ def assert_odometry_matches(received, reference, factor: float = 0.05) -> None:
 
 def assert_path_matches(path, reference, factor: float = 0.05) -> None:
     """The nav_msgs/Path of a window: every stamp, positions within ``factor`` of the standard errors."""
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
 
     ref = reference.odometry
     assert [stamp_ns(p.header) for p in path.poses] == m.seconds_to_ns(ref.t).tolist()
@@ -164,7 +164,7 @@ def test_live_node_on_sim_time_estimates_a_replayed_flight_like_bag_mode(flight,
     from std_srvs.srv import Trigger
 
     from flight_state_estimator import bagio
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
 
     bag, _, reference = flight
     n_imu = len(reference.odometry.t)
@@ -239,7 +239,7 @@ def test_replay_publishes_every_message_with_its_recorded_stamp_and_clock(flight
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
 
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
 
     _, out, reference = flight
     rate = 5.0
@@ -277,7 +277,7 @@ def test_replay_from_an_offset_in_a_loop_until_interrupted(flight, spawn, listen
     from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
 
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
 
     _, out, reference = flight
     odometry = listener.subscribe(Odometry, '/fse/odometry')
@@ -305,7 +305,7 @@ def test_replay_delivers_the_latched_topics_of_an_output_bag_to_a_late_subscribe
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu
 
-    from flight_state_estimator.bagio import messages as m
+    from flight_state_estimator.bagio import stamps as m
 
     _, out, reference = flight
     t_bias = int(m.seconds_to_ns(reference.biases.t))

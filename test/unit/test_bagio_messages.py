@@ -8,7 +8,33 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.bagio import messages as m
-from flight_state_estimator.bagio.messages import FrameNames, TopicNames, check_series
+from flight_state_estimator.bagio.cdr import (
+    cdr_header_stamps_ns,
+    imu_sample_from_cdr,
+    pose_sample_from_cdr,
+    vector3_sample_from_cdr,
+)
+from flight_state_estimator.bagio.checks import check_series
+from flight_state_estimator.bagio.decoding import (
+    decode_imu,
+    decode_odometry,
+    decode_parameters,
+    decode_pose,
+    decode_vector3,
+    imu_series,
+    odometry_series,
+    pose_series,
+)
+from flight_state_estimator.bagio.encoding import (
+    encode_imu,
+    encode_odometry,
+    encode_parameters,
+    encode_pose,
+    encode_tf,
+    encode_vector3,
+)
+from flight_state_estimator.bagio.messages import FrameNames, TopicNames
+from flight_state_estimator.bagio.stamps import format_stamp, header_stamp_ns, ns_to_seconds, seconds_to_ns
 from flight_state_estimator.core.records import ImuSeries, OdometrySeries, ParameterRow, PoseSeries
 from flight_state_estimator.errors import InputError
 
@@ -46,7 +72,7 @@ def test_seconds_to_ns_is_the_nearest_integer_ns_even_for_epoch_stamps():
     t = np.concatenate(
         [rng.uniform(0, 100, 50), rng.uniform(1.6e9, 1.8e9, 50), [0.0, 0.5e-9, 1.5e-9, 2.0**31 - 1]]
     )
-    ns = m.seconds_to_ns(t)
+    ns = seconds_to_ns(t)
     assert ns.dtype == np.int64
     for value, got in zip(t, ns, strict=True):
         exact = Fraction(float(value)) * NS
@@ -58,8 +84,8 @@ def test_seconds_to_ns_is_the_nearest_integer_ns_even_for_epoch_stamps():
 
 def test_seconds_to_ns_equals_round_t_1e9_for_small_stamps_and_carries_into_seconds():
     t = np.arange(1000) * 0.001 + 0.0005
-    assert m.seconds_to_ns(t).tolist() == [round(x * 1e9) for x in t]
-    assert int(m.seconds_to_ns(np.nextafter(3.0, 0.0))) == 3 * NS  # 2.9999999999999996 s -> 3 s exactly
+    assert seconds_to_ns(t).tolist() == [round(x * 1e9) for x in t]
+    assert int(seconds_to_ns(np.nextafter(3.0, 0.0))) == 3 * NS  # 2.9999999999999996 s -> 3 s exactly
 
 
 @pytest.mark.parametrize(
@@ -73,19 +99,19 @@ def test_seconds_to_ns_equals_round_t_1e9_for_small_stamps_and_carries_into_seco
 )
 def test_seconds_to_ns_refuses_unrepresentable_stamps(value, match):
     with pytest.raises(InputError, match=match):
-        m.seconds_to_ns(np.array([value]), name='stamp')
+        seconds_to_ns(np.array([value]), name='stamp')
 
 
 def test_ns_to_seconds_round_trips_through_seconds_to_ns():
     rng = np.random.default_rng(1)
     ns = rng.integers(0, 10**6 * NS, 10_000)
-    assert np.array_equal(m.seconds_to_ns(m.ns_to_seconds(ns)), ns)
-    assert m.ns_to_seconds(1_500_000_000) == 1.5
+    assert np.array_equal(seconds_to_ns(ns_to_seconds(ns)), ns)
+    assert ns_to_seconds(1_500_000_000) == 1.5
 
 
 def test_format_stamp_is_exact():
-    assert m.format_stamp(12 * NS + 1) == '12.000000001 s'
-    assert m.format_stamp(1_700_000_000 * NS + 123) == '1700000000.000000123 s'
+    assert format_stamp(12 * NS + 1) == '12.000000001 s'
+    assert format_stamp(1_700_000_000 * NS + 123) == '1700000000.000000123 s'
 
 
 # -------------------------------------------------------------------------------------------- checks
@@ -169,16 +195,16 @@ def _imu(n=20, orientation=True):
 @pytest.mark.parametrize('orientation', [True, False])
 def test_imu_encode_decode_round_trip(orientation):
     imu = _imu(orientation=orientation)
-    payloads = list(m.encode_imu(imu, 'base_link'))
+    payloads = list(encode_imu(imu, 'base_link'))
     msgs = _deserialize(payloads, m.IMU)
-    assert [ns for ns, _ in payloads] == m.seconds_to_ns(imu.t).tolist()
+    assert [ns for ns, _ in payloads] == seconds_to_ns(imu.t).tolist()
     assert msgs[0].header.frame_id == 'base_link'
     if not orientation:  # REP-145: no orientation estimate
         assert msgs[0].orientation_covariance[0] == -1.0
-    back = m.imu_series(m.decode_imu(msgs))
+    back = imu_series(decode_imu(msgs))
     np.testing.assert_array_equal(back.angular_velocity, imu.angular_velocity)
     np.testing.assert_array_equal(back.linear_acceleration, imu.linear_acceleration)
-    assert np.array_equal(m.seconds_to_ns(back.t), m.seconds_to_ns(imu.t))
+    assert np.array_equal(seconds_to_ns(back.t), seconds_to_ns(imu.t))
     if orientation:
         np.testing.assert_array_equal(back.orientation, imu.orientation)
     else:
@@ -186,13 +212,13 @@ def test_imu_encode_decode_round_trip(orientation):
 
 
 def test_imu_orientation_dropped_when_some_messages_have_none_or_all_are_zero():
-    msgs = _deserialize(list(m.encode_imu(_imu(), 'base_link')), m.IMU)
+    msgs = _deserialize(list(encode_imu(_imu(), 'base_link')), m.IMU)
     msgs[3].orientation_covariance = np.array([-1.0] + [0.0] * 8)
-    assert 'orientation' not in m.decode_imu(msgs).fields
+    assert 'orientation' not in decode_imu(msgs).fields
     zero = _imu()
     zero.orientation = np.zeros_like(zero.orientation)
     assert (
-        'orientation' not in m.decode_imu(_deserialize(list(m.encode_imu(zero, 'base_link')), m.IMU)).fields
+        'orientation' not in decode_imu(_deserialize(list(encode_imu(zero, 'base_link')), m.IMU)).fields
     )
 
 
@@ -202,17 +228,17 @@ def test_pose_and_vector3_round_trip():
         position=np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]),
         orientation=np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]]),
     )
-    msgs = _deserialize(list(m.encode_pose(pose, 'map')), m.POSE_STAMPED)
+    msgs = _deserialize(list(encode_pose(pose, 'map')), m.POSE_STAMPED)
     assert msgs[1].header.frame_id == 'map'
-    back = m.pose_series(m.decode_pose(msgs))
+    back = pose_series(decode_pose(msgs))
     np.testing.assert_array_equal(back.position, pose.position)
     np.testing.assert_array_equal(back.orientation, pose.orientation)
     np.testing.assert_array_equal(back.t, pose.t)
     vec = _deserialize(
-        list(m.encode_vector3(np.array([2.0]), np.array([[7.0, 8.0, 9.0]]), 'base_link')), m.VECTOR3_STAMPED
+        list(encode_vector3(np.array([2.0]), np.array([[7.0, 8.0, 9.0]]), 'base_link')), m.VECTOR3_STAMPED
     )
     assert vec[0].header.frame_id == 'base_link'
-    d = m.decode_vector3(vec)
+    d = decode_vector3(vec)
     assert d.stamps_ns.tolist() == [2 * NS]
     np.testing.assert_array_equal(d.fields['vector'], [[7.0, 8.0, 9.0]])
 
@@ -230,10 +256,10 @@ def test_odometry_and_tf_encode_decode():
         pose_covariance=cov,
         twist_covariance=-cov,
     )
-    msgs = _deserialize(list(m.encode_odometry(odom, FrameNames())), m.ODOMETRY)
+    msgs = _deserialize(list(encode_odometry(odom, FrameNames())), m.ODOMETRY)
     assert (msgs[0].header.frame_id, msgs[0].child_frame_id) == ('map', 'base_link')
     np.testing.assert_array_equal(msgs[1].pose.covariance, cov[1].reshape(36))  # row-major
-    back = m.odometry_series(m.decode_odometry(msgs))
+    back = odometry_series(decode_odometry(msgs))
     for name in (
         't',
         'position',
@@ -244,11 +270,11 @@ def test_odometry_and_tf_encode_decode():
         'twist_covariance',
     ):
         np.testing.assert_array_equal(getattr(back, name), getattr(odom, name), err_msg=name)
-    tf = _deserialize(list(m.encode_tf(odom, FrameNames('world', 'body'))), m.TF_MESSAGE)
+    tf = _deserialize(list(encode_tf(odom, FrameNames('world', 'body'))), m.TF_MESSAGE)
     (transform,) = tf[2].transforms
     assert (transform.header.frame_id, transform.child_frame_id) == ('world', 'body')
     assert transform.transform.translation.x == odom.position[2, 0]
-    assert m.header_stamp_ns(transform.header) == m.seconds_to_ns(odom.t[2])
+    assert header_stamp_ns(transform.header) == seconds_to_ns(odom.t[2])
 
 
 def test_parameters_keys_levels_and_round_trip():
@@ -257,9 +283,9 @@ def test_parameters_keys_levels_and_round_trip():
         ParameterRow('yaw0', -1.0 / 3.0, 0.0, 'rad', free=False, std_error_cramer_rao=0.0, true_value=-0.33),
     ]
     summary = {'converged': True, 'message': 'ok', 'iterations': np.int64(7), 'rms': {'x': np.float64(0.5)}}
-    ((ns, raw),) = m.encode_parameters(40.0, rows, summary)
+    ((ns, raw),) = encode_parameters(40.0, rows, summary)
     msg = m.TYPESTORE.deserialize_cdr(raw, m.DIAGNOSTIC_ARRAY)
-    assert ns == 40 * NS and m.header_stamp_ns(msg.header) == ns
+    assert ns == 40 * NS and header_stamp_ns(msg.header) == ns
     status = msg.status[0]
     assert (status.name, status.level, status.message) == ('fse/parameters', 0, 'ok')
     keys = {kv.key: kv.value for kv in status.values}
@@ -267,17 +293,17 @@ def test_parameters_keys_levels_and_round_trip():
     assert keys['accel_bias_x.unit'] == 'm/s^2' and keys['accel_bias_x.free'] == 'true'
     assert keys['yaw0.free'] == 'false' and 'accel_bias_x.true_value' not in keys
     assert keys['accel_bias_x.std_error_coloured'] == '0.012'
-    back_rows, back_summary = m.decode_parameters(msg)
+    back_rows, back_summary = decode_parameters(msg)
     assert back_rows == rows
     assert back_summary == {'converged': True, 'message': 'ok', 'iterations': 7, 'rms': {'x': 0.5}}
-    ((_, raw),) = m.encode_parameters(40.0, rows, {'converged': False, 'message': 'max iterations'})
+    ((_, raw),) = encode_parameters(40.0, rows, {'converged': False, 'message': 'max iterations'})
     status = m.TYPESTORE.deserialize_cdr(raw, m.DIAGNOSTIC_ARRAY).status[0]
     assert (status.level, status.message) == (1, 'max iterations')  # WARN
 
 
 def test_parameters_refuse_a_nan_in_the_summary():
     with pytest.raises(InputError, match=r"outputs\.summary\['cost'\] holds a non-finite number"):
-        list(m.encode_parameters(1.0, [], {'cost': float('nan')}))
+        list(encode_parameters(1.0, [], {'cost': float('nan')}))
 
 
 @pytest.mark.parametrize('little_endian', [True, False])
@@ -286,10 +312,10 @@ def test_cdr_header_stamps_match_deserialized_stamps(little_endian):
     imu.t = imu.t + 1.7e9
     payloads = [
         m.TYPESTORE.serialize_cdr(msg, m.IMU, little_endian=little_endian)
-        for msg in _deserialize(list(m.encode_imu(imu, 'base_link')), m.IMU)
+        for msg in _deserialize(list(encode_imu(imu, 'base_link')), m.IMU)
     ]
-    expected = [m.header_stamp_ns(m.TYPESTORE.deserialize_cdr(p, m.IMU).header) for p in payloads]
-    assert m.cdr_header_stamps_ns(payloads).tolist() == expected == m.seconds_to_ns(imu.t).tolist()
+    expected = [header_stamp_ns(m.TYPESTORE.deserialize_cdr(p, m.IMU).header) for p in payloads]
+    assert cdr_header_stamps_ns(payloads).tolist() == expected == seconds_to_ns(imu.t).tolist()
 
 
 # ------------------------------------------------------------------- live samples straight from CDR
@@ -308,20 +334,20 @@ def test_live_samples_from_cdr_match_the_deserialized_messages(frame_id, little_
     imu = _imu(n=3)
     imu.t = imu.t + 1.7e9
     pose = PoseSeries(t=imu.t, position=imu.angular_velocity * 100, orientation=imu.orientation)
-    for ns, msg, raw in _reserialized(m.encode_imu(imu, frame_id), m.IMU, little_endian):
+    for ns, msg, raw in _reserialized(encode_imu(imu, frame_id), m.IMU, little_endian):
         w, a = msg.angular_velocity, msg.linear_acceleration
-        assert m.imu_sample_from_cdr(raw) == (ns, (w.x, w.y, w.z, a.x, a.y, a.z))
-    for ns, msg, raw in _reserialized(m.encode_pose(pose, frame_id), m.POSE_STAMPED, little_endian):
+        assert imu_sample_from_cdr(raw) == (ns, (w.x, w.y, w.z, a.x, a.y, a.z))
+    for ns, msg, raw in _reserialized(encode_pose(pose, frame_id), m.POSE_STAMPED, little_endian):
         p, q = msg.pose.position, msg.pose.orientation
-        assert m.pose_sample_from_cdr(raw) == (ns, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-    vectors = m.encode_vector3(np.array([1.7e9 + 0.5]), np.array([[1.5, -2.0, 3.25]]), frame_id)
+        assert pose_sample_from_cdr(raw) == (ns, (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+    vectors = encode_vector3(np.array([1.7e9 + 0.5]), np.array([[1.5, -2.0, 3.25]]), frame_id)
     ((ns, _, raw),) = _reserialized(vectors, m.VECTOR3_STAMPED, little_endian)
-    assert m.vector3_sample_from_cdr(raw) == (ns, (1.5, -2.0, 3.25))
+    assert vector3_sample_from_cdr(raw) == (ns, (1.5, -2.0, 3.25))
 
 
 def test_live_sample_of_a_truncated_payload_raises_struct_error():
     import struct
 
-    ((_, raw),) = m.encode_vector3(np.array([1.0]), np.array([[1.0, 2.0, 3.0]]), 'map')
+    ((_, raw),) = encode_vector3(np.array([1.0]), np.array([[1.0, 2.0, 3.0]]), 'map')
     with pytest.raises(struct.error):
-        m.vector3_sample_from_cdr(bytes(raw)[:-8])
+        vector3_sample_from_cdr(bytes(raw)[:-8])

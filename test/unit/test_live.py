@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flight_state_estimator import config, live, simulate
-from flight_state_estimator.bagio import messages as m
+from flight_state_estimator.bagio import stamps as m
 from flight_state_estimator.errors import BagError, ConfigError
 
 NS = 1_000_000_000
