@@ -55,6 +55,7 @@ from flight_state_estimator.bagio import (  # noqa: E402
 )
 from flight_state_estimator.bagio import messages as m  # noqa: E402
 from flight_state_estimator.bagio import reader as bag_reader  # noqa: E402
+from flight_state_estimator.bagio import topics as bag_topics  # noqa: E402
 from flight_state_estimator.bagio import writer as bag_writer  # noqa: E402
 from flight_state_estimator.bagio.decoding import decode_imu, decode_pose, decode_vector3
 from flight_state_estimator.core.records import (  # noqa: E402
@@ -206,9 +207,9 @@ def _bulk_read(path: Path) -> int:
     """Every payload of the bag through the bulk reader, one buffer per connection."""
     with bag_reader.open_bag(path) as reader:
         summary = bag_reader.bulk_mcap(reader, path, [])
-        counter = bag_reader._Counter(0, None)
-        found = bag_reader._bulk_payloads(summary, reader.connections, [[c] for c in reader.connections],
-                                          counter)
+        counter = bag_topics.ReadCounter(0, None)
+        found = bag_topics.bulk_payloads(summary, reader.connections, [[c] for c in reader.connections],
+                                         counter)
     return sum(len(payloads) for _, payloads in found)
 
 

@@ -20,7 +20,8 @@ from .info import (
     suggest_config,
 )
 from .messages import FrameNames, TopicNames
-from .reader import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages, read_flight, read_output
+from .raw import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages
+from .reader import read_flight, read_output
 from .writer import bag_layout, latched_topics, output_streams, write_input_bag, write_output
 
 __all__ = [

@@ -6,14 +6,21 @@ or records a ``core.repair.Repair`` for what it let through."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
-from flight_state_estimator.errors import InputError
+from flight_state_estimator.core.repair import Repair, stamp_offset_repair
+from flight_state_estimator.errors import BagError, InputError
 
-from .decoding import Decoded
-from .stamps import format_stamp
+from .decoding import (
+    Decoded,
+)
+from .stamps import format_stamp, ns_to_seconds
+
+_log = logging.getLogger(__name__)
 
 __all__ = ['check_series', 'source_fields', 'usable_samples']
 
@@ -106,3 +113,76 @@ def source_fields(kind: str, decoded: Decoded) -> dict[str, np.ndarray]:
         'gnss_velocity': {'twist.linear': f.get('twist.linear')},
         'magnetometer': {'magnetic_field': f.get('magnetic_field')},
     }[kind]
+
+
+#: ``input.max_bad_fraction``'s default: most of a topic that may be lost before it is refused.
+DEFAULT_MAX_BAD_FRACTION = 0.01
+
+
+def compare_counts(path: Path, topic: str, record_ns: Sequence[int] | np.ndarray, listed: int,
+                   bag_span_ns: tuple[int, int] | None = None,
+                   max_bad_fraction: float = DEFAULT_MAX_BAD_FRACTION) -> Repair | None:
+    """What was read of ``topic`` (its record times, int ns) against the ``listed`` count of the bag's
+    metadata.yaml / mcap statistics: None when they agree; a counted Repair naming the time span lost
+    when fewer messages than listed could be read, up to ``max_bad_fraction`` of them (or when the
+    bag lists fewer than it holds); above it a BagError. Logged as a warning."""
+    read = len(record_ns)
+    if read == listed:
+        return None
+    times = np.sort(np.asarray(record_ns, dtype=np.int64))
+    if read > listed:
+        repair = Repair(topic, 'unlisted', read - listed, None,
+                        f'{path}: topic {topic}: {read} messages read, but the bag lists {listed} (its '
+                        'metadata is out of date): all of them are used')
+    else:
+        lost = listed - read
+        first, where = _lost_span(times, bag_span_ns)
+        if lost > max_bad_fraction * listed:
+            raise BagError(f'{path}: topic {topic}: only {read} of the {listed} messages the bag lists could '
+                           f'be read ({100.0 * lost / listed:.3g}% lost{where}), more than '
+                           f'input.max_bad_fraction ({100.0 * max_bad_fraction:g}%): the file is damaged; '
+                           're-copy it from the recorder')
+        repair = Repair(topic, 'unread', lost, first,
+                        f'{path}: topic {topic}: {lost} of the {listed} messages the bag lists could not be '
+                        f'read (the file is damaged{where}); using the {read} read')
+    _log.warning('%s', repair.detail)
+    return repair
+
+
+def _lost_span(times: np.ndarray, bag_span_ns: tuple[int, int] | None) -> tuple[float | None, str]:
+    """(start of the lost span in s or None, where it is in words) from the sorted record times read."""
+    if times.size == 0:
+        return None, ': none could be read: written by a tool rosbags cannot read, or truncated'
+    steps = np.diff(times)
+    typical = float(np.median(steps)) if steps.size else 0.0
+    spans = []  # (length ns, start ns, end ns)
+    if steps.size:
+        i = int(np.argmax(steps))
+        spans.append((int(steps[i]), int(times[i]), int(times[i + 1])))
+    if bag_span_ns is not None:
+        spans += [(int(times[0]) - bag_span_ns[0], bag_span_ns[0], int(times[0])),
+                  (bag_span_ns[1] - int(times[-1]), int(times[-1]), bag_span_ns[1])]
+    length, start, end = max(spans) if spans else (0, 0, 0)
+    if length <= 1.5 * typical or length <= 0:
+        return None, ''
+    return float(ns_to_seconds(start)), (f'; the largest stretch without it: record times '
+                                            f'{format_stamp(start)} to {format_stamp(end)}')
+
+
+def stamps_against_record_times(decoded: dict[str, Decoded], record_ns: dict[str, Sequence[int]],
+                                topics: dict[str, str], use_record_times: bool, limit: float | None,
+                                repairs: list[Repair]) -> dict[str, Decoded]:
+    """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""
+    if limit is None and not use_record_times:
+        return decoded
+    out = {}
+    for key, d in decoded.items():
+        recorded = np.asarray(record_ns[key], dtype=np.int64)
+        with np.errstate(invalid='ignore'):
+            repair = stamp_offset_repair(topics[key], ns_to_seconds(d.stamps_ns), ns_to_seconds(recorded),
+                                         limit if limit is not None else float('inf'), use_record_times)
+        if repair is not None:
+            _log.warning('%s: %s: %s', repair.topic, repair.kind, repair.detail)
+            repairs.append(repair)
+        out[key] = Decoded(recorded, d.fields) if use_record_times else d
+    return out

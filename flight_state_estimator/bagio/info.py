@@ -33,10 +33,10 @@ from flight_state_estimator.core.repair import Repair
 from flight_state_estimator.errors import BagError
 
 from . import messages as m
+from .checks import DEFAULT_MAX_BAD_FRACTION, compare_counts
 from .decoding import Decoded, decode_pose
 from .messages import DEFAULT_TOPICS, TopicNames
 from .opening import open_bag, stored_messages
-from .reader import DEFAULT_MAX_BAD_FRACTION, compare_counts
 from .stamps import header_stamp_ns, ns_to_seconds
 
 __all__ = ['REFERENCE_TOPICS', 'BagInfo', 'PoseSummary', 'SourceCandidate', 'TopicSummary',

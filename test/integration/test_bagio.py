@@ -254,9 +254,9 @@ def test_output_round_trip(tmp_path, storage):
 
 def test_reading_reports_progress_up_to_every_listed_message(tmp_path, monkeypatch):
     """Per message (rosbags' reader: sqlite3) every _PROGRESS_EVERY messages."""
-    from flight_state_estimator.bagio import reader
+    from flight_state_estimator.bagio import topics
 
-    monkeypatch.setattr(reader, '_PROGRESS_EVERY', 100)
+    monkeypatch.setattr(topics, '_PROGRESS_EVERY', 100)
     record = make_record(n=1000)
     write_input_bag(tmp_path / 'in', record, storage='sqlite3')
     calls = []
@@ -273,9 +273,9 @@ def test_reading_reports_progress_up_to_every_listed_message(tmp_path, monkeypat
 
 def test_bulk_mcap_reading_reports_progress_chunk_by_chunk(tmp_path, monkeypatch):
     """The bulk reader reports after each 1 MiB chunk (once _PROGRESS_EVERY more messages are read)."""
-    from flight_state_estimator.bagio import reader
+    from flight_state_estimator.bagio import topics
 
-    monkeypatch.setattr(reader, '_PROGRESS_EVERY', 100)
+    monkeypatch.setattr(topics, '_PROGRESS_EVERY', 100)
     record = make_record(n=6000)  # ~2.3 MB of Imu: three chunks
     write_input_bag(tmp_path / 'in', record)
     calls = []

@@ -30,6 +30,7 @@ from flight_state_estimator.bagio import (
 )
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import reader as bag_reader
+from flight_state_estimator.bagio import topics as bag_topics
 from flight_state_estimator.bagio import writer as bag_writer
 from flight_state_estimator.bagio.encoding import encode_imu, encode_pose, encode_vector3
 from flight_state_estimator.bagio.stamps import seconds_to_ns
@@ -323,8 +324,8 @@ def _bulk_read(path: Path, groups):
         summary = bag_reader.bulk_mcap(reader, path, [])
         assert summary is not None
         connections = [c for c in reader.connections]
-        counter = bag_reader._Counter(sum(c.msgcount for c in connections), None)
-        found = bag_reader._bulk_payloads(summary, connections, [_pick(reader, g) for g in groups], counter)
+        counter = bag_topics.ReadCounter(sum(c.msgcount for c in connections), None)
+        found = bag_topics.bulk_payloads(summary, connections, [_pick(reader, g) for g in groups], counter)
     assert found is not None
     return [(stamps.tolist(), list(payloads)) for stamps, payloads in found]
 
