@@ -28,6 +28,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
+
+from . import bagio, importers
+from .bagio import messages as m
+from .bagio.log_config import ConfigValue, read_log_config
+from .bagio.references import read_references
+from .config import check_runnable
+from .config_suggestion import POSITION_CONSTANT, YAW_CONSTANT
+from .core.imu_noise import estimate_imu_noise
+from .core.options import SOURCE_KINDS, SourceOptions
+from .errors import BagError, ConfigError, InputError
+from .importers import TOPICS, ImportedFlight
+
 __all__ = ['GeneratedConfig', 'check_generated', 'for_input', 'for_log']
 
 log = logging.getLogger('flight_state_estimator')
@@ -125,8 +138,6 @@ class GeneratedConfig:
 
 
 def _yaml(value: Any) -> str:
-    import yaml
-
     if isinstance(value, float):
         return repr(float(value)) if value == value else '.nan'
     if isinstance(value, (list, tuple)):
@@ -139,8 +150,6 @@ def _yaml(value: Any) -> str:
 
 def for_input(path: str | Path) -> GeneratedConfig:
     """The generated config of a bag or an autopilot log (``importers.is_log``)."""
-    from . import importers
-
     if importers.is_log(path):
         return for_log(importers.read_log(path))
     flight = importers.read_px4_bag(path) or imported_bag(path)
@@ -152,9 +161,6 @@ def for_input(path: str | Path) -> GeneratedConfig:
 def check_generated(settings: Any, generated: GeneratedConfig) -> None:
     """A one-line error naming what to set when the generated config has nothing to fit (ConfigError) or
     nothing that says where the vehicle went (InputError: the data lack it)."""
-    from .config import check_runnable
-    from .errors import ConfigError, InputError
-
     try:
         check_runnable(settings)
     except ConfigError as err:
@@ -177,12 +183,6 @@ IMPORTED_KINDS = {
 def imported_bag(path: str | Path) -> Any:
     """A bag `fse import` wrote (it carries /autopilot/parameters) as the ImportedFlight it came from, so
     that its generated config is the log's; None for any other bag."""
-    from . import bagio
-    from .bagio.log_config import read_log_config
-    from .bagio.references import read_references
-    from .core.options import SOURCE_KINDS, SourceOptions
-    from .importers import TOPICS, ImportedFlight
-
     found = read_log_config(path)
     if found is None:
         return None
@@ -215,8 +215,6 @@ def imported_bag(path: str | Path) -> Any:
 
 def for_log(flight: Any) -> GeneratedConfig:
     """The generated config of an ``importers.ImportedFlight`` (its topics: ``importers.TOPICS``)."""
-    from .importers import TOPICS
-
     r = flight.record
     out = GeneratedConfig(f'{r.source} ({flight.autopilot or flight.log_format})')
     out.notes += flight.notes
@@ -379,13 +377,8 @@ def unmeasured_position(values: dict, what: str) -> str:
 
 def for_bag(path: str | Path) -> GeneratedConfig:
     """The generated config of a ROS bag (its topics as ``bagio.describe_bag`` finds them)."""
-    from . import bagio
-    from .bagio import messages as m
-
     info = bagio.describe_bag(path)
     if info.refused:  # a topic read too short of what the bag lists: no config from what is left
-        from .errors import BagError
-
         raise BagError(info.refused[0])
     out = GeneratedConfig(str(path))
     imu_topic = bagio.choose_imu_topic(info)
@@ -453,9 +446,6 @@ def for_bag(path: str | Path) -> GeneratedConfig:
 
 
 def _bag_imu_noise(imu: Any) -> dict:
-    from .bagio.log_config import ConfigValue
-    from .core.imu_noise import estimate_imu_noise
-
     try:
         noise = estimate_imu_noise(imu)
     except ValueError:
@@ -474,8 +464,6 @@ def _bag_pose(out: GeneratedConfig, info: Any) -> bool:
     """/pose: positions where they vary, attitude components where they vary (a placeholder is not
     measured); True (the sigmas are guesses) when anything is measured."""
     p = info.pose
-    from .bagio.info import POSITION_CONSTANT, YAW_CONSTANT
-
     positions = p.position_range >= POSITION_CONSTANT
     ranges = (p.roll_range, p.pitch_range, p.yaw_range) if p.orientation_valid else (0.0, 0.0, 0.0)
     attitude = [0.01 if r >= YAW_CONSTANT else 0.0 for r in ranges]

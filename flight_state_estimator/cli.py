@@ -503,7 +503,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_info(args: argparse.Namespace) -> int:
     """`fse info IN`."""
-    from . import autoconfig, bagio, importers
+    from . import autoconfig, bagio, config_suggestion, importers
     from .errors import BagError
 
     flight = None
@@ -526,7 +526,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     generated = autoconfig.for_bag(args.input)
     if info.sources:
         print(bagio.format_sources(info))
-    name, reason = bagio.suggest_config(info)
+    name, reason = config_suggestion.suggest_config(info)
     if name:
         print(f'suggested config: {name} ({reason})')
         print(f'  fse estimate {args.input} -o OUT -c {name}')

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType, TracebackType
 
+from . import __version__
 from .errors import BagError, ConfigError
 
 __all__ = ['BAG', 'FIGURES', 'FIGURES_MARKER', 'MARKER_KEY', 'PDF', 'REPORT', 'TABLE', 'TRUTH', 'Claim',
@@ -64,8 +65,6 @@ _ASIDE = '.replaced'  # inside a temporary: the old output while the new one is 
 
 def marker_value(kind: str) -> str:
     """The value of our custom_data entry in a bag's metadata: what it is and which version wrote it."""
-    from . import __version__
-
     return f'{kind} bag written by flight_state_estimator {__version__}'
 
 
@@ -186,7 +185,7 @@ def is_ours(t: Target) -> bool:
 def _bag_is_ours(path: Path) -> bool:
     """A rosbag2 folder whose metadata.yaml, or an .mcap file whose rosbag2 metadata, has our entry."""
     if path.is_dir():
-        import yaml
+        import yaml  # lazy, as below: cli imports this module at start-up (`fse --help` stays fast)
 
         metadata = path / 'metadata.yaml'
         if not metadata.is_file() or metadata.stat().st_size > 2**20:
@@ -197,7 +196,7 @@ def _bag_is_ours(path: Path) -> bool:
             return False
         return isinstance(info, dict) and MARKER_KEY in (info.get('custom_data') or {})
     if path.suffix == '.mcap' and path.is_file():
-        from .bagio.mcap_bulk import read_custom_data
+        from .bagio.mcap_bulk import read_custom_data  # lazy: numpy and rosbags, only to look into a bag
 
         return MARKER_KEY in (read_custom_data(path) or {})
     if path.suffix == '.db3' and path.is_file():
@@ -207,7 +206,7 @@ def _bag_is_ours(path: Path) -> bool:
 
 def _db3_custom_data(path: Path) -> dict | None:
     """The custom_data of the rosbag2 metadata a single .db3 file holds (its metadata table), or None."""
-    import sqlite3
+    import sqlite3  # lazy: only to look into a .db3 (see _bag_is_ours)
 
     import yaml
 

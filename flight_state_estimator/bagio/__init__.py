@@ -17,7 +17,6 @@ from .info import (
     describe_bag,
     format_bag_info,
     format_sources,
-    suggest_config,
 )
 from .messages import FrameNames, TopicNames
 from .raw import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages
@@ -46,7 +45,6 @@ __all__ = [
     'raw_messages',
     'read_flight',
     'read_output',
-    'suggest_config',
     'write_input_bag',
     'write_output',
 ]

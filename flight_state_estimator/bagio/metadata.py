@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import yaml
+
 __all__ = ['BagMetadata', 'bag_metadata']
 
 _MAGIC = b'\x89MCAP0\r\n'
@@ -34,8 +36,6 @@ class BagMetadata:
 
 def bag_metadata(path: str | Path) -> BagMetadata:
     """The bag information of a rosbag2 folder or an MCAP file (empty when there is none)."""
-    import yaml
-
     path = Path(path)
     try:
         if path.is_dir() and (path / 'metadata.yaml').is_file():

@@ -20,7 +20,6 @@ from flight_state_estimator.bagio import (
     format_bag_info,
     read_flight,
     read_output,
-    suggest_config,
     write_input_bag,
     write_output,
 )
@@ -29,6 +28,7 @@ from flight_state_estimator.bagio.cdr import vector3_sample_from_cdr
 from flight_state_estimator.bagio.decoding import decode_imu, imu_series
 from flight_state_estimator.bagio.encoding import encode_imu
 from flight_state_estimator.bagio.stamps import seconds_to_ns
+from flight_state_estimator.config_suggestion import suggest_config
 from flight_state_estimator.core.records import (
     AirDataSeries,
     BiasEstimate,
