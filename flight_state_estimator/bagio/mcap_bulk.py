@@ -26,6 +26,11 @@ payloads. Whatever this does not handle (no summary or no chunk index, a chunk w
 indexes that disagree with the statistics or the chunk, an unknown compression, a checksum mismatch, a
 read error) makes it return None: the caller then reads the bag through rosbags, which reports any
 damage the way it always has.
+
+One module of ~850 lines on purpose: it holds one job, the MCAP record layout in numpy, and its writer
+and reader share that layout (the record and message-header structs, the chunk and index formats, the
+byte helpers) and are checked against each other and against rosbags byte for byte; split, each half
+would import the other's private layout.
 """
 
 from __future__ import annotations
