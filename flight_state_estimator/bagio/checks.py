@@ -15,14 +15,13 @@ import numpy as np
 from flight_state_estimator.core.repair import Repair, stamp_offset_repair
 from flight_state_estimator.errors import BagError, InputError
 
-from .decoding import (
-    Decoded,
-)
+from .decoding import Decoded
 from .stamps import format_stamp, ns_to_seconds
 
-_log = logging.getLogger(__name__)
+__all__ = ['DEFAULT_MAX_BAD_FRACTION', 'check_series', 'compare_counts', 'source_fields',
+           'stamps_against_record_times', 'usable_samples']
 
-__all__ = ['check_series', 'source_fields', 'usable_samples']
+_log = logging.getLogger(__name__)
 
 
 def check_series(

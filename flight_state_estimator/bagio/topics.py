@@ -28,9 +28,7 @@ from flight_state_estimator.errors import InputError
 
 from . import mcap_bulk
 from . import messages as m
-from .decoding import (
-    Decoded,
-)
+from .decoding import Decoded
 from .opening import ROSBAGS_ERRORS, stored_messages
 
 __all__ = ['ProgressHook', 'ReadCounter', 'TopicKind', 'bag_span', 'bulk_mcap', 'bulk_payloads',
