@@ -25,7 +25,7 @@ _log = logging.getLogger(__name__)
 
 
 def check_series(
-    topic: str, stamps_ns: np.ndarray, fields: Mapping[str, np.ndarray], *, source: str = ''
+    topic: str, stamps_ns: np.ndarray, fields: Mapping[str, np.ndarray | None], *, source: str = ''
 ) -> None:
     """Apply the input rules to one decoded topic; raise a one-line InputError at the first violation.
 
@@ -95,7 +95,7 @@ def usable_samples(kind: str, decoded: Decoded) -> tuple[Decoded, int, str]:
     return (_select_rows(decoded, keep) if dropped else decoded), dropped, why
 
 
-def source_fields(kind: str, decoded: Decoded) -> dict[str, np.ndarray]:
+def source_fields(kind: str, decoded: Decoded) -> dict[str, np.ndarray | None]:
     """The fields of a source kind that must be finite (``check_series``), by message field path."""
     f = decoded.fields
     return {

@@ -9,7 +9,7 @@ conventions in this package."""
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -33,6 +33,7 @@ __all__ = [
     'decode_vector3', 'imu_series', 'odometry_series', 'pose_series', 'source_series',
 ]
 
+
 class Decoded(NamedTuple):
     """One topic as arrays: (N,) int64 header stamps and message field path -> (N, k) float64;
     frame_id: the header frame of the first message ('' for none)."""
@@ -41,8 +42,11 @@ class Decoded(NamedTuple):
     fields: dict[str, np.ndarray]
     frame_id: str = ''
 
-def _arrays(stamps: list[int], rows: list[tuple[float, ...]], width: int) -> tuple[np.ndarray, np.ndarray]:
+
+def _arrays(stamps: list[int], rows: Sequence[tuple[float, ...]],
+            width: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(stamps, dtype=np.int64), np.asarray(rows, dtype=np.float64).reshape(len(rows), width)
+
 
 def decode_imu(msgs: Iterable[Any]) -> Decoded:
     """sensor_msgs/Imu messages -> fields angular_velocity, linear_acceleration (and orientation).
@@ -63,6 +67,7 @@ def decode_imu(msgs: Iterable[Any]) -> Decoded:
         fields['orientation'] = quaternion
     return Decoded(t, fields)
 
+
 def decode_pose(msgs: Iterable[Any]) -> Decoded:
     """geometry_msgs/PoseStamped messages -> fields pose.position, pose.orientation."""
     stamps: list[int] = []
@@ -73,6 +78,7 @@ def decode_pose(msgs: Iterable[Any]) -> Decoded:
         rows.append((p.x, p.y, p.z, o.x, o.y, o.z, o.w))
     t, v = _arrays(stamps, rows, 7)
     return Decoded(t, {'pose.position': v[:, 0:3], 'pose.orientation': v[:, 3:7]})
+
 
 def decode_vector3(msgs: Iterable[Any]) -> Decoded:
     """geometry_msgs/Vector3Stamped messages -> field vector."""
@@ -85,8 +91,10 @@ def decode_vector3(msgs: Iterable[Any]) -> Decoded:
     t, v = _arrays(stamps, rows, 3)
     return Decoded(t, {'vector': v})
 
+
 def _first_frame(msgs: list[Any]) -> str:
     return str(msgs[0].header.frame_id) if msgs else ''
+
 
 def decode_pose_with_covariance(msgs: Iterable[Any]) -> Decoded:
     """PoseWithCovarianceStamped -> pose.position, pose.orientation, position_covariance (N, 3, 3) m^2."""
@@ -102,12 +110,14 @@ def decode_pose_with_covariance(msgs: Iterable[Any]) -> Decoded:
     return Decoded(t, {'pose.position': v[:, 0:3], 'pose.orientation': v[:, 3:7],
                        'pose.covariance': covariance}, _first_frame(msgs))
 
+
 def decode_point(msgs: Iterable[Any]) -> Decoded:
     """PointStamped -> field point (N, 3)."""
     msgs = list(msgs)
     stamps = [header_stamp_ns(m.header) for m in msgs]
     t, v = _arrays(stamps, [(m.point.x, m.point.y, m.point.z) for m in msgs], 3)
     return Decoded(t, {'point': v}, _first_frame(msgs))
+
 
 def decode_triple(msgs: Iterable[Any]) -> Decoded:
     """Vector3Stamped or PointStamped -> field vector (N, 3) (a radar's range, azimuth, elevation)."""
@@ -116,6 +126,7 @@ def decode_triple(msgs: Iterable[Any]) -> Decoded:
     xyz = [(m.vector if hasattr(m, 'vector') else m.point) for m in msgs]
     t, v = _arrays(stamps, [(a.x, a.y, a.z) for a in xyz], 3)
     return Decoded(t, {'vector': v}, _first_frame(msgs))
+
 
 def decode_navsatfix(msgs: Iterable[Any]) -> Decoded:
     """NavSatFix -> latitude, longitude (deg), altitude (m), status.status, position_covariance (N, 3, 3)
@@ -132,6 +143,7 @@ def decode_navsatfix(msgs: Iterable[Any]) -> Decoded:
                        'position_covariance': np.asarray(cov, dtype=np.float64).reshape(len(t), 3, 3),
                        'position_covariance_type': v[:, 4]}, _first_frame(msgs))
 
+
 def decode_twist_covariance(msgs: Iterable[Any]) -> Decoded:
     """TwistWithCovarianceStamped -> twist.twist.linear, twist.twist.angular (N, 3), twist.covariance
     (N, 6, 6)."""
@@ -144,6 +156,7 @@ def decode_twist_covariance(msgs: Iterable[Any]) -> Decoded:
     return Decoded(t, {'twist.twist.linear': v[:, :3], 'twist.twist.angular': v[:, 3:],
                        'twist.covariance': cov}, _first_frame(msgs))
 
+
 def decode_fluid_pressure(msgs: Iterable[Any]) -> Decoded:
     """FluidPressure -> fluid_pressure (Pa), variance (Pa^2; 0 = unknown)."""
     msgs = list(msgs)
@@ -151,12 +164,14 @@ def decode_fluid_pressure(msgs: Iterable[Any]) -> Decoded:
     t, v = _arrays(stamps, [(m.fluid_pressure, m.variance) for m in msgs], 2)
     return Decoded(t, {'fluid_pressure': v[:, 0], 'variance': v[:, 1]}, _first_frame(msgs))
 
+
 def decode_range(msgs: Iterable[Any]) -> Decoded:
     """Range -> range, min_range, max_range (m)."""
     msgs = list(msgs)
     stamps = [header_stamp_ns(m.header) for m in msgs]
     t, v = _arrays(stamps, [(m.range, m.min_range, m.max_range) for m in msgs], 3)
     return Decoded(t, {'range': v[:, 0], 'min_range': v[:, 1], 'max_range': v[:, 2]}, _first_frame(msgs))
+
 
 def decode_twist(msgs: Iterable[Any]) -> Decoded:
     """TwistWithCovarianceStamped or TwistStamped -> twist.linear (N, 3) m/s and velocity_covariance
@@ -174,6 +189,7 @@ def decode_twist(msgs: Iterable[Any]) -> Decoded:
     return Decoded(t, {'twist.linear': v, 'velocity_covariance': np.asarray(cov, dtype=np.float64).reshape(
         len(t), 3, 3)}, _first_frame(msgs))
 
+
 def decode_magnetic_field(msgs: Iterable[Any]) -> Decoded:
     """MagneticField -> magnetic_field (N, 3) T and magnetic_field_covariance (N, 3, 3) T^2 (0 = unknown)."""
     msgs = list(msgs)
@@ -183,6 +199,7 @@ def decode_magnetic_field(msgs: Iterable[Any]) -> Decoded:
     cov = np.asarray([np.asarray(m.magnetic_field_covariance, dtype=np.float64) for m in msgs],
                      dtype=np.float64).reshape(len(t), 3, 3)
     return Decoded(t, {'magnetic_field': v, 'magnetic_field_covariance': cov}, _first_frame(msgs))
+
 
 def decode_odometry(msgs: Iterable[Any]) -> Decoded:
     """nav_msgs/Odometry -> fields pose.pose.position/orientation, twist.twist.linear/angular, covariances."""
@@ -210,6 +227,7 @@ def decode_odometry(msgs: Iterable[Any]) -> Decoded:
         },
     )
 
+
 def imu_series(decoded: Decoded) -> ImuSeries:
     """Decoded Imu -> ImuSeries (float seconds)."""
     f = decoded.fields
@@ -220,6 +238,7 @@ def imu_series(decoded: Decoded) -> ImuSeries:
         orientation=np.ascontiguousarray(f['orientation']) if 'orientation' in f else None,
     )
 
+
 def pose_series(decoded: Decoded) -> PoseSeries:
     """Decoded PoseStamped -> PoseSeries (float seconds)."""
     f = decoded.fields
@@ -229,11 +248,13 @@ def pose_series(decoded: Decoded) -> PoseSeries:
         orientation=np.ascontiguousarray(f['pose.orientation']),
     )
 
+
 def air_data_series(decoded: Decoded) -> AirDataSeries:
     """Decoded Vector3Stamped -> AirDataSeries (float seconds)."""
     return AirDataSeries(
         t=ns_to_seconds(decoded.stamps_ns), velocity=np.ascontiguousarray(decoded.fields['vector'])
     )
+
 
 def source_series(name: str, kind: str, topic: str, decoded: Decoded) -> SourceSeries:
     """Decoded messages of one additional source -> SourceSeries (``core.records``; ROS frames)."""
@@ -268,6 +289,7 @@ def source_series(name: str, kind: str, topic: str, decoded: Decoded) -> SourceS
                         data={k: np.ascontiguousarray(v, dtype=np.float64) for k, v in data.items()},
                         frame_id=decoded.frame_id)
 
+
 def odometry_series(decoded: Decoded) -> OdometrySeries:
     """Decoded Odometry -> OdometrySeries (float seconds)."""
     f = decoded.fields
@@ -281,13 +303,15 @@ def odometry_series(decoded: Decoded) -> OdometrySeries:
         twist_covariance=np.ascontiguousarray(f['twist.covariance']),
     )
 
+
 def _parse_bool(text: str) -> bool:
     return text.strip().lower() in ('true', '1', 'yes')
+
 
 def _parse_optional_float(text: str) -> float | None:
     return None if text == '' else float(text)
 
-_ROW_SUFFIXES = {
+_ROW_SUFFIXES: dict[str, tuple[str, Callable[[str], Any]]] = {
     'std_error': ('std_error', float),
     'unit': ('unit', str),
     'free': ('free', _parse_bool),
@@ -295,6 +319,7 @@ _ROW_SUFFIXES = {
     'std_error_coloured': ('std_error_coloured', float),
     'true_value': ('true_value', _parse_optional_float),
 }
+
 
 def decode_parameters(msg: Any) -> tuple[list[ParameterRow], dict]:
     """A /fse/parameters DiagnosticArray -> (parameter rows in written order, summary dict).

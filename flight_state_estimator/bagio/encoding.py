@@ -62,7 +62,7 @@ _Pose = _T['geometry_msgs/msg/Pose']
 _Twist = _T['geometry_msgs/msg/Twist']
 _Transform = _T['geometry_msgs/msg/Transform']
 _KeyValue = _T['diagnostic_msgs/msg/KeyValue']
-_DiagnosticStatus = _T['diagnostic_msgs/msg/DiagnosticStatus']
+_DiagnosticStatus: Any = _T['diagnostic_msgs/msg/DiagnosticStatus']  # generated: its constants are untyped
 _ZERO9 = np.zeros(9)
 _NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)
 

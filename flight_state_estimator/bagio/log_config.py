@@ -40,7 +40,8 @@ def encode_log_config(
     t: float, parameters: dict[str, float], config: Sequence[ConfigValue], notes: Sequence[str]
 ) -> Iterator[tuple[int, memoryview]]:
     """The log's parameters, derived config values and notes, once at t (s)."""
-    KeyValue, Status = _T['diagnostic_msgs/msg/KeyValue'], _T['diagnostic_msgs/msg/DiagnosticStatus']
+    KeyValue = _T['diagnostic_msgs/msg/KeyValue']
+    Status: Any = _T['diagnostic_msgs/msg/DiagnosticStatus']  # a generated class: its constants are untyped
     Header, Time = _T['std_msgs/msg/Header'], _T['builtin_interfaces/msg/Time']
     ns = int(seconds_to_ns(np.array([t]), name='log_config.t')[0])
     statuses = [
@@ -83,7 +84,7 @@ def read_log_config(path: str | Path) -> tuple[dict[str, float], list[ConfigValu
         ]
         if not connections:
             return None
-        msg = None
+        msg: Any = None
         for c, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, c.msgtype)
     if msg is None:

@@ -80,6 +80,7 @@ MESSAGE_HEADER = np.dtype([('opcode', 'u1'), ('length', '<u8'), ('channel', '<u2
 _INDEX_ENTRY = np.dtype([('log_time', '<u8'), ('offset', '<u8')])
 _NO_TIME = 2**63 - 1  # rosbags' start time of an empty chunk / bag
 
+
 def _lz4_decompress(data: bytes) -> bytes:
     """lz4 chunks (some recorders' choice): lz4 is imported only for them, an optional dependency."""
     from lz4.frame import decompress

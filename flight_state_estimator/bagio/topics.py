@@ -15,12 +15,13 @@ import struct
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePath
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import ConnectionExtRosbag2
+from rosbags.rosbag2 import Reader as Reader2
 from rosbags.rosbag2.storage_mcap import get_qos
 
 from flight_state_estimator.core.repair import Repair
@@ -134,7 +135,8 @@ class ReadCounter:
 
     def _report(self) -> None:
         self.reported = self.done
-        self.hook(self.done, max(self.total, self.done))
+        if self.hook is not None:
+            self.hook(self.done, max(self.total, self.done))
 
 
 def _same_definition(reader: AnyReader, msgtype: str) -> bool:
@@ -168,7 +170,7 @@ def bulk_mcap(reader: AnyReader, path: Path, repairs: Sequence[Repair]) -> mcap_
     if path.is_file():
         return mcap_bulk.read_summary(path) if path.suffix == '.mcap' else None
     try:
-        if reader.readers[0].compression_mode:  # '' or None: none
+        if cast(Reader2, reader.readers[0]).compression_mode:  # '' or None: none (reader.is2, above)
             return None
         info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
         names = info['relative_file_paths']
@@ -221,7 +223,7 @@ def read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, lis
     found = None
     if summary is not None:
         found = bulk_payloads(summary, all_connections, [conns for _, _, conns in selected.values()],
-                                          counter := ReadCounter(listed, progress))
+                              counter := ReadCounter(listed, progress))
     if found is not None:
         for key, (stamps, payloads) in zip(selected, found, strict=True):
             raws[key], times[key] = payloads, stamps
@@ -244,7 +246,8 @@ def _frame_id(reader: AnyReader, msgtype: str, raw: bytes | memoryview) -> str:
     if not fields or fields[0][0] != 'header':
         return ''
     if not reader.is2:
-        return str(reader.deserialize(raw, msgtype).header.frame_id)
+        msg: Any = reader.deserialize(bytes(raw), msgtype)
+        return str(msg.header.frame_id)
     data = bytes(raw[:4096])
     length = struct.unpack_from('<I' if data[1] else '>I', data, 12)[0]
     return data[16:16 + max(length - 1, 0)].decode('utf-8', 'replace')

@@ -61,6 +61,7 @@ __all__ = [
 #: File name endings read as autopilot logs (anything else is a bag).
 LOG_SUFFIXES = ('.ulg', '.bin', '.log')
 
+
 def is_log(path: str | Path) -> bool:
     """Whether ``path`` is an autopilot log (by its ending; a bag otherwise)."""
     path = Path(path)
