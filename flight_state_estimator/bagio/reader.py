@@ -305,8 +305,8 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.bias_imu, m.IMU)]
         listed = sum(c.msgcount for topic, msgtype in wanted for c in connections_of(reader, topic, msgtype))
         counter = ReadCounter(listed, progress)
-        summary = bulk_mcap(reader, path, repairs) if bulk else None
-        read = read_raw(reader, wanted, counter, summary)
+        mcap_summary = bulk_mcap(reader, path, repairs) if bulk else None
+        read = read_raw(reader, wanted, counter, mcap_summary)
         counter.finish()
         span = bag_span(reader)
         for (topic, msgtype), (times, _) in zip(wanted, read, strict=True):
@@ -314,18 +314,18 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
             compare_counts(path, topic, times, listed_here, span, max_bad_fraction)
         (odometry_raw, wind_raw, *bias_raw, parameter_raw, wind_cov_raw, fix_raw,
          bias_imu_raw) = (payloads for _, payloads in read)
-        odometry = decode_payloads(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw, bulk)
+        odometry_decoded = decode_payloads(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw, bulk)
         wind_decoded = (decode_payloads(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw, bulk)
                         if wind_raw else None)
         wind_cov = (decode_payloads(reader, _WIND_COVARIANCE_KIND, m.TWIST_WITH_COVARIANCE_STAMPED,
                                     wind_cov_raw, bulk) if wind_cov_raw else None)
         fix = decode_payloads(reader, _FIX_KIND, m.NAV_SAT_FIX, fix_raw, bulk) if fix_raw else None
-        bias_msgs = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
+        bias_msgs: dict[str, list[Any]] = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
                      for key, raws in zip(bias_topics, bias_raw, strict=True)}
         bias_imu = reader.deserialize(bias_imu_raw[-1], m.IMU) if bias_imu_raw else None
         parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
-    odometry_stamps = odometry.stamps_ns
-    odometry = odometry_series(odometry)
+    odometry_stamps = odometry_decoded.stamps_ns
+    odometry = odometry_series(odometry_decoded)
     if not len(odometry.t):
         raise BagError(f'Reading {path}: topic {topics.odometry} has no message: not the output of a '
                        'finished estimate')
