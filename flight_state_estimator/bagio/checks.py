@@ -165,7 +165,7 @@ def _lost_span(times: np.ndarray, bag_span_ns: tuple[int, int] | None) -> tuple[
     if length <= 1.5 * typical or length <= 0:
         return None, ''
     return float(ns_to_seconds(start)), (f'; the largest stretch without it: record times '
-                                            f'{format_stamp(start)} to {format_stamp(end)}')
+                                         f'{format_stamp(start)} to {format_stamp(end)}')
 
 
 def stamps_against_record_times(decoded: dict[str, Decoded], record_ns: dict[str, Sequence[int]],

@@ -151,7 +151,7 @@ def _source_series(path: Path, source: SourceOptions, decoded: Decoded, listed: 
         raise InputError(empty_topic_text(path, source.topic, listed))
     if check:
         check_series(source.topic, decoded.stamps_ns, source_fields(source.kind, decoded),
-                       source=str(path))
+                     source=str(path))
     return source_series(source.name, source.kind, source.topic, decoded)
 
 
@@ -320,8 +320,10 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         wind_cov = (decode_payloads(reader, _WIND_COVARIANCE_KIND, m.TWIST_WITH_COVARIANCE_STAMPED,
                                     wind_cov_raw, bulk) if wind_cov_raw else None)
         fix = decode_payloads(reader, _FIX_KIND, m.NAV_SAT_FIX, fix_raw, bulk) if fix_raw else None
-        bias_msgs: dict[str, list[Any]] = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
-                     for key, raws in zip(bias_topics, bias_raw, strict=True)}
+        bias_msgs: dict[str, list[Any]] = {
+            key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
+            for key, raws in zip(bias_topics, bias_raw, strict=True)
+        }
         bias_imu = reader.deserialize(bias_imu_raw[-1], m.IMU) if bias_imu_raw else None
         parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
     odometry_stamps = odometry_decoded.stamps_ns

@@ -340,15 +340,15 @@ def _check_record(record: FlightRecord, topics: TopicNames, *, validate: bool) -
                 )
         if validate:
             check_series(topic, seconds_to_ns(t, name=f'record.{key}.t'), fields, source='record')
-    for series in record.sources:
-        t = _times(f'record.sources.{series.name}.t', series.t, finite=validate)
-        for name, values in series.data.items():
+    for source in record.sources:
+        t = _times(f'record.sources.{source.name}.t', source.t, finite=validate)
+        for name, values in source.data.items():
             if np.shape(values)[:1] != (len(t),):
-                raise InputError(f'record.sources.{series.name}.data[{name!r}] has shape {np.shape(values)}, '
+                raise InputError(f'record.sources.{source.name}.data[{name!r}] has shape {np.shape(values)}, '
                                  f'expected ({len(t)}, ...)')
         if validate:
-            check_series(series.topic, seconds_to_ns(t, name=f'record.sources.{series.name}.t'),
-                           series.data, source='record')
+            check_series(source.topic, seconds_to_ns(t, name=f'record.sources.{source.name}.t'),
+                         source.data, source='record')
 
 
 # ---------------------------------------------------------------------------------------------- API
@@ -389,7 +389,7 @@ def output_streams(
     for key in ('accel', 'gyro', 'attitude'):
         streams.append((getattr(topics, f'bias_{key}'), m.VECTOR3_STAMPED,
                         _Listed(encode_vector3(t_bias, getattr(b, key), frames.base_link,
-                                                 name='biases.t'))))
+                                               name='biases.t'))))
     model = str(outputs.summary.get('attitude_model', 'euler'))
     streams.append((topics.bias_imu, m.IMU, _Listed(encode_bias_imu(b, frames.base_link, model))))
     path = bulk_codec.encode_path(b.t, o, frames.map) if bulk else encode_path(b.t, o, frames.map)
