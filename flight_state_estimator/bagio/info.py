@@ -355,7 +355,8 @@ def is_output_bag(info: BagInfo) -> bool:
 def _source_candidates(summaries: tuple[TopicSummary, ...], firsts: dict[str, _FirstLook],
                        topics: TopicNames) -> tuple[SourceCandidate, ...]:
     """Every topic that fits a source type, besides the contract's /pose and /air_data and our outputs."""
-    out, taken = [], set()
+    out: list[SourceCandidate] = []
+    taken: set[str] = set()
     outputs = output_topics(topics)
     for t in summaries:
         if t.name in outputs:

@@ -440,7 +440,7 @@ def write_output(
     _plugin(bag_layout(path, storage)[0])
     latched = latched_topics(topics)
 
-    def qos(topic: str, items: object) -> str:  # a one-message topic (an estimate's, a reference's) latches
+    def qos(topic: str, items: object) -> Qos:  # a one-message topic (an estimate's, a reference's) latches
         once = topic in latched or (hasattr(items, '__len__') and len(items) == 1)
         return LATCHED_QOS if once else SERIES_QOS
 
