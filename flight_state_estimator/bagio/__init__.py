@@ -7,6 +7,7 @@ on the topics, frames and types of the interface contract (docs/frames-and-outpu
 
 from __future__ import annotations
 
+from .checks import check_series
 from .info import (
     BagInfo,
     PoseSummary,
@@ -16,10 +17,9 @@ from .info import (
     describe_bag,
     format_bag_info,
     format_sources,
-    suggest_config,
 )
-from .messages import check_series
-from .reader import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages, read_flight, read_output
+from .raw import BagTopics, RawMessage, bag_topics, has_tf_tree, raw_messages
+from .reader import read_flight, read_output
 from .writer import bag_layout, latched_topics, output_streams, write_input_bag, write_output
 
 __all__ = [
@@ -42,7 +42,6 @@ __all__ = [
     'raw_messages',
     'read_flight',
     'read_output',
-    'suggest_config',
     'write_input_bag',
     'write_output',
 ]

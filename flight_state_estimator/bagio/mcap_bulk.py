@@ -26,6 +26,11 @@ payloads. Whatever this does not handle (no summary or no chunk index, a chunk w
 indexes that disagree with the statistics or the chunk, an unknown compression, a checksum mismatch, a
 read error) makes it return None: the caller then reads the bag through rosbags, which reports any
 damage the way it always has.
+
+One module of ~850 lines on purpose: it holds one job, the MCAP record layout in numpy, and its writer
+and reader share that layout (the record and message-header structs, the chunk and index formats, the
+byte helpers) and are checked against each other and against rosbags byte for byte; split, each half
+would import the other's private layout.
 """
 
 from __future__ import annotations
@@ -74,6 +79,7 @@ MESSAGE_HEADER = np.dtype([('opcode', 'u1'), ('length', '<u8'), ('channel', '<u2
                            ('log_time', '<u8'), ('publish_time', '<u8')])
 _INDEX_ENTRY = np.dtype([('log_time', '<u8'), ('offset', '<u8')])
 _NO_TIME = 2**63 - 1  # rosbags' start time of an empty chunk / bag
+
 
 def _lz4_decompress(data: bytes) -> bytes:
     """lz4 chunks (some recorders' choice): lz4 is imported only for them, an optional dependency."""

@@ -1,42 +1,21 @@
-"""Read recorded flights (and our own output bags) into ``core.records`` arrays.
+"""Read recorded flights and our own output bags into ``core.records``: which topics and sources to read,
+and the record they make.
 
-Any bag ``rosbags.highlevel.AnyReader`` opens: a rosbag2 directory (sqlite3 or mcap), a bare ``.mcap`` /
-``.db3`` file, or a ROS 1 ``.bag``. Message definitions come from the bag; bags without any use the
-ROS 2 Jazzy typestore. Time is the header stamp, never the record time.
-
-Each input topic is read in three steps: select its connections (presence, type and count checks),
-collect its raw payloads (from an indexed .mcap by ``mcap_bulk.read_messages``: the payloads of a topic
-in one buffer, no Python object per message; from anything else, or when that declines, through
-rosbags' ``AnyReader.messages``, one message at a time), decode them (in bulk with numpy over the CDR
-bytes, ``bulk.decode_*``, where the bag is rosbag2, the type's definition in the bag is Jazzy's and
-every payload fits the layout; else ``TopicKind.decode_messages`` per deserialized message), then
-``messages.check_series`` applies the input rules.
+Time is the header stamp, never the record time. Each input topic is selected, collected and decoded by
+``topics`` (in bulk where the bag allows), then ``checks`` applies the input rules (finite values,
+increasing stamps, nothing read short of what the bag lists); the bag itself is opened by ``opening``.
 Every failure is a one-line ``BagError`` (the file) or ``InputError`` (its content).
 """
 
 from __future__ import annotations
 
 import logging
-import os
-import shutil
-import struct
-import tempfile
-import zlib
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass, field
-from pathlib import Path, PurePath
-from typing import Any, NamedTuple
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
-import yaml
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.interfaces import ConnectionExtRosbag2
-from rosbags.rosbag1 import ReaderError as Reader1Error
-from rosbags.rosbag2 import ReaderError as Reader2Error
-from rosbags.rosbag2.storage_mcap import get_qos
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
+from rosbags.highlevel import AnyReader
 
 from flight_state_estimator.core.options import SOURCE_KINDS, SourceOptions
 from flight_state_estimator.core.records import (
@@ -47,518 +26,86 @@ from flight_state_estimator.core.records import (
     SourceSeries,
     WindSeries,
 )
-from flight_state_estimator.core.repair import Repair, stamp_offset_repair
+from flight_state_estimator.core.repair import Repair
 from flight_state_estimator.errors import BagError, InputError
 from flight_state_estimator.params.names import DEFAULT_TOPICS, TopicNames
 
 from . import bulk as bulk_codec
-from . import mcap_bulk
 from . import messages as m
+from .checks import (
+    DEFAULT_MAX_BAD_FRACTION,
+    check_series,
+    compare_counts,
+    source_fields,
+    stamps_against_record_times,
+    usable_samples,
+)
+from .decoding import (
+    Decoded,
+    air_data_series,
+    decode_fluid_pressure,
+    decode_imu,
+    decode_magnetic_field,
+    decode_navsatfix,
+    decode_odometry,
+    decode_parameters,
+    decode_point,
+    decode_pose,
+    decode_pose_with_covariance,
+    decode_range,
+    decode_triple,
+    decode_twist,
+    decode_twist_covariance,
+    decode_vector3,
+    imu_series,
+    odometry_series,
+    pose_series,
+    source_series,
+)
+from .opening import one_line, open_bag
+from .references import references_of
+from .stamps import header_stamp_ns, ns_to_seconds
+from .tf import static_transforms
+from .topics import (
+    ProgressHook,
+    ReadCounter,
+    TopicKind,
+    bag_span,
+    bulk_mcap,
+    connections_of,
+    decode_payloads,
+    empty_topic_text,
+    read_raw,
+    read_topics,
+    select_topic,
+    topics_present,
+)
 
-__all__ = ['DEFAULT_MAX_BAD_FRACTION', 'TF_TOPICS', 'BagTopics', 'ProgressHook', 'RawMessage', 'TopicKind',
-           'bag_topics', 'compare_counts', 'has_tf_tree', 'open_bag', 'raw_messages', 'read_flight',
-           'read_output', 'stored_messages']
+__all__ = ['IMU_KIND', 'POSE_KIND', 'AIR_DATA_KIND', 'read_flight', 'read_output']
 
 _log = logging.getLogger(__name__)
 
-#: ``input.max_bad_fraction``'s default: most of a topic that may be lost before it is refused.
-DEFAULT_MAX_BAD_FRACTION = 0.01
 
-def _storage_errors() -> tuple[type[BaseException], ...]:
-    """The error bases of the storage libraries below rosbags (apsw: sqlite3; lz4, zstd: mcap chunks)."""
-    found: list[type[BaseException]] = []
-    for module, name in (('apsw', 'Error'), ('zstandard', 'ZstdError'), ('lz4.frame', 'LZ4FrameError')):
-        try:
-            found.append(getattr(__import__(module, fromlist=[name]), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(found)
-
-
-#: What rosbags (and the storage below it) raises for unreadable, foreign or corrupt files.
-ROSBAGS_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError,
-    Reader1Error,
-    Reader2Error,
-    SerdeError,
-    TypesysError,
-    OSError,
-    EOFError,
-    struct.error,
-    # what corrupt content raises inside rosbags and its storage libraries:
-    OverflowError,
-    ValueError,
-    IndexError,
-    zlib.error,
-    *_storage_errors(),
-)
-
-
-@dataclass(frozen=True)
-class TopicKind:
-    """How one input topic is decoded.
-
-    key: the TopicNames field, also the config key ``topics.<key>`` that remaps it. decode_messages:
-    deserialized messages -> Decoded (works for every bag format). decode_cdr: optional bulk decoder of
-    raw CDR payloads (rosbag2 only) returning Decoded, or None when the payloads do not fit its layout.
-    """
-
-    key: str
-    msgtype: str
-    decode_messages: Callable[[Iterable[Any]], m.Decoded]
-    decode_cdr: Callable[[Sequence[bytes]], m.Decoded | None] | None = None
-
-
-IMU_KIND = TopicKind('imu', m.IMU, m.decode_imu, bulk_codec.decode_imu)
-POSE_KIND = TopicKind('pose', m.POSE_STAMPED, m.decode_pose, bulk_codec.decode_pose)
-AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
-
-
-def _one_line(err: BaseException) -> str:
-    return ' '.join(str(err).split()) or type(err).__name__
-
-
-@contextmanager
-def open_bag(path: str | Path, repairs: list[Repair] | None = None) -> Iterator[AnyReader]:
-    """Open any bag for reading; rosbags errors become ``BagError('Reading <path>: ...')``.
-
-    Two repairs, each logged and appended to ``repairs``; the input is never modified: a rosbag2
-    directory without metadata.yaml (still being recorded, or its recorder was killed) is read from its
-    .mcap / .db3 files directly; an .mcap without its footer (truncated, or still being written) is
-    read from a copy cut after its last complete record, with a footer added.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise BagError(
-            f'Reading {path}: no such file or directory; give a rosbag2 directory, an .mcap / .db3 '
-            'file or a ROS 1 .bag'
-        )
-    with tempfile.TemporaryDirectory(prefix='fse-salvage-') as scratch:
-        targets = _readable_paths(path, Path(scratch), repairs if repairs is not None else [])
-        with _opened(path, targets) as reader:
-            yield reader
-
-
-@contextmanager
-def _opened(path: Path, targets: list[Path]) -> Iterator[AnyReader]:
-    try:
-        reader = AnyReader(targets, default_typestore=m.TYPESTORE)
-        reader.open()
-    except ROSBAGS_ERRORS + (TypeError,) as err:
-        if isinstance(err, TypeError) and not _raised_in_rosbags(err):
-            raise  # ours: a bug, not the bag
-        mismatch = _type_hash_mismatch(path) if 'hash mismatch' in str(err) else None
-        if mismatch:
-            raise BagError(f'Reading {path}: {mismatch}') from err
-        hint = _corrupt_hint(err) or ' (not a readable rosbag2 directory, .mcap / .db3 file or ROS 1 .bag)'
-        raise BagError(f'Reading {path}: {_short(err, path)}{hint}') from err
-    try:
-        yield reader
-    except ROSBAGS_ERRORS + (TypeError,) as err:
-        if isinstance(err, TypeError) and not _raised_in_rosbags(err):
-            raise  # ours: a bug, not the bag
-        raise BagError(f'Reading {path}: {_short(err, path)}{_corrupt_hint(err)} (the bag is corrupt or '
-                       'truncated: re-copy it from the recorder)') from err
-    finally:
-        try:
-            reader.close()
-        except ROSBAGS_ERRORS:  # pragma: no cover - closing a file we read
-            pass
-
-
-_MCAP_MAGIC = b'\x89MCAP0\r\n'
-_MCAP_DATA_END, _MCAP_LAST_OPCODE = 0x0F, 0x10
-#: DataEnd (crc 0) + Footer (no summary, crc 0) + magic: what a cut .mcap needs to be read by a scan.
-_MCAP_TAIL = (bytes([_MCAP_DATA_END]) + (4).to_bytes(8, 'little') + bytes(4)
-              + bytes([0x02]) + (20).to_bytes(8, 'little') + bytes(20) + _MCAP_MAGIC)
-
-
-def _corrupt_hint(err: BaseException) -> str:
-    if 'malformed' in str(err) or type(err).__module__.startswith('apsw'):
-        return '; an interrupted sqlite3 recording can often be recovered with `sqlite3 FILE .recover`'
-    return ''
-
-
-def _raised_in_rosbags(err: BaseException) -> bool:
-    """The exception comes from rosbags' own code (which raises TypeError on some damaged content, e.g.
-    ord() of the empty read past a chunk's end)."""
-    trace = err.__traceback__
-    while trace is not None and trace.tb_next is not None:
-        trace = trace.tb_next
-    return trace is not None and f'{os.sep}rosbags{os.sep}' in trace.tb_frame.f_code.co_filename
-
-
-def _type_hash_mismatch(path: Path) -> str | None:
-    """The topic whose type in metadata.yaml does not match the type hash listed with it, in words."""
-    try:
-        text = (path / 'metadata.yaml').read_text(encoding='utf-8')
-        info = yaml.safe_load(text)['rosbag2_bagfile_information']
-        listed = [(t['topic_metadata']['name'], t['topic_metadata']['type'],
-                   t['topic_metadata'].get('type_description_hash', ''))
-                  for t in info['topics_with_message_count']]
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError):
-        return None
-    for topic, msgtype, digest in listed:
-        try:
-            if not digest or m.TYPESTORE.hash_rihs01(msgtype) == digest:
-                continue
-        except ROSBAGS_ERRORS + (KeyError,):
-            continue
-        owner = next((name for name in m.TYPESTORE.fielddefs if _hash_or_none(name) == digest), None)
-        what = f'the hash of {owner}' if owner else 'the hash of another type'
-        return (f'topic {topic}: metadata.yaml lists its type as {msgtype}, but its type_description_hash is '
-                f'{what}: the metadata was edited or damaged; fix the type of {topic} in metadata.yaml')
-    return None
-
-
-def _hash_or_none(msgtype: str) -> str | None:
-    try:
-        return m.TYPESTORE.hash_rihs01(msgtype)
-    except ROSBAGS_ERRORS + (KeyError,):
-        return None
-
-
-def _short(err: BaseException, path: Path) -> str:
-    """The library's message in one line, the bag's own folder left out of the file names it gives."""
-    text = _one_line(err)
-    if path.is_dir():
-        text = text.replace(f'{path.absolute()}/', '').replace(f'{path}/', '')
-    return text[:160]
-
-
-def _readable_paths(path: Path, scratch: Path, repairs: list[Repair]) -> list[Path]:
-    """What to hand to rosbags for ``path`` (see ``open_bag``): itself, or its storage files / copies."""
-    files = [path] if path.is_file() else []
-    directory_without_metadata = path.is_dir() and not (path / 'metadata.yaml').exists()
-    if path.is_dir():
-        files = sorted(f for f in [*path.glob('*.mcap'), *path.glob('*.db3')] if f.is_file())
-    if not files:
-        return [path]  # rosbags says what is missing
-    cut = [f for f in files if f.suffix == '.mcap' and _mcap_without_footer(f)]
-    for f in files:
-        problem = mcap_bulk.structure_problem(f) if f.suffix == '.mcap' and f not in cut else None
-        if problem:  # before rosbags, which would read (and allocate) whatever a damaged length says
-            raise BagError(f'Reading {path}: {f.name}: {problem}; the file is damaged: re-copy it from the '
-                           'recorder')
-    if not directory_without_metadata and not cut:
-        return [path]
-    if directory_without_metadata:
-        text = (f'{path}: no metadata.yaml (still being recorded, or its recorder was stopped hard): reading '
-                f'{", ".join(f.name for f in files)} directly')
-        _log.warning('%s', text)
-        repairs.append(Repair('bag', 'no_metadata', len(files), None, text))
-    out = []
-    for f in files:
-        out.append(_salvage_mcap(f, scratch, repairs) if f in cut else f)
-    return out
-
-
-def _mcap_without_footer(path: Path) -> bool:
-    with path.open('rb') as fh:
-        head = fh.read(8)
-        if head != _MCAP_MAGIC or path.stat().st_size < 16:
-            return False  # not an mcap at all: rosbags says so
-        fh.seek(-8, 2)
-        return fh.read(8) != _MCAP_MAGIC
-
-
-def _salvage_mcap(path: Path, scratch: Path, repairs: list[Repair]) -> Path:
-    """A copy of a cut .mcap up to its last complete top-level record, with a footer: readable by a scan."""
-    size = path.stat().st_size
-    end, chunks = 8, 0
-    with path.open('rb') as fh:
-        fh.seek(8)
-        while True:
-            head = fh.read(9)
-            if len(head) < 9:
-                break
-            opcode, length = head[0], int.from_bytes(head[1:], 'little')
-            stop = end + 9 + length
-            if opcode == 0 or opcode >= _MCAP_LAST_OPCODE or stop > size or opcode == _MCAP_DATA_END:
-                break
-            chunks += opcode == 0x06
-            end = stop
-            fh.seek(stop)
-        if not chunks:
-            raise BagError(f'Reading {path}: the .mcap file ends after {size} bytes without its footer and '
-                           'holds no complete chunk of messages (cut before anything was written): nothing '
-                           'to recover')
-        target = scratch / path.name
-        with target.open('wb') as out:
-            fh.seek(0)
-            shutil.copyfileobj(_limited(fh, end), out)
-            out.write(_MCAP_TAIL)
-    text = (f'{path}: the .mcap file has no footer (truncated, or still being recorded): read its {chunks} '
-            f'complete chunks ({end} of {size} bytes) from a repaired copy; messages after them are lost')
-    _log.warning('%s', text)
-    repairs.append(Repair('bag', 'mcap_salvaged', chunks, None, text))
-    return target
-
-
-def _limited(fh: Any, count: int) -> Any:
-    """A file-like object reading the first ``count`` bytes of ``fh`` (from its current position)."""
-    class Limited:
-        left = count
-
-        def read(self, n: int = -1) -> bytes:
-            n = self.left if n < 0 else min(n, self.left)
-            data = fh.read(n)
-            self.left -= len(data)
-            return data
-
-    return Limited()
-
-
-def stored_messages(reader: AnyReader, **selection: Any) -> Iterator[tuple[Any, int, bytes | memoryview]]:
-    """``reader.messages(**selection)`` without the ones whose stored data is not bytes (a sqlite3 row of
-    TEXT, say): those are skipped, so that the topic reads short of what the bag lists and
-    ``compare_counts`` counts them (a repair, or an error beyond input.max_bad_fraction)."""
-    for connection, ns, raw in reader.messages(**selection):
-        if isinstance(raw, (bytes, bytearray, memoryview)):
-            yield connection, ns, raw
-        else:
-            _log.debug('%s: a message at record time %d is stored as %s, not bytes: skipped',
-                       connection.topic, ns, type(raw).__name__)
-
-
-def _same_type(reader: AnyReader, kind: TopicKind) -> str:
-    """' did you mean X (of that type)?' for topics of the expected type, else ''."""
-    names = sorted(name for name, info in reader.topics.items() if info.msgtype == kind.msgtype)
-    if not names:
-        return f' no topic of type {kind.msgtype} is present;'
-    shown = ' or '.join(names[:3])
-    return f' did you mean {shown} (of type {kind.msgtype}: topics.{kind.key}:={names[0]})?'
-
-
-def _topics_present(reader: AnyReader) -> str:
-    items = [
-        f'{name} [{info.msgtype or "mixed types"}, {info.msgcount} msgs]'
-        for name, info in reader.topics.items()
-    ]
-    return ', '.join(items) if items else 'none'
-
-
-def _select(reader: AnyReader, path: Path, topic: str, kind: TopicKind, *, required: bool) -> list | None:
-    """The connections of a topic after the presence and type checks; None when optional and unusable."""
-    connections = [c for c in reader.connections if c.topic == topic]
-    if not connections:
-        if required:
-            raise InputError(
-                f'{path}: required topic {topic} ({kind.msgtype}) not in the bag;{_same_type(reader, kind)} '
-                f'topics present: {_topics_present(reader)}; remap it with the config key topics.{kind.key}'
-            )
-        return None
-    wrong = sorted({c.msgtype for c in connections if c.msgtype != kind.msgtype})
-    if wrong:
-        text = (
-            f'{path}: topic {topic} has type {", ".join(wrong)}, expected {kind.msgtype}; point '
-            f'topics.{kind.key} at a {kind.msgtype} topic'
-        )
-        if required:
-            raise InputError(text)
-        _log.warning('%s (not needed: ignored)', text)
-        return None
-    return connections
-
-
-def _empty_text(path: Path, topic: str, listed: int) -> str:
-    if listed:
-        return (
-            f'{path}: topic {topic}: 0 messages read although the bag lists {listed}; rosbags could not read '
-            'them (written by an unsupported tool, or truncated): re-record or convert the bag'
-        )
-    return f'{path}: topic {topic} is present but has 0 messages: nothing was recorded on it'
-
-
-#: Signature of a reading progress hook: (messages read so far, messages the bag lists).
-ProgressHook = Callable[[int, int], None]
-
-_PROGRESS_EVERY = 2000  # messages between two progress calls
-
-
-class _Counter:
-    """Counts messages read and calls the hook every ``_PROGRESS_EVERY`` messages and at the end."""
-
-    def __init__(self, total: int, hook: ProgressHook | None) -> None:
-        self.total, self.done, self.reported, self.hook = total, 0, 0, hook
-        if hook is not None:
-            hook(0, total)
-
-    def tick(self) -> None:
-        self.done += 1
-        if self.hook is not None and self.done % _PROGRESS_EVERY == 0:
-            self._report()
-
-    def advance(self, count: int) -> None:
-        """``count`` messages read at once (a chunk of the bulk reader)."""
-        self.done += count
-        if self.hook is not None and self.done - self.reported >= _PROGRESS_EVERY:
-            self._report()
-
-    def finish(self) -> None:
-        if self.hook is not None and self.reported != self.done:
-            self._report()
-
-    def _report(self) -> None:
-        self.reported = self.done
-        self.hook(self.done, max(self.total, self.done))
-
-
-def _same_definition(reader: AnyReader, msgtype: str) -> bool:
-    """The bag defines msgtype (and every type in it) exactly as ROS 2 Jazzy: the bulk layout holds."""
-    try:
-        return reader.typestore.generate_msgdef(msgtype) == m.TYPESTORE.generate_msgdef(msgtype)
-    except ROSBAGS_ERRORS + (KeyError,):
-        return False
-
-
-def _decode(reader: AnyReader, kind: TopicKind, msgtype: str, payloads: Sequence[bytes],
-            bulk_ok: bool = True) -> m.Decoded:
-    """One topic's payloads decoded: in bulk where it applies, else per message (see module docstring)."""
-    if bulk_ok and kind.decode_cdr is not None and reader.is2 and _same_definition(reader, msgtype):
-        result = kind.decode_cdr(payloads)
-        if result is not None:
-            return result
-        _log.debug('%s: payloads do not fit the fixed %s layout: decoding per message', kind.key, msgtype)
-    return kind.decode_messages(reader.deserialize(raw, msgtype) for raw in payloads)
-
-
-def bulk_mcap(reader: AnyReader, path: Path, repairs: Sequence[Repair]) -> mcap_bulk.Summary | None:
-    """The summary of the one indexed .mcap file rosbags reads for ``path``, if the bulk reader may read it.
-
-    None (read through rosbags) for anything else: a repaired bag (salvaged .mcap, no metadata.yaml),
-    sqlite3, several storage files, compression by file or message, an .mcap without summary or chunk
-    index, ROS 1.
-    """
-    if repairs or not reader.is2 or len(reader.readers) != 1:
-        return None
-    if path.is_file():
-        return mcap_bulk.read_summary(path) if path.suffix == '.mcap' else None
-    try:
-        if reader.readers[0].compression_mode:  # '' or None: none
-            return None
-        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-        names = info['relative_file_paths']
-        if info['storage_identifier'] != 'mcap' or len(names) != 1:
-            return None
-        return mcap_bulk.read_summary(path / PurePath(names[0]).name)
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
-        return None
-
-
-def _bulk_payloads(summary: mcap_bulk.Summary, connections: Sequence[Any], groups: Sequence[Sequence[Any]],
-                   counter: _Counter) -> list[mcap_bulk.Messages] | None:
-    """(record times, payloads) of the messages of each group of ``connections``, or None (use rosbags).
-
-    A channel of the file belongs to the first connection with its topic, type, serialization format
-    and QoS profiles, the rule by which rosbags maps a bag's storage channels to the connections asked.
-    """
-    try:
-        exts = {cid: ConnectionExtRosbag2(ch.encoding, get_qos(ch.metadata))
-                for cid, ch in summary.channels.items()}
-    except ROSBAGS_ERRORS:
-        return None
-    owner: dict[int, int] = {}  # channel id -> id() of its connection
-    for cid, ch in summary.channels.items():
-        match = next((c for c in connections
-                      if c.topic == ch.topic and c.msgtype == ch.schema and c.ext == exts[cid]), None)
-        if match is not None:
-            owner[cid] = id(match)
-    members = [{id(c) for c in group} for group in groups]
-    channel_groups = [{cid for cid, conn in owner.items() if conn in ids} for ids in members]
-    return mcap_bulk.read_messages(summary, channel_groups, counter.advance)
-
-
-def _read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                 progress: ProgressHook | None = None, *, bulk_ok: bool = True,
-                 record_ns: dict[str, Sequence[int]] | None = None,
-                 summary: mcap_bulk.Summary | None = None,
-                 frame_ids: dict[str, str] | None = None) -> dict[str, m.Decoded]:
-    """Read the raw payloads of every selected topic in one pass, then decode each topic.
-
-    Several keys may select the same topic (two sources on one topic): each gets the payloads.
-    ``record_ns``, when given, receives the record (log) time of every message per topic key;
-    ``frame_ids`` the header frame_id of each key's first message.
-    ``summary``: of the bag's indexed .mcap (``bulk_mcap``): its payloads are read in bulk."""
-    unique = {(id(c.owner), c.id): c for _, _, conns in selected.values() for c in conns}
-    all_connections = list(unique.values())
-    listed = sum(c.msgcount for c in all_connections)
-    raws: dict[str, Sequence[bytes]] = {}
-    times: dict[str, Sequence[int]] = record_ns if record_ns is not None else {}
-    found = None
-    if summary is not None:
-        found = _bulk_payloads(summary, all_connections, [conns for _, _, conns in selected.values()],
-                               counter := _Counter(listed, progress))
-    if found is not None:
-        for key, (stamps, payloads) in zip(selected, found, strict=True):
-            raws[key], times[key] = payloads, stamps
-        counter.finish()
-    else:
-        raws.update(_read_messages(reader, selected, all_connections, times, _Counter(listed, progress)))
-    decoded: dict[str, m.Decoded] = {}
-    for key, (_, kind, conns) in selected.items():
-        if frame_ids is not None and len(raws[key]):
-            frame_ids[key] = _frame_id(reader, conns[0].msgtype, raws[key][0])
-        decoded[key] = _decode(reader, kind, conns[0].msgtype, raws[key], bulk_ok)
-        raws[key] = []  # free the payloads as soon as they are decoded
-    return decoded
-
-
-def _frame_id(reader: AnyReader, msgtype: str, raw: bytes | memoryview) -> str:
-    """The header frame_id of one payload: read from the CDR bytes (encapsulation header, stamp, string
-    length, characters) for rosbag2; deserialized for ROS 1. '' for a type without a header."""
-    fields = reader.typestore.fielddefs.get(msgtype, ((), ()))[1]
-    if not fields or fields[0][0] != 'header':
-        return ''
-    if not reader.is2:
-        return str(reader.deserialize(raw, msgtype).header.frame_id)
-    data = bytes(raw[:4096])
-    length = struct.unpack_from('<I' if data[1] else '>I', data, 12)[0]
-    return data[16:16 + max(length - 1, 0)].decode('utf-8', 'replace')
-
-
-def _bag_span(reader: AnyReader) -> tuple[int, int] | None:
-    """The record times (int ns) of the bag's first and last message as its metadata lists them."""
-    if not reader.message_count:
-        return None
-    return int(reader.start_time), int(reader.end_time) - 1  # end_time: exclusive
-
-
-def _read_messages(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                   connections: list[Any], times: dict[str, Sequence[int]],
-                   counter: _Counter) -> dict[str, list[bytes]]:
-    """The payloads (and, into ``times``, record times) of each key, one message at a time by rosbags."""
-    raws: dict[str, list[bytes]] = {key: [] for key in selected}
-    stamps: dict[str, list[int]] = {key: [] for key in selected}
-    keys_of: dict[tuple[int, int], list[str]] = {}  # (storage, id): unique also over several files
-    for key, (_, _, conns) in selected.items():
-        for c in conns:
-            keys_of.setdefault((id(c.owner), c.id), []).append(key)
-    for connection, ns, raw in stored_messages(reader, connections=connections):
-        for key in keys_of[id(connection.owner), connection.id]:
-            raws[key].append(raw)
-            stamps[key].append(ns)
-        counter.tick()
-    counter.finish()
-    times.update(stamps)
-    return raws
+IMU_KIND = TopicKind('imu', m.IMU, decode_imu, bulk_codec.decode_imu)
+POSE_KIND = TopicKind('pose', m.POSE_STAMPED, decode_pose, bulk_codec.decode_pose)
+AIR_DATA_KIND = TopicKind('air_data', m.VECTOR3_STAMPED, decode_vector3, bulk_codec.decode_vector3)
 
 
 #: Decoder per additional source type (``core.options.SOURCE_KINDS``; imu_orientation reads an Imu).
-_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], m.Decoded]] = {
-    'pose': m.decode_pose,
-    'pose_covariance': m.decode_pose_with_covariance,
-    'point': m.decode_point,
-    'navsatfix': m.decode_navsatfix,
-    'radar': m.decode_triple,
-    'baro': m.decode_fluid_pressure,
-    'altitude': m.decode_range,
-    'imu_orientation': m.decode_imu,
-    'gnss_velocity': m.decode_twist,
-    'magnetometer': m.decode_magnetic_field,
+_SOURCE_DECODERS: dict[str, Callable[[Iterable[Any]], Decoded]] = {
+    'pose': decode_pose,
+    'pose_covariance': decode_pose_with_covariance,
+    'point': decode_point,
+    'navsatfix': decode_navsatfix,
+    'radar': decode_triple,
+    'baro': decode_fluid_pressure,
+    'altitude': decode_range,
+    'imu_orientation': decode_imu,
+    'gnss_velocity': decode_twist,
+    'magnetometer': decode_magnetic_field,
 }
 #: Bulk decoders of the additional sources whose type has a fixed layout (``bulk.SCHEMAS``).
-_SOURCE_BULK: dict[tuple[str, str], Callable[[Sequence[bytes]], m.Decoded | None]] = {
+_SOURCE_BULK: dict[tuple[str, str], Callable[[Sequence[bytes]], Decoded | None]] = {
     ('pose', m.POSE_STAMPED): bulk_codec.decode_pose,
     ('imu_orientation', m.IMU): bulk_codec.decode_imu,
 }
@@ -572,7 +119,7 @@ def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list
     if not connections:
         raise InputError(
             f'{path}: topic {source.topic} of source {source.name} ({" or ".join(spec.msgtypes)}) not in the '
-            f'bag; topics present: {_topics_present(reader)}; set {key}.topic or remove {source.name} from '
+            f'bag; topics present: {topics_present(reader)}; set {key}.topic or remove {source.name} from '
             'sources.names'
         )
     wrong = sorted({c.msgtype for c in connections if c.msgtype not in spec.msgtypes})
@@ -584,7 +131,7 @@ def _select_source(reader: AnyReader, path: Path, source: SourceOptions) -> list
     return connections
 
 
-def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed: int,
+def _source_series(path: Path, source: SourceOptions, decoded: Decoded, listed: int,
                    check: bool = True) -> SourceSeries:
     """Apply the source's validity rules (dropped samples are counted) and, with ``check``, the input
     rules (else ``core.repair`` repairs what it can)."""
@@ -594,68 +141,18 @@ def _source_series(path: Path, source: SourceOptions, decoded: m.Decoded, listed
             '(orientation_covariance[0] = -1, or zero quaternions); remove the source or record the AHRS '
             'orientation in the Imu messages'
         )
-    decoded, dropped, why = m.usable_samples(source.kind, decoded)
+    decoded, dropped, why = usable_samples(source.kind, decoded)
     if dropped:
         _log.warning('%s: source %s (%s): %d of %d samples %s dropped', path, source.name, source.topic,
                      dropped, dropped + len(decoded.stamps_ns), why)
     if len(decoded.stamps_ns) == 0:
         if dropped:
             raise InputError(f'{path}: source {source.name} ({source.topic}): every sample is {why}')
-        raise InputError(_empty_text(path, source.topic, listed))
+        raise InputError(empty_topic_text(path, source.topic, listed))
     if check:
-        m.check_series(source.topic, decoded.stamps_ns, m.source_fields(source.kind, decoded),
-                       source=str(path))
-    return m.source_series(source.name, source.kind, source.topic, decoded)
-
-
-def compare_counts(path: Path, topic: str, record_ns: Sequence[int] | np.ndarray, listed: int,
-                   bag_span_ns: tuple[int, int] | None = None,
-                   max_bad_fraction: float = DEFAULT_MAX_BAD_FRACTION) -> Repair | None:
-    """What was read of ``topic`` (its record times, int ns) against the ``listed`` count of the bag's
-    metadata.yaml / mcap statistics: None when they agree; a counted Repair naming the time span lost
-    when fewer messages than listed could be read, up to ``max_bad_fraction`` of them (or when the
-    bag lists fewer than it holds); above it a BagError. Logged as a warning."""
-    read = len(record_ns)
-    if read == listed:
-        return None
-    times = np.sort(np.asarray(record_ns, dtype=np.int64))
-    if read > listed:
-        repair = Repair(topic, 'unlisted', read - listed, None,
-                        f'{path}: topic {topic}: {read} messages read, but the bag lists {listed} (its '
-                        'metadata is out of date): all of them are used')
-    else:
-        lost = listed - read
-        first, where = _lost_span(times, bag_span_ns)
-        if lost > max_bad_fraction * listed:
-            raise BagError(f'{path}: topic {topic}: only {read} of the {listed} messages the bag lists could '
-                           f'be read ({100.0 * lost / listed:.3g}% lost{where}), more than '
-                           f'input.max_bad_fraction ({100.0 * max_bad_fraction:g}%): the file is damaged; '
-                           're-copy it from the recorder')
-        repair = Repair(topic, 'unread', lost, first,
-                        f'{path}: topic {topic}: {lost} of the {listed} messages the bag lists could not be '
-                        f'read (the file is damaged{where}); using the {read} read')
-    _log.warning('%s', repair.detail)
-    return repair
-
-
-def _lost_span(times: np.ndarray, bag_span_ns: tuple[int, int] | None) -> tuple[float | None, str]:
-    """(start of the lost span in s or None, where it is in words) from the sorted record times read."""
-    if times.size == 0:
-        return None, ': none could be read: written by a tool rosbags cannot read, or truncated'
-    steps = np.diff(times)
-    typical = float(np.median(steps)) if steps.size else 0.0
-    spans = []  # (length ns, start ns, end ns)
-    if steps.size:
-        i = int(np.argmax(steps))
-        spans.append((int(steps[i]), int(times[i]), int(times[i + 1])))
-    if bag_span_ns is not None:
-        spans += [(int(times[0]) - bag_span_ns[0], bag_span_ns[0], int(times[0])),
-                  (bag_span_ns[1] - int(times[-1]), int(times[-1]), bag_span_ns[1])]
-    length, start, end = max(spans) if spans else (0, 0, 0)
-    if length <= 1.5 * typical or length <= 0:
-        return None, ''
-    return float(m.ns_to_seconds(start)), (f'; the largest stretch without it: record times '
-                                            f'{m.format_stamp(start)} to {m.format_stamp(end)}')
+        check_series(source.topic, decoded.stamps_ns, source_fields(source.kind, decoded),
+                     source=str(path))
+    return source_series(source.name, source.kind, source.topic, decoded)
 
 
 def read_flight(
@@ -702,7 +199,7 @@ def read_flight(
     with open_bag(path, repairs) as reader:
         selected: dict[str, tuple[str, TopicKind, list]] = {}
         for kind, topic, required in wanted:
-            connections = _select(reader, path, topic, kind, required=required)
+            connections = select_topic(reader, path, topic, kind, required=required)
             if connections is not None:
                 selected[kind.key] = (topic, kind, connections)
         for source in sources:
@@ -714,13 +211,10 @@ def read_flight(
         listed = {key: sum(c.msgcount for c in conns) for key, (_, _, conns) in selected.items()}
         summary = bulk_mcap(reader, path, repairs) if bulk else None
         frame_ids: dict[str, str] = {}
-        decoded = _read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns, summary=summary,
-                               frame_ids=frame_ids)
-        from .references import references_of
-        from .tf import static_transforms
-
+        decoded = read_topics(reader, selected, progress, bulk_ok=bulk, record_ns=record_ns, summary=summary,
+                              frame_ids=frame_ids)
         transforms, references = tuple(static_transforms(reader)), references_of(reader)
-        span = _bag_span(reader)
+        span = bag_span(reader)
     for key, (topic, _, _) in selected.items():
         repair = compare_counts(path, topic, record_ns[key], listed[key], span, max_bad_fraction)
         if repair is not None:
@@ -728,8 +222,8 @@ def read_flight(
     extra = tuple(_source_series(path, s, decoded[f'sources.{s.name}'], listed[f'sources.{s.name}'], check)
                   for s in sources)
     contract = {k.key: t for k, t, _ in wanted if k.key in decoded}
-    decoded.update(_stamps_against_record_times({k: decoded[k] for k in contract}, record_ns, contract,
-                                                use_record_times, stamp_offset_limit, repairs))
+    decoded.update(stamps_against_record_times({k: decoded[k] for k in contract}, record_ns, contract,
+                                               use_record_times, stamp_offset_limit, repairs))
 
     series: dict[str, Any] = {}
     for kind, topic, required in wanted:
@@ -738,23 +232,23 @@ def read_flight(
         d = decoded[kind.key]
         try:
             if len(d.stamps_ns) == 0:
-                raise InputError(_empty_text(path, topic, listed[kind.key]))
+                raise InputError(empty_topic_text(path, topic, listed[kind.key]))
             if check:
-                m.check_series(topic, d.stamps_ns, d.fields, source=str(path))
+                check_series(topic, d.stamps_ns, d.fields, source=str(path))
         except InputError as err:
             if required:
                 raise
             _log.warning('%s (topic not needed: ignored)', err)
             continue
         series[kind.key] = d
-    imu = m.imu_series(series['imu'])
+    imu = imu_series(series['imu'])
     imu.frame_id = frame_ids.get('imu', '')
-    air_data = m.air_data_series(series['air_data']) if 'air_data' in series else None
+    air_data = air_data_series(series['air_data']) if 'air_data' in series else None
     if air_data is not None:
         air_data.frame_id = frame_ids.get('air_data', '')
     return FlightRecord(
         imu=imu,
-        pose=m.pose_series(series['pose']) if 'pose' in series else None,
+        pose=pose_series(series['pose']) if 'pose' in series else None,
         air_data=air_data,
         source=str(path),
         sources=extra,
@@ -765,57 +259,11 @@ def read_flight(
     )
 
 
-
-def _stamps_against_record_times(decoded: dict[str, m.Decoded], record_ns: dict[str, Sequence[int]],
-                                 topics: dict[str, str], use_record_times: bool, limit: float | None,
-                                 repairs: list[Repair]) -> dict[str, m.Decoded]:
-    """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""
-    if limit is None and not use_record_times:
-        return decoded
-    out = {}
-    for key, d in decoded.items():
-        recorded = np.asarray(record_ns[key], dtype=np.int64)
-        with np.errstate(invalid='ignore'):
-            repair = stamp_offset_repair(topics[key], m.ns_to_seconds(d.stamps_ns), m.ns_to_seconds(recorded),
-                                         limit if limit is not None else float('inf'), use_record_times)
-        if repair is not None:
-            _log.warning('%s: %s: %s', repair.topic, repair.kind, repair.detail)
-            repairs.append(repair)
-        out[key] = m.Decoded(recorded, d.fields) if use_record_times else d
-    return out
-
-
-def _connections(reader: AnyReader, topic: str, msgtype: str) -> list[Any]:
-    return [c for c in reader.connections if c.topic == topic and c.msgtype == msgtype]
-
-
-def _read_raw(reader: AnyReader, wanted: Sequence[tuple[str, str]], counter: _Counter,
-              summary: mcap_bulk.Summary | None = None) -> list[tuple[np.ndarray, Sequence[bytes]]]:
-    """(record times int ns, payloads) of each (topic, msgtype) in ``wanted``, in record order, read in
-    one pass. ``summary``: of the bag's indexed .mcap (``bulk_mcap``): read in bulk unless that declines."""
-    if summary is not None:
-        groups = [_connections(reader, topic, msgtype) for topic, msgtype in wanted]
-        found = _bulk_payloads(summary, [c for group in groups for c in group], groups, counter)
-        if found is not None:
-            return [(np.asarray(stamps, dtype=np.int64), payloads) for stamps, payloads in found]
-    slot = {c.id: i for i, (topic, msgtype) in enumerate(wanted)
-            for c in _connections(reader, topic, msgtype)}
-    out: list[list[bytes]] = [[] for _ in wanted]
-    times: list[list[int]] = [[] for _ in wanted]
-    connections = [c for c in reader.connections if c.id in slot]
-    if connections:
-        for connection, ns, raw in stored_messages(reader, connections=connections):
-            out[slot[connection.id]].append(raw)
-            times[slot[connection.id]].append(ns)
-            counter.tick()
-    return [(np.asarray(t, dtype=np.int64), raws) for t, raws in zip(times, out, strict=True)]
-
-
-_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, m.decode_odometry, bulk_codec.decode_odometry)
-_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, m.decode_vector3, bulk_codec.decode_vector3)
+_ODOMETRY_KIND = TopicKind('odometry', m.ODOMETRY, decode_odometry, bulk_codec.decode_odometry)
+_WIND_KIND = TopicKind('wind', m.VECTOR3_STAMPED, decode_vector3, bulk_codec.decode_vector3)
 _WIND_COVARIANCE_KIND = TopicKind('wind_covariance', m.TWIST_WITH_COVARIANCE_STAMPED,
-                                  m.decode_twist_covariance, bulk_codec.decode_twist_covariance)
-_FIX_KIND = TopicKind('fix', m.NAV_SAT_FIX, m.decode_navsatfix, bulk_codec.decode_navsatfix)
+                                  decode_twist_covariance, bulk_codec.decode_twist_covariance)
+_FIX_KIND = TopicKind('fix', m.NAV_SAT_FIX, decode_navsatfix, bulk_codec.decode_navsatfix)
 
 
 def _vector(msg: Any) -> np.ndarray:
@@ -846,7 +294,7 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         for topic in (topics.odometry, topics.parameters):
             if topic not in present:
                 raise BagError(
-                    f'Reading {path}: topic {topic} missing; topics present: {_topics_present(reader)}; '
+                    f'Reading {path}: topic {topic} missing; topics present: {topics_present(reader)}; '
                     'is this an output bag of flight_state_estimator?'
                 )
         bias_topics = {key: getattr(topics, f'bias_{key}') for key in ('accel', 'gyro', 'attitude')}
@@ -855,50 +303,53 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
                   (topics.parameters, m.DIAGNOSTIC_ARRAY),
                   (topics.wind_covariance, m.TWIST_WITH_COVARIANCE_STAMPED), (topics.fix, m.NAV_SAT_FIX),
                   (topics.bias_imu, m.IMU)]
-        listed = sum(c.msgcount for topic, msgtype in wanted for c in _connections(reader, topic, msgtype))
-        counter = _Counter(listed, progress)
-        summary = bulk_mcap(reader, path, repairs) if bulk else None
-        read = _read_raw(reader, wanted, counter, summary)
+        listed = sum(c.msgcount for topic, msgtype in wanted for c in connections_of(reader, topic, msgtype))
+        counter = ReadCounter(listed, progress)
+        mcap_summary = bulk_mcap(reader, path, repairs) if bulk else None
+        read = read_raw(reader, wanted, counter, mcap_summary)
         counter.finish()
-        span = _bag_span(reader)
+        span = bag_span(reader)
         for (topic, msgtype), (times, _) in zip(wanted, read, strict=True):
-            listed_here = sum(c.msgcount for c in _connections(reader, topic, msgtype))
+            listed_here = sum(c.msgcount for c in connections_of(reader, topic, msgtype))
             compare_counts(path, topic, times, listed_here, span, max_bad_fraction)
         (odometry_raw, wind_raw, *bias_raw, parameter_raw, wind_cov_raw, fix_raw,
          bias_imu_raw) = (payloads for _, payloads in read)
-        odometry = _decode(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw, bulk)
-        wind_decoded = _decode(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw, bulk) if wind_raw else None
-        wind_cov = (_decode(reader, _WIND_COVARIANCE_KIND, m.TWIST_WITH_COVARIANCE_STAMPED, wind_cov_raw,
-                            bulk) if wind_cov_raw else None)
-        fix = _decode(reader, _FIX_KIND, m.NAV_SAT_FIX, fix_raw, bulk) if fix_raw else None
-        bias_msgs = {key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
-                     for key, raws in zip(bias_topics, bias_raw, strict=True)}
+        odometry_decoded = decode_payloads(reader, _ODOMETRY_KIND, m.ODOMETRY, odometry_raw, bulk)
+        wind_decoded = (decode_payloads(reader, _WIND_KIND, m.VECTOR3_STAMPED, wind_raw, bulk)
+                        if wind_raw else None)
+        wind_cov = (decode_payloads(reader, _WIND_COVARIANCE_KIND, m.TWIST_WITH_COVARIANCE_STAMPED,
+                                    wind_cov_raw, bulk) if wind_cov_raw else None)
+        fix = decode_payloads(reader, _FIX_KIND, m.NAV_SAT_FIX, fix_raw, bulk) if fix_raw else None
+        bias_msgs: dict[str, list[Any]] = {
+            key: [reader.deserialize(raw, m.VECTOR3_STAMPED) for raw in raws]
+            for key, raws in zip(bias_topics, bias_raw, strict=True)
+        }
         bias_imu = reader.deserialize(bias_imu_raw[-1], m.IMU) if bias_imu_raw else None
         parameter_msgs = [reader.deserialize(raw, m.DIAGNOSTIC_ARRAY) for raw in parameter_raw]
-    odometry_stamps = odometry.stamps_ns
-    odometry = m.odometry_series(odometry)
+    odometry_stamps = odometry_decoded.stamps_ns
+    odometry = odometry_series(odometry_decoded)
     if not len(odometry.t):
         raise BagError(f'Reading {path}: topic {topics.odometry} has no message: not the output of a '
                        'finished estimate')
     if not parameter_msgs:
         raise BagError(f'Reading {path}: topic {topics.parameters} has no {m.DIAGNOSTIC_ARRAY} message')
     try:
-        rows, summary = m.decode_parameters(parameter_msgs[-1])
+        rows, summary = decode_parameters(parameter_msgs[-1])
     except (ValueError, TypeError) as err:
         raise BagError(f'Reading {path}: topic {topics.parameters}: unparsable value '
-                       f'({_one_line(err)[:80]})') from err
+                       f'({one_line(err)[:80]})') from err
 
     wind = None
     if wind_decoded is not None:
         covariance = None
         if wind_cov is not None and np.array_equal(wind_cov.stamps_ns, wind_decoded.stamps_ns):
             covariance = np.ascontiguousarray(wind_cov.fields['twist.covariance'][:, :3, :3])
-        wind = WindSeries(t=m.ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'],
+        wind = WindSeries(t=ns_to_seconds(wind_decoded.stamps_ns), velocity=wind_decoded.fields['vector'],
                           covariance=covariance)
     geodetic = None
     if fix is not None and np.array_equal(fix.stamps_ns, odometry_stamps):
         f = fix.fields
-        geodetic = GeodeticSeries(t=m.ns_to_seconds(fix.stamps_ns), latitude=f['latitude'],
+        geodetic = GeodeticSeries(t=ns_to_seconds(fix.stamps_ns), latitude=f['latitude'],
                                   longitude=f['longitude'], altitude=f['altitude'],
                                   position_covariance=np.ascontiguousarray(f['position_covariance']))
 
@@ -912,9 +363,9 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         if any(name in std for name in ('pose_roll_bias', 'pose_pitch_bias', 'pose_yaw_bias'))
         else ('pose_misalignment_x', 'pose_misalignment_y', 'pose_misalignment_z')
     )
-    stamps = [m.header_stamp_ns(msgs[-1].header) for msgs in bias_msgs.values() if msgs]
+    stamps = [header_stamp_ns(msgs[-1].header) for msgs in bias_msgs.values() if msgs]
     t_bias = (
-        float(m.ns_to_seconds(max(stamps))) if stamps else float(odometry.t[-1]) if len(odometry.t) else 0.0
+        float(ns_to_seconds(max(stamps))) if stamps else float(odometry.t[-1]) if len(odometry.t) else 0.0
     )
     biases = BiasEstimate(
         t=t_bias,
@@ -933,7 +384,7 @@ def read_output(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
 
 
 def _bias_covariances(msg: Any) -> dict[str, np.ndarray]:
-    """accel_cov, gyro_cov, attitude_cov from the bias Imu (``messages.encode_bias_imu``); none where the
+    """accel_cov, gyro_cov, attitude_cov from the bias Imu (``encoding.encode_bias_imu``); none where the
     message is absent or says 'no estimate' (element 0 = -1)."""
     if msg is None:
         return {}
@@ -982,106 +433,3 @@ def _check_output(path: Path, outputs: OutputSeries, topics: TopicNames) -> None
             raise BagError(f'Reading {path}: topic {topics.parameters}: summary entry {key!r} is a '
                            f'{type(value).__name__}, not a {getattr(kind, "__name__", "number")}: not an '
                            'output bag of this version of flight_state_estimator')
-
-
-# ------------------------------------------------------------------------------- raw messages (replay)
-
-
-class RawMessage(NamedTuple):
-    """One recorded message as stored: topic, type name, record time (int ns), CDR payload."""
-
-    topic: str
-    msgtype: str
-    ns: int
-    data: bytes | memoryview
-
-
-@dataclass(frozen=True)
-class BagTopics:
-    """Record times of the first and last message (int ns) and topic -> (type name, count) of a bag.
-
-    offered: topic -> durability of the QoS profiles recorded for it ('transient_local', 'volatile',
-    or 'mixed' when its publishers differed); topics recorded without profiles are not listed.
-    """
-
-    path: str
-    start_ns: int
-    end_ns: int
-    topics: dict[str, tuple[str, int]]
-    offered: dict[str, str] = field(default_factory=dict)
-
-
-def _offered_durability(connections: Sequence[Any]) -> dict[str, str]:
-    """topic -> the durability its recorded QoS profiles offer (as ``ros2 bag play`` adapts them)."""
-    found: dict[str, set[str]] = {}
-    for c in connections:
-        for qos in getattr(c.ext, 'offered_qos_profiles', None) or ():
-            found.setdefault(c.topic, set()).add(qos.durability.name.lower())
-    return {topic: kinds.pop() if len(kinds) == 1 else 'mixed' for topic, kinds in found.items()}
-
-
-#: Topics of a recorded TF tree.
-TF_TOPICS = ('/tf', '/tf_static')
-
-
-def has_tf_tree(path: str | Path) -> bool:
-    """Whether the bag records a TF tree (messages on /tf or /tf_static), which the output's own /tf must
-    not collide with (``config.with_tf_frames``). False for a bag that cannot be read."""
-    try:
-        with open_bag(Path(path)) as reader:
-            return any(info.msgcount for name, info in reader.topics.items() if name in TF_TOPICS)
-    except BagError:
-        return False
-
-
-def bag_topics(path: str | Path, *, verify: bool = False,
-               max_bad_fraction: float = DEFAULT_MAX_BAD_FRACTION) -> BagTopics:
-    """What ``raw_messages`` will yield: every topic with its type and count, and the time span.
-
-    ``verify``: read every message once and compare each topic with what the bag lists
-    (``compare_counts``: a warning, or beyond ``max_bad_fraction`` a BagError); the counts are then the
-    ones read. Raises BagError for an unreadable bag, or a topic recorded with several types.
-    """
-    path = Path(path)
-    with open_bag(path) as reader:
-        mixed = [name for name, info in reader.topics.items() if not info.msgtype]
-        if mixed:
-            raise BagError(f'Reading {path}: topic {mixed[0]} is recorded with several message types')
-        topics = {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
-        offered = _offered_durability(reader.connections) if reader.is2 else {}
-        if verify and reader.message_count:
-            recorded: dict[str, list[int]] = {name: [] for name in topics}
-            for connection, ns, _ in stored_messages(reader):
-                recorded[connection.topic].append(ns)
-            span = _bag_span(reader)
-            for name, (msgtype, listed) in topics.items():
-                compare_counts(path, name, recorded[name], listed, span, max_bad_fraction)
-                topics[name] = (msgtype, len(recorded[name]))
-        if not reader.message_count:
-            return BagTopics(str(path), 0, 0, topics, offered)
-        return BagTopics(str(path), reader.start_time, reader.end_time - 1, topics, offered)  # end: exclusive
-
-
-def raw_messages(path: str | Path, topics: Iterable[str] | None = None, *,
-                 start_ns: int | None = None) -> Iterator[RawMessage]:
-    """The messages of ``topics`` (default all) in record-time order, from record time ``start_ns`` on.
-
-    Payloads are CDR (ROS 2) whatever the bag: a ROS 1 bag's messages are converted to the ROS 2 Jazzy
-    definitions (its topics of types unknown there are skipped, with a warning). Reads lazily, so memory
-    stays bounded for any bag size; BagError for an unreadable bag.
-    """
-    path = Path(path)
-    wanted = None if topics is None else set(topics)
-    with open_bag(path) as reader:
-        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if not reader.is2:
-            unknown = sorted({c.topic for c in connections if c.msgtype not in m.TYPESTORE.fielddefs})
-            if unknown:
-                _log.warning('%s: topics %s have types unknown to ROS 2 Jazzy: skipped', path,
-                             ', '.join(unknown))
-            connections = [c for c in connections if c.topic not in unknown]
-        if not connections:
-            return
-        for connection, ns, raw in stored_messages(reader, connections=connections, start=start_ns):
-            data = raw if reader.is2 else m.TYPESTORE.ros1_to_cdr(raw, connection.msgtype)
-            yield RawMessage(connection.topic, connection.msgtype, ns, data)

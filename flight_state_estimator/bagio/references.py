@@ -1,5 +1,5 @@
-"""The autopilot's own estimate and the log's config values in a bag (written by `fse import`, read back
-by `fse estimate` / `fse info`), and the references of other stacks' bags (MAVROS).
+"""References in a bag: the autopilot's own estimate (written by `fse import`, read back by `fse estimate`
+/ `fse info`) and the references of other stacks' bags (MAVROS). The log's config values: ``log_config``.
 
 * ``/reference/odometry`` nav_msgs/Odometry, frame map, child base_link: orientation (FLU -> ENU),
   position (ENU) and the velocity in body FLU, as /fse/odometry has them. What the reference does not
@@ -7,14 +7,10 @@ by `fse estimate` / `fse info`), and the references of other stacks' bags (MAVRO
   orientation): a reference without position has pose.covariance[0] = -1, without velocity
   twist.covariance[0] = -1.
 * ``/reference/bias/accel``, ``/reference/bias/gyro`` geometry_msgs/Vector3Stamped, base_link FLU.
-* ``/autopilot/parameters`` diagnostic_msgs/DiagnosticArray, once: status ``autopilot/parameters``
-  (every parameter of the log, name -> value), ``fse/log_config`` (config key -> JSON
-  {"value", "origin"}: what ``importers`` derived from them) and ``fse/log_notes``.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,14 +22,14 @@ from flight_state_estimator.core.records import OdometrySeries, ReferenceSeries
 from flight_state_estimator.params.names import FrameNames
 
 from . import messages as m
-from .reader import open_bag
+from .decoding import decode_imu, decode_odometry
+from .encoding import encode_odometry, encode_vector3
+from .opening import open_bag
+from .stamps import ns_to_seconds
 
 __all__ = [
-    'LOG_CONFIG_TOPIC',
     'ODOMETRY_TOPIC',
-    'encode_log_config',
     'encode_reference_odometry',
-    'read_log_config',
     'read_references',
     'reference_streams',
     'references_of',
@@ -42,7 +38,6 @@ __all__ = [
 ODOMETRY_TOPIC = '/reference/odometry'
 ACCEL_BIAS_TOPIC = '/reference/bias/accel'
 GYRO_BIAS_TOPIC = '/reference/bias/gyro'
-LOG_CONFIG_TOPIC = '/autopilot/parameters'
 MAVROS_ATTITUDE = '/mavros/imu/data'
 _T = m.TYPESTORE.types
 
@@ -62,7 +57,7 @@ def encode_reference_odometry(ref: ReferenceSeries, frames: FrameNames) -> Itera
     odometry = OdometrySeries(t=ref.t, position=p, orientation=q, velocity=v_body,
                               angular_velocity=np.zeros((n, 3)), pose_covariance=pose_cov,
                               twist_covariance=twist_cov)
-    return m.encode_odometry(odometry, frames, name=f'references.{ref.name}.t')
+    return encode_odometry(odometry, frames, name=f'references.{ref.name}.t')
 
 
 def reference_streams(
@@ -79,84 +74,17 @@ def reference_streams(
                 (
                     ACCEL_BIAS_TOPIC,
                     m.VECTOR3_STAMPED,
-                    m.encode_vector3(ref.t, ref.data['accel_bias'], frames.base_link, name='reference.t'),
+                    encode_vector3(ref.t, ref.data['accel_bias'], frames.base_link, name='reference.t'),
                 )
             )
             out.append(
                 (
                     GYRO_BIAS_TOPIC,
                     m.VECTOR3_STAMPED,
-                    m.encode_vector3(ref.t, ref.data['gyro_bias'], frames.base_link, name='reference.t'),
+                    encode_vector3(ref.t, ref.data['gyro_bias'], frames.base_link, name='reference.t'),
                 )
             )
     return out
-
-
-def encode_log_config(
-    t: float, parameters: dict[str, float], config: Sequence[Any], notes: Sequence[str]
-) -> Iterator[tuple[int, memoryview]]:
-    """The log's parameters, derived config values (``importers.ConfigValue``) and notes, once at t (s)."""
-    KeyValue, Status = _T['diagnostic_msgs/msg/KeyValue'], _T['diagnostic_msgs/msg/DiagnosticStatus']
-    Header, Time = _T['std_msgs/msg/Header'], _T['builtin_interfaces/msg/Time']
-    ns = int(m.seconds_to_ns(np.array([t]), name='log_config.t')[0])
-    statuses = [
-        Status(
-            level=Status.OK,
-            name='autopilot/parameters',
-            message='',
-            hardware_id='',
-            values=[KeyValue(key=k, value=repr(float(v))) for k, v in parameters.items()],
-        ),
-        Status(
-            level=Status.OK,
-            name='fse/log_config',
-            message='',
-            hardware_id='',
-            values=[
-                KeyValue(key=c.key, value=json.dumps({'value': c.value, 'origin': c.origin})) for c in config
-            ],
-        ),
-        Status(
-            level=Status.OK,
-            name='fse/log_notes',
-            message='',
-            hardware_id='',
-            values=[KeyValue(key=str(i), value=n) for i, n in enumerate(notes)],
-        ),
-    ]
-    msg = _T[m.DIAGNOSTIC_ARRAY](
-        header=Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=''),
-        status=statuses,
-    )
-    yield ns, m.TYPESTORE.serialize_cdr(msg, m.DIAGNOSTIC_ARRAY)
-
-
-def read_log_config(path: str | Path) -> tuple[dict[str, float], list[Any], list[str]] | None:
-    """(parameters, config values, notes) of a bag `fse import` wrote, else None."""
-    from flight_state_estimator.importers import ConfigValue
-
-    with open_bag(path) as reader:
-        connections = [
-            c for c in reader.connections if c.topic == LOG_CONFIG_TOPIC and c.msgtype == m.DIAGNOSTIC_ARRAY
-        ]
-        if not connections:
-            return None
-        msg = None
-        for c, _, raw in reader.messages(connections=connections):
-            msg = reader.deserialize(raw, c.msgtype)
-    if msg is None:
-        return None
-    parameters, config, notes = {}, [], []
-    for status in msg.status:
-        if status.name == 'autopilot/parameters':
-            parameters = {kv.key: float(kv.value) for kv in status.values}
-        elif status.name == 'fse/log_config':
-            for kv in status.values:
-                item = json.loads(kv.value)
-                config.append(ConfigValue(kv.key, item['value'], item['origin']))
-        elif status.name == 'fse/log_notes':
-            notes = [kv.value for kv in status.values]
-    return parameters, config, notes
 
 
 def read_references(path: str | Path) -> tuple[ReferenceSeries, ...]:
@@ -167,7 +95,7 @@ def read_references(path: str | Path) -> tuple[ReferenceSeries, ...]:
 
 
 def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
-    """``read_references`` of an open bag (``reader.open_bag``)."""
+    """``read_references`` of an open bag (``opening.open_bag``)."""
     out = []
     odometry = [c for c in reader.connections
                 if c.topic.startswith('/reference/') and c.msgtype == m.ODOMETRY]
@@ -178,19 +106,19 @@ def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
         msgs.setdefault(c.topic, []).append(reader.deserialize(raw, c.msgtype))
     for topic, items in msgs.items():
         if topic == MAVROS_ATTITUDE:
-            d = m.decode_imu(items)
+            d = decode_imu(items)
             if 'orientation' in d.fields:
                 out.append(
                     ReferenceSeries(
                         'odometry',
                         topic,
-                        m.ns_to_seconds(d.stamps_ns),
+                        ns_to_seconds(d.stamps_ns),
                         {'orientation': d.fields['orientation']},
                         'MAVROS /mavros/imu/data',
                     )
                 )
             continue
-        d = m.decode_odometry(items)
+        d = decode_odometry(items)
         q = d.fields['pose.pose.orientation']
         data = {'orientation': q}
         if items and float(items[0].pose.covariance[0]) != -1.0:
@@ -198,5 +126,5 @@ def references_of(reader: Any) -> tuple[ReferenceSeries, ...]:
         if items and float(items[0].twist.covariance[0]) != -1.0:
             data['velocity'] = np.einsum('mij,mj->mi', R_from_quaternion(q), d.fields['twist.twist.linear'])
         name = 'odometry' if topic == ODOMETRY_TOPIC else topic.rsplit('/', 1)[-1]
-        out.append(ReferenceSeries(name, topic, m.ns_to_seconds(d.stamps_ns), data, topic))
+        out.append(ReferenceSeries(name, topic, ns_to_seconds(d.stamps_ns), data, topic))
     return tuple(out)

@@ -19,6 +19,8 @@ from flight_state_estimator import bagio, cli, export, geodesy, pipeline, simula
 from flight_state_estimator import params as config
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import writer as bag_writer
+from flight_state_estimator.bagio.stamps import seconds_to_ns
+from flight_state_estimator.core.records import OdometrySeries
 from flight_state_estimator.errors import BagError
 from flight_state_estimator.params.names import FrameNames
 
@@ -162,7 +164,7 @@ def test_wind_bias_and_path_messages_carry_the_estimate_and_its_covariance(estim
     positions = [[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path.poses]
     np.testing.assert_array_equal(positions, outputs.odometry.position)
     assert stamp(path) == stamp(msgs['/fse/parameters'][0])
-    assert [stamp(p) for p in path.poses] == m.seconds_to_ns(outputs.odometry.t).tolist()
+    assert [stamp(p) for p in path.poses] == seconds_to_ns(outputs.odometry.t).tolist()
 
 
 def test_the_geodetic_trajectory_is_the_odometry_in_wgs84(estimate, decoded):
@@ -255,9 +257,9 @@ def test_the_output_tf_loads_beside_a_recorded_tree_without_a_conflict(tmp_path)
     flight = simulate.simulate('xv5_transition', 0, duration=20.0)
     record, t = flight.record, flight.record.imu.t[::10]
     n = t.size
-    zero = bagio.messages.OdometrySeries(t, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
-                                         np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6, 6)),
-                                         np.zeros((n, 6, 6)))
+    zero = OdometrySeries(t, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)),
+                          np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 6, 6)),
+                          np.zeros((n, 6, 6)))
     odom_to_body = FrameNames(tf_parent='odom', tf_child='base_link')
     tree = tmp_path / 'tree.mcap'
     streams = [bag_writer._Stream(topic, msgtype, items) for topic, msgtype, items in (

@@ -10,7 +10,7 @@ import pytest
 
 from flight_state_estimator import live, simulate
 from flight_state_estimator import params as config
-from flight_state_estimator.bagio import messages as m
+from flight_state_estimator.bagio import stamps as m
 from flight_state_estimator.errors import BagError, ConfigError
 from flight_state_estimator.params.names import FrameNames, TopicNames
 
