@@ -206,7 +206,8 @@ def test_only_the_node_and_replay_import_rclpy():
         names |= {n.module or '' for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         if any(n.split('.')[0] == 'rclpy' for n in names):
             importers.add(path.relative_to(ROOT).as_posix())
-    assert importers == {'flight_state_estimator/node.py', 'flight_state_estimator/replay.py'}
+    node = {path for path in importers if path.startswith('flight_state_estimator/node/')}
+    assert node and importers - node == {'flight_state_estimator/replay.py'}
 
 
 def test_ros_args_only_apply_to_replay(capsys):

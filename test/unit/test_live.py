@@ -1,4 +1,4 @@
-"""Live mode without ROS: ring buffers, intake rules and counts, windows, warm start (``live.py``)."""
+"""Live mode without ROS: ring buffers, intake rules and counts, windows, warm start (``live``)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from flight_state_estimator import config, live, simulate
+from flight_state_estimator import config, simulate
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.errors import BagError, ConfigError
+from flight_state_estimator.live import buffers as intake
+from flight_state_estimator.live.estimating import (
+    LiveEstimator,
+    LiveResult,
+    check_settings,
+    estimating_process_init,
+    run_estimate,
+)
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS
@@ -21,15 +29,15 @@ def settings(**live_values: object) -> config.Settings:
     return config.load_settings('xv5_transition', overrides={f'live.{k}': v for k, v in live_values.items()})
 
 
-def buffers(**live_values: object) -> live.LiveBuffers:
-    return live.LiveBuffers(settings(**live_values).live)
+def buffers(**live_values: object) -> intake.LiveBuffers:
+    return intake.LiveBuffers(settings(**live_values).live)
 
 
-def feed_imu(b: live.LiveBuffers, seconds: np.ndarray) -> list[str]:
+def feed_imu(b: intake.LiveBuffers, seconds: np.ndarray) -> list[str]:
     return [b.add('imu', T0 + int(round(s * NS)), IMU_ROW) for s in seconds]
 
 
-def held_imu(b: live.LiveBuffers) -> np.ndarray:
+def held_imu(b: intake.LiveBuffers) -> np.ndarray:
     """Seconds after T0 of the IMU samples the next window would hold."""
     snapshot, _ = b.snapshot()
     return np.round((m.seconds_to_ns(snapshot.record.imu.t) - T0) / NS, 6)
@@ -39,7 +47,7 @@ def held_imu(b: live.LiveBuffers) -> np.ndarray:
 
 
 def test_ring_buffer_keeps_the_newest_capacity_samples():
-    ring = live.RingBuffer(4, 1)
+    ring = intake.RingBuffer(4, 1)
     evicted = [ring.append(ns, (float(ns),)) for ns in range(6)]
     assert evicted == [None] * 4 + [0, 1] and ring.size == 4 and ring.newest == 5
     stamps, rows = ring.copy()
@@ -140,7 +148,7 @@ def flight():
     return simulate.simulate('xv5_transition', 0, duration=24.0)
 
 
-def feed_flight(b: live.LiveBuffers, record, *, shuffle: bool = False) -> None:
+def feed_flight(b: intake.LiveBuffers, record, *, shuffle: bool = False) -> None:
     """Every sample of a simulated record, interleaved by stamp (locally reordered with ``shuffle``)."""
     events = []
     imu, pose, air = record.imu, record.pose, record.air_data
@@ -186,7 +194,7 @@ def test_warm_start_takes_the_previous_state_at_the_new_window_start(flight):
     b = buffers(window=15.0)
     record = flight.record
     feed_flight(b, _cut(record, 16.0))
-    estimator = live.LiveEstimator(settings().estimator)
+    estimator = LiveEstimator(settings().estimator)
     first = estimator.estimate(b.snapshot()[0])
     feed_flight(b, _cut(record, 24.0))
     snapshot = b.snapshot()[0]
@@ -209,13 +217,13 @@ def test_a_warm_started_window_starts_near_the_solution_and_ends_at_the_same_est
 
     b = buffers(window=15.0)
     feed_flight(b, _cut(flight.record, 16.0))
-    warm = live.LiveEstimator(settings().estimator)
+    warm = LiveEstimator(settings().estimator)
     warm.estimate(b.snapshot()[0])
     feed_flight(b, _cut(flight.record, 24.0))
     snapshot = b.snapshot()[0]
-    cold = live.LiveEstimator(settings().estimator)
+    cold = LiveEstimator(settings().estimator)
 
-    def first_cost(estimator: live.LiveEstimator) -> float:
+    def first_cost(estimator: LiveEstimator) -> float:
         problem = build_problem(snapshot.record, estimator.options_for(snapshot)[0])
         return evaluate(problem, initial_values(problem), jacobian=False).cost
 
@@ -228,7 +236,7 @@ def test_a_warm_started_window_starts_near_the_solution_and_ends_at_the_same_est
 
 
 def test_without_a_converged_previous_estimate_nothing_is_warm_started(flight):
-    estimator = live.LiveEstimator(settings().estimator)
+    estimator = LiveEstimator(settings().estimator)
     b = buffers()
     feed_flight(b, _cut(flight.record, 8.0))
     options, warm = estimator.options_for(b.snapshot()[0])
@@ -239,9 +247,9 @@ def test_fixed_parameters_keep_the_configured_value(flight):
     from flight_state_estimator.core.records import ParameterRow
 
     base = settings().estimator
-    estimator = live.LiveEstimator(dataclasses.replace(base, fixed=('z0',), initial_guess={'z0': 55.0}))
+    estimator = LiveEstimator(dataclasses.replace(base, fixed=('z0',), initial_guess={'z0': 55.0}))
     rows = [ParameterRow('z0', 50.0, 0.0, 'm', free=False), ParameterRow('gyro_bias_x', 0.01, 0.001, 'rad/s')]
-    estimator.previous = live.LiveResult(_outputs_with(rows), True, 'converged', 3, 1.0, 0.1, ())
+    estimator.previous = LiveResult(_outputs_with(rows), True, 'converged', 3, 1.0, 0.1, ())
     b = buffers()
     feed_flight(b, _cut(flight.record, 8.0))
     options, warm = estimator.options_for(b.snapshot()[0])
@@ -249,7 +257,7 @@ def test_fixed_parameters_keep_the_configured_value(flight):
 
 
 def test_zero_weight_windows_count_from_the_first_sample_of_the_flight():
-    est = live.LiveEstimator(config.load_settings('wake_vortex').estimator)  # air data ignored 9-21 s
+    est = LiveEstimator(config.load_settings('wake_vortex').estimator)  # air data ignored 9-21 s
     record = simulate.simulate('wake_vortex', 0, duration=30.0).record
     b = buffers(window=15.0)
     feed_flight(b, record)
@@ -264,14 +272,14 @@ def test_zero_weight_windows_count_from_the_first_sample_of_the_flight():
 
 def test_live_settings_refuse_bag_windows_and_an_existing_output(tmp_path):
     with pytest.raises(ConfigError, match=r"'window\.end' selects part of a bag and does not apply live"):
-        live.check_settings(config.load_settings('xv5_transition', overrides={'window.end': 10.0}))
+        check_settings(config.load_settings('xv5_transition', overrides={'window.end': 10.0}))
     with pytest.raises(BagError, match=r'output bag exists already; .*-p overwrite:=true'):
-        live.check_settings(config.load_settings('xv5_transition', overrides={'output_bag': str(tmp_path)}))
+        check_settings(config.load_settings('xv5_transition', overrides={'output_bag': str(tmp_path)}))
     with pytest.raises(BagError, match=r'was not written by flight_state_estimator'):  # only our own
-        live.check_settings(config.load_settings('xv5_transition', overrides={'output_bag': str(tmp_path),
+        check_settings(config.load_settings('xv5_transition', overrides={'output_bag': str(tmp_path),
                                                                               'overwrite': True}))
     with pytest.raises(ConfigError, match='nothing to fit'):
-        live.check_settings(config.load_settings())
+        check_settings(config.load_settings())
 
 
 def _cut(record, seconds: float):
@@ -310,13 +318,13 @@ def test_run_estimate_in_a_spawned_process_gives_the_messages_the_node_publishes
     b = buffers()
     feed_flight(b, _cut(flight.record, 8.0))
     snapshot = b.snapshot()[0]
-    estimator = live.LiveEstimator(settings().estimator)
+    estimator = LiveEstimator(settings().estimator)
     options, warm = estimator.options_for(snapshot)
     encode = (bagio.TopicNames(), bagio.FrameNames(), frozenset({'/fse/odometry', '/fse/parameters'}))
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'),
-                             initializer=live.estimating_process_init) as pool:
-        result, batches = pool.submit(live.run_estimate, snapshot.record, options, warm, encode).result()
-    here, _ = live.run_estimate(snapshot.record, options, warm)
+                             initializer=estimating_process_init) as pool:
+        result, batches = pool.submit(run_estimate, snapshot.record, options, warm, encode).result()
+    here, _ = run_estimate(snapshot.record, options, warm)
     assert [topic for topic, _ in batches] == ['/fse/odometry', '/fse/parameters']  # parameters last
     assert len(batches[0][1]) == len(snapshot.record.imu.t) and len(batches[1][1]) == 1
     assert (result.cost, result.converged, result.message) == (here.cost, here.converged, here.message)
@@ -326,7 +334,6 @@ def test_run_estimate_in_a_spawned_process_gives_the_messages_the_node_publishes
 
 def test_live_estimates_leave_the_additional_sources_out(caplog):
     from flight_state_estimator.core.options import EstimatorOptions, SourceOptions
-    from flight_state_estimator.live import LiveEstimator
 
     radar = SourceOptions('radar_a', 'radar', '/radar_a', (1.0, 1e-3, 1e-3), (False,) * 3,
                           site=(0.0, 0.0, 0.0))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flight_state_estimator.live import SeriesPacer
+from flight_state_estimator.live.pacing import SeriesPacer
 
 NS = 1_000_000_000
 
