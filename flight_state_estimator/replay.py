@@ -33,8 +33,11 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 
+from . import bagio
 from .errors import BagError, ConfigError, FseError
+from .replay_args import replay_parser, split_ros_args
 
 __all__ = ['ReplayPlan', 'main', 'plan_replay', 'run', 'schedule']
 
@@ -74,8 +77,6 @@ def plan_replay(args: argparse.Namespace) -> ReplayPlan:
         problems.append('give an output bag to replay, --input BAG, or both')
     if problems:
         raise ConfigError('; '.join(problems))
-    from . import bagio
-
     infos = [bagio.bag_topics(bag, verify=True) for bag in bags]  # read short: a warning, or refused
     topics: dict[str, tuple[str, bool]] = {}
     for info in infos:
@@ -109,8 +110,6 @@ def _latched(info: Any, topic: str, count: int) -> bool:
 
 def schedule(plan: ReplayPlan) -> Iterator[Any]:
     """One pass over the bags: ``bagio.RawMessage`` in record-time order from ``plan.start_ns`` on."""
-    from . import bagio
-
     streams = [bagio.raw_messages(bag, start_ns=plan.start_ns) for bag in plan.bags]
     return heapq.merge(*streams, key=lambda message: message.ns)
 
@@ -147,8 +146,6 @@ class Player:
             self.publishers[topic] = node.create_publisher(cls, topic, _qos(latched))
         self.clock = None
         if plan.clock:
-            from rosgraph_msgs.msg import Clock
-
             self._clock_msg = Clock()
             self.clock = node.create_publisher(Clock, '/clock', _qos(False))
         self.published = 0
@@ -167,7 +164,8 @@ class Player:
 
     def _tick(self, ns: int) -> None:
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(ns, _NS)
-        self.clock.publish(self._clock_msg)
+        if self.clock is not None:
+            self.clock.publish(self._clock_msg)
 
     def play_once(self) -> bool:
         """One pass at the recorded timing; False when interrupted."""
@@ -248,8 +246,6 @@ def run(args: argparse.Namespace, ros_args: Sequence[str] = ()) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run flight_state_estimator replay``; returns the exit code."""
-    from .cli import replay_parser, split_ros_args
-
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     args = replay_parser().parse_args(own)
     try:

@@ -173,7 +173,7 @@ class LiveBuffers:
         with self._lock:
             imu = self._buffers['imu']
             span = 0.0
-            if imu.size > 1:
+            if imu.size > 1 and imu.newest is not None:  # newest is set whenever a sample is held
                 held = imu.stamps[:imu.size]
                 span = (int(held.max()) - int(max(held.min(), imu.newest - self._window_ns))) / _NS
             out: dict[str, Any] = {'buffered_s': span, 'window_fill': min(1.0, span / self.live.window)}

@@ -61,7 +61,7 @@ def _spin_for(node: Node, seconds: float) -> None:
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``ros2 run flight_state_estimator estimator``; returns the exit code."""
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=None if args is None else list(args))
     except Exception as err:  # rclpy's RCLError: unparsable --ros-args or params file
         print(f'estimator: error: {" ".join(str(err).split())}', file=sys.stderr)
         return ConfigError.exit_code

@@ -11,7 +11,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from flight_state_estimator import cli, pipeline
+from flight_state_estimator import cli, pipeline, replay_args
+from flight_state_estimator.cli import commands, dispatch
+from flight_state_estimator.cli.parser import build_parser
 from flight_state_estimator.errors import BagError, InputError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,11 +38,11 @@ def fake_run(monkeypatch):
 
 
 def test_parser_estimate_arguments():
-    args = cli.build_parser().parse_args(['estimate', 'in', '-o', 'out', '-c', 'xv5_transition', '--set',
+    args = build_parser().parse_args(['estimate', 'in', '-o', 'out', '-c', 'xv5_transition', '--set',
                                           'a=1', '--set', 'b=[1,2]', '--storage', 'sqlite3', '--overwrite'])
     assert (args.input, args.output, args.config) == ('in', 'out', 'xv5_transition')
     assert args.sets == ['a=1', 'b=[1,2]']
-    assert (args.storage, args.overwrite, args.func) == ('sqlite3', True, cli.cmd_estimate)
+    assert (args.storage, args.overwrite, args.func) == ('sqlite3', True, commands.cmd_estimate)
 
 
 def test_estimate_without_a_config_generates_one_and_names_a_missing_input(capsys, tmp_path):
@@ -66,11 +68,11 @@ def test_storage_choices_are_checked(capsys):
 
 
 def test_simulate_and_demo_arguments():
-    args = cli.build_parser().parse_args(['simulate', '--scenario', 'wake_vortex', '--seed', '4', '-o', 'b',
+    args = build_parser().parse_args(['simulate', '--scenario', 'wake_vortex', '--seed', '4', '-o', 'b',
                                           '--duration', '12.5'])
     assert (args.scenario, args.seed, args.output) == ('wake_vortex', 4, 'b')
     assert (args.duration, args.storage) == (12.5, 'mcap')
-    assert cli.build_parser().parse_args(['demo']).output == cli.DEMO_DIR
+    assert build_parser().parse_args(['demo']).output == commands.DEMO_DIR
 
 
 def test_command_line_arguments_override_the_config(fake_run, tmp_path, capsys):
@@ -85,7 +87,7 @@ def test_command_line_arguments_override_the_config(fake_run, tmp_path, capsys):
 
 
 def test_quiet_and_verbose_are_accepted_before_and_after_the_command():
-    parse = cli.build_parser().parse_args
+    parse = build_parser().parse_args
     assert parse(['estimate', 'in', '-c', 'x']).quiet == 0
     assert parse(['-q', 'estimate', 'in', '-c', 'x']).quiet == 1
     assert parse(['estimate', 'in', '-c', 'x', '--quiet']).quiet == 1
@@ -167,7 +169,7 @@ def test_config_keys_and_list(capsys):
 def test_logging_goes_to_stderr_at_info(capsys):
     import logging
 
-    cli._setup_logging(0)
+    dispatch._setup_logging(0)
     logging.getLogger('flight_state_estimator.core.estimator').info('iteration 1: cost 3')
     logging.getLogger('flight_state_estimator').warning('careful')
     logging.getLogger('flight_state_estimator').debug('hidden')
@@ -196,6 +198,29 @@ def test_help_imports_nothing_heavy(argv):
     assert json.loads(proc.stdout.splitlines()[-1]) == []
 
 
+_OWN_PROBE = """
+import json, sys
+from flight_state_estimator import cli
+try:
+    cli.main(sys.argv[1:])
+except SystemExit:
+    pass
+print(json.dumps(sorted(m for m in sys.modules if m.startswith('flight_state_estimator'))))
+"""
+
+
+def test_help_loads_only_the_command_line_modules():
+    """`fse --help` loads the cli package, its argument modules and the light errors/outputs, nothing else of
+    the package (a module-level import of pipeline, config, bagio... in cli would pull numpy in)."""
+    proc = subprocess.run([sys.executable, '-c', _OWN_PROBE, '--help'], capture_output=True, text=True,
+                          cwd=ROOT, check=True, env={**os.environ, 'PYTHONPATH': str(ROOT)})
+    loaded = set(json.loads(proc.stdout.splitlines()[-1]))
+    package = 'flight_state_estimator'
+    cli_modules = {f'{package}.cli{part}' for part in ('', '.commands', '.dispatch', '.output', '.parser')}
+    light = {f'{package}.{name}' for name in ('errors', 'outputs', 'replay_args')}
+    assert loaded == {package, *light, *cli_modules}
+
+
 def test_only_the_node_and_replay_import_rclpy():
     import ast
 
@@ -214,7 +239,7 @@ def test_ros_args_only_apply_to_replay(capsys):
     with pytest.raises(SystemExit) as exit_info:
         cli.main(['info', 'bag', '--ros-args', '-r', 'a:=b'])
     assert exit_info.value.code == 2 and '--ros-args only applies to fse replay' in capsys.readouterr().err
-    assert cli.split_ros_args(['BAG', '--rate', '2', '--ros-args', '-r', 'a:=b']) == (
+    assert replay_args.split_ros_args(['BAG', '--rate', '2', '--ros-args', '-r', 'a:=b']) == (
         ['BAG', '--rate', '2'], ['--ros-args', '-r', 'a:=b'])
 
 
@@ -242,6 +267,6 @@ def test_replay_of_a_missing_bag_is_a_bag_error(tmp_path, capsys):
 
 def test_the_cli_offers_exactly_the_simulator_scenarios():
     """cli keeps its own copy (it must not import the simulator to start fast); they must agree."""
-    from flight_state_estimator import cli, simulate
+    from flight_state_estimator import simulate
 
-    assert cli.SCENARIOS == simulate.SCENARIOS
+    assert commands.SCENARIOS == simulate.SCENARIOS

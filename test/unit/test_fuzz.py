@@ -324,16 +324,16 @@ def test_fuzz_configs_load_or_give_one_line_naming_the_file(tmp_path_factory, li
 @given(st.sampled_from(['--rate', '--start', '--delay']),
        st.sampled_from(['nan', 'inf', '-inf', '-1', '0', '1e400', '-0.0', 'x', '', '1e-320', '3']))
 def test_fuzz_replay_arguments_are_one_line_errors(capsys, name, value):
-    from flight_state_estimator import cli, replay
+    from flight_state_estimator import replay, replay_args
 
     argv = ['nothing_here', f'{name}={value}']
     if value in ('x', ''):
         with pytest.raises(SystemExit) as exit_info:  # not a number: argparse's own one-line usage error
-            cli.replay_parser().parse_args(argv)
+            replay_args.replay_parser().parse_args(argv)
         assert exit_info.value.code == 2
         assert f'argument {name}: invalid float value' in capsys.readouterr().err
         return
-    args = cli.replay_parser().parse_args(argv)
+    args = replay_args.replay_parser().parse_args(argv)
     from flight_state_estimator.errors import BagError
 
     try:
