@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from flight_state_estimator import errors, pipeline
-from flight_state_estimator.cli import build_parser, replay_parser
+from flight_state_estimator.cli.parser import build_parser
+from flight_state_estimator.replay_args import replay_parser
 
 DOCS = Path(__file__).resolve().parents[2] / 'docs'
 #: Codes of the process itself, not of an error class: interrupted, stdout closed, terminated.
