@@ -48,7 +48,7 @@ def run_fse() -> Callable[..., subprocess.CompletedProcess]:
 @pytest.fixture(scope='session')
 def xv5_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A simulated XV-5 transition bag (seed 0, mcap) with its truth file, written once per session."""
-    from flight_state_estimator import simulate
+    from flight_state_estimator.sim import flight as simulate
 
     path = tmp_path_factory.mktemp('sim') / 'xv5'
     simulate.write_simulation(path, simulate.simulate('xv5_transition', 0), storage='mcap')

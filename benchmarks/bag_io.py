@@ -63,7 +63,7 @@ from flight_state_estimator.core.records import (  # noqa: E402
     ParameterRow,
     WindSeries,
 )
-from flight_state_estimator.simulate import simulate  # noqa: E402
+from flight_state_estimator.sim.flight import simulate  # noqa: E402
 
 
 def synthetic_outputs(record) -> OutputSeries:

@@ -35,7 +35,7 @@ def monte_carlo(scenario: str, seeds: range, uncertainty: str | None = None) -> 
     from flight_state_estimator.config import load_settings
     from flight_state_estimator.core import estimate
     from flight_state_estimator.core.results import truth_error
-    from flight_state_estimator.simulate import simulate
+    from flight_state_estimator.sim.flight import simulate
 
     overrides = {} if uncertainty is None else {'solver.uncertainty': uncertainty}
     options = load_settings(scenario, overrides=overrides).estimator

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
 from flight_state_estimator.errors import FseError  # noqa: E402
-from flight_state_estimator.simulate import simulate  # noqa: E402
+from flight_state_estimator.sim.flight import simulate  # noqa: E402
 
 #: sabotage -> the cause the gate must name (the failing test's name)
 EXPECTED = {'right': None, 'sigma / 10': 'scale', 'pose 0.3 s late': 'delay',

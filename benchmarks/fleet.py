@@ -73,7 +73,7 @@ def one_by_one(out: Path, inputs: list[str], environ: dict[str, str]) -> tuple[f
 
 
 def simulate(folder: Path, flights: int, duration: float) -> list[str]:
-    from flight_state_estimator import simulate as sim
+    from flight_state_estimator.sim import flight as sim
 
     folder.mkdir()
     paths = []

@@ -43,7 +43,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flight_state_estimator import simulate  # noqa: E402
+from flight_state_estimator.sim import flight as simulate  # noqa: E402
+from flight_state_estimator.sim.truth import load_truth  # noqa: E402
 
 NS_PER_S = 1e9
 
@@ -97,7 +98,7 @@ def errors_against_truth(output_bag: Path, input_bag: Path) -> dict:
 
     from flight_state_estimator.bagio import read_output
 
-    out, truth = read_output(output_bag), simulate.load_truth(input_bag)
+    out, truth = read_output(output_bag), load_truth(input_bag)
     index = np.searchsorted(truth.t, out.odometry.t)
     position = np.sqrt(np.mean(np.sum((out.odometry.position - truth.position[index]) ** 2, axis=1)))
     estimated = Rotation.from_quat(out.odometry.orientation)

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
 from flight_state_estimator.geodesy import localize  # noqa: E402
-from flight_state_estimator.simulate import simulate  # noqa: E402
+from flight_state_estimator.sim.flight import simulate  # noqa: E402
 
 SOURCE_BIASES = ('radar_a_', 'radar_b_', 'baro_', 'radalt_', 'ahrs_')
 ALONE = ('gnss', 'radar_a', 'radar_b')

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
 from flight_state_estimator.core.frames import wrap_angle  # noqa: E402
-from flight_state_estimator.simulate import simulate  # noqa: E402
+from flight_state_estimator.sim.flight import simulate  # noqa: E402
 
 ANGLES = ('roll0', 'pitch0', 'yaw0')
 PAPER_CASES = ('xv5_transition', 'wake_vortex', 'gnss_ahrs')  # the shipped configs' flights

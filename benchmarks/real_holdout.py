@@ -225,7 +225,7 @@ def simulated_flight(spec: SimulatedSpec) -> Flight:
     """The scenario with its /pose positions moved to a point source ``gnss`` (so that withholding them
     leaves the AHRS attitude on /pose alone); ours runs the shipped ``gnss_ahrs`` config with the
     positions configured on that source instead of /pose."""
-    from flight_state_estimator import simulate
+    from flight_state_estimator.sim import flight as simulate
 
     flight = simulate.simulate(spec.scenario, 0, duration=spec.duration)
     pose, truth = flight.record.pose, flight.truth

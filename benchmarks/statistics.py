@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from flight_state_estimator.config import load_settings  # noqa: E402
 from flight_state_estimator.core import estimate  # noqa: E402
-from flight_state_estimator.simulate import simulate, wake_wind_error  # noqa: E402
+from flight_state_estimator.sim.flight import simulate  # noqa: E402
+from flight_state_estimator.sim.truth import wake_wind_error  # noqa: E402
 
 WAKE_ROBUST = {'air_data.zero_weight_windows': [], 'solver.robust': 'tukey', 'solver.robust_window': 1.0,
                'solver.robust_scale': 'sigma'}

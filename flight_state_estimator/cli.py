@@ -564,7 +564,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def _simulate(scenario: str, seed: int, output: str, storage: str, overwrite: bool,
               duration: float | None = None) -> None:
-    from . import simulate
+    from .sim import flight as simulate
 
     flight = simulate.simulate(scenario, seed, duration=duration)
     simulate.write_simulation(output, flight, storage=storage, overwrite=overwrite)

@@ -242,7 +242,7 @@ def output_targets(settings: Settings, report_pdf: bool = False) -> list[Any]:
 
 def input_paths(input_bag: str | Path) -> list[str]:
     """What a run reads: the bag, and the truth file of a simulated flight beside it when there is one."""
-    from .simulate import truth_path
+    from .sim.truth import truth_path
 
     truth = truth_path(input_bag)
     return [str(input_bag)] + ([str(truth)] if truth.exists() else [])
@@ -378,7 +378,7 @@ def _check_paths(settings: Settings, targets: list[Any], inputs: list[str]) -> N
 
 def load_truth_flight(input_bag: str | Path) -> Any:
     """The ``simulate.Truth`` of a simulated flight (truth file next to the bag), else None."""
-    from . import simulate
+    from .sim import truth as simulate
 
     try:
         return simulate.load_truth(input_bag)
@@ -389,7 +389,7 @@ def load_truth_flight(input_bag: str | Path) -> Any:
 
 def load_truth(input_bag: str | Path) -> dict[str, float] | None:
     """True parameter values of a simulated flight (truth file next to the bag), else None."""
-    from . import simulate
+    from .sim import truth as simulate
 
     try:
         return simulate.load_truth_parameters(input_bag)

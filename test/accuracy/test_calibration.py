@@ -9,7 +9,8 @@ import pytest
 
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
-from flight_state_estimator.simulate import SensorErrors, simulate
+from flight_state_estimator.sim.flight import simulate
+from flight_state_estimator.sim.sensors import SensorErrors
 
 CALIBRATION_TERMS = ('gyro_scale_', 'wind_', 'air_data_', '_delay', 'platform_drift_', 'accel_bias_',
                      'gyro_bias_', 'pose_misalignment_', 'gyro_misalignment_', 'accel_misalignment_',
@@ -93,10 +94,10 @@ def test_platform_drift_rates_recovered():
 
 
 def test_gyro_cross_coupling_recovered():
-    from flight_state_estimator.simulate import _ERRORS
+    from flight_state_estimator.sim.sensors import ERRORS
 
     misalignment = (0.003, -0.002, 0.004, 0.001, -0.003, 0.002)
-    errors = replace(_ERRORS['calibration'], gyro_misalignment=misalignment)
+    errors = replace(ERRORS['calibration'], gyro_misalignment=misalignment)
     flight = simulate('calibration', 0, errors=errors)
     flags = 'imu.estimate_gyro_misalignment=[true,true,true,true,true,true]'
     # Six weakly excited cross-coupling terms: the damped iteration needs about 33 iterations.

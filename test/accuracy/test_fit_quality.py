@@ -13,7 +13,7 @@ import pytest
 
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 @functools.lru_cache(maxsize=None)

@@ -19,7 +19,7 @@ import pytest
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
 from flight_state_estimator.geodesy import localize
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 SOURCE_BIAS_PREFIXES = ('radar_a_', 'radar_b_', 'baro_', 'radalt_', 'ahrs_')
 POSITION_SOURCES = ('gnss', 'radar_a', 'radar_b')

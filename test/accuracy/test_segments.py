@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 IMU_BIASES = [f'{kind}_bias_{a}' for kind in ('accel', 'gyro') for a in 'xyz']
 

@@ -17,7 +17,8 @@ import pytest
 
 from flight_state_estimator.config import load_settings
 from flight_state_estimator.core import estimate
-from flight_state_estimator.simulate import simulate, wake_wind_error
+from flight_state_estimator.sim.flight import simulate
+from flight_state_estimator.sim.truth import wake_wind_error
 
 WAKE_ROBUST = {'air_data.zero_weight_windows': (), 'solver.robust': 'tukey', 'solver.robust_window': 1.0,
                'solver.robust_scale': 'sigma'}

@@ -19,10 +19,12 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from flight_state_estimator import bagio, simulate
+from flight_state_estimator import bagio
 from flight_state_estimator.bagio import TopicNames
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
+from flight_state_estimator.sim import flight as simulate
+from flight_state_estimator.sim.truth import truth_path
 
 NS = 1_000_000_000
 
@@ -477,7 +479,7 @@ def short_bag(flight, tmp_path_factory):
 def room(short_bag, tmp_path):
     """tmp_path/xv5: a copy of the 20-s simulated bag, with its truth file."""
     shutil.copytree(short_bag, tmp_path / 'xv5')
-    shutil.copy(simulate.truth_path(short_bag), simulate.truth_path(tmp_path / 'xv5'))
+    shutil.copy(truth_path(short_bag), truth_path(tmp_path / 'xv5'))
     return tmp_path
 
 

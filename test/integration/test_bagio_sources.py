@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from flight_state_estimator import bagio, config
-from flight_state_estimator import simulate as sim
 from flight_state_estimator.core.options import EstimatorOptions, SourceOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries, SourceSeries
 from flight_state_estimator.errors import ConfigError, InputError
 from flight_state_estimator.geodesy import enu_from_geodetic, localize
+from flight_state_estimator.sim import flight as sim
+from flight_state_estimator.sim.truth import load_truth
 
 N = 40
 T0 = 1_700_000_000.0
@@ -249,7 +250,7 @@ def test_estimate_reports_every_source_bias(multi_bag, run_fse, tmp_path):
     proc = run_fse(['estimate', multi_bag, '-o', out, '-c', 'multi_source'])
     assert proc.returncode == 0, proc.stderr
     rows = {r.name: r for r in bagio.read_output(out).parameters}
-    truth = sim.load_truth(multi_bag).parameters
+    truth = load_truth(multi_bag).parameters
     for name, unit in (
         ('radar_a_range_bias', 'm'),
         ('radar_b_azimuth_bias', 'rad'),

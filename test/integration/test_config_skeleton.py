@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from flight_state_estimator import autoconfig, config, simulate
+from flight_state_estimator import autoconfig, config
+from flight_state_estimator.sim import flight as simulate
+from flight_state_estimator.sim.sensors import SENSORS
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL_LOGS = [
@@ -38,7 +40,7 @@ def test_the_skeleton_of_every_simulated_scenario_loads_runs_and_fits_its_sensor
     assert est.imu.gyro_noise_density == 0
     assert '0 = estimated by the fit; the data show' in generated.text()  # the data's figure, to compare
     assert 'estimate' in generated.text() and 'imu:' in generated.text()
-    sensors = simulate._SENSORS[scenario]  # what the simulator records: the skeleton may not contradict it
+    sensors = SENSORS[scenario]  # what the simulator records: the skeleton may not contradict it
     pose_measured = [s > 0 for s in sensors.position_sigma]
     if flight.record.pose is None:  # its sources instead (multi_source)
         assert not any(est.pose.position_sigma) and not any(est.pose.attitude_sigma)

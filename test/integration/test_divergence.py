@@ -10,9 +10,10 @@ import json
 import numpy as np
 import pytest
 
-from flight_state_estimator import bagio, config, pipeline, simulate
+from flight_state_estimator import bagio, config, pipeline
 from flight_state_estimator.core import estimate, estimator
 from flight_state_estimator.errors import EstimationError
+from flight_state_estimator.sim import flight as simulate
 
 
 @pytest.fixture(scope='module')

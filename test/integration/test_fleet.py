@@ -22,11 +22,12 @@ from pathlib import Path
 
 import pytest
 
-from flight_state_estimator import cli, fleet, simulate
+from flight_state_estimator import cli, fleet
 from flight_state_estimator.bagio import read_output, write_input_bag
 from flight_state_estimator.errors import BagError
 from flight_state_estimator.fleet import cluster as fleet_cluster
 from flight_state_estimator.fleet import identity, planning, table
+from flight_state_estimator.sim import flight as simulate
 
 pytest.importorskip('distributed')
 REALDATA = Path(__file__).resolve().parents[2] / '..' / 'shared' / 'realdata'

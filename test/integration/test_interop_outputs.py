@@ -15,10 +15,11 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
-from flight_state_estimator import bagio, cli, config, export, geodesy, pipeline, simulate
+from flight_state_estimator import bagio, cli, config, export, geodesy, pipeline
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import writer as bag_writer
 from flight_state_estimator.errors import BagError
+from flight_state_estimator.sim import flight as simulate
 
 LATCHED = {'/fse/bias/accel', '/fse/bias/gyro', '/fse/bias/attitude', '/fse/bias/imu', '/fse/path',
            '/fse/parameters'}

@@ -20,9 +20,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from flight_state_estimator import bagio, cli, simulate
+from flight_state_estimator import bagio, cli
 from flight_state_estimator.report import data as report_data
 from flight_state_estimator.report import figures, writer
+from flight_state_estimator.sim import flight as simulate
+from flight_state_estimator.sim.truth import load_truth
 
 FIGURES = ['positions', 'attitude', 'velocities', 'residuals', 'wind', 'track', 'biases', 'convergence']
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
@@ -319,7 +321,7 @@ def test_json_is_the_output_bags_parameters_and_fit(xv5):
     keys = ('name', 'value', 'std_error', 'std_error_cramer_rao', 'std_error_coloured', 'unit', 'free')
     assert [tuple(p[k] for k in keys) for p in data['parameters']] == [
         tuple(getattr(r, k) for k in keys) for r in written.parameters]
-    truth = simulate.load_truth(xv5.bag).parameters
+    truth = load_truth(xv5.bag).parameters
     assert all(p['true_value'] == truth[p['name']] for p in data['parameters'])
     s = written.summary
     assert (data['converged'], data['iterations'], data['cost']) == (True, s['iterations'], s['cost'])

@@ -27,7 +27,7 @@ NOMINAL_RATE = 100.0  # Hz, the simulated IMU
 
 @pytest.fixture(scope='module')
 def flight():
-    from flight_state_estimator import simulate
+    from flight_state_estimator.sim import flight as simulate
 
     return simulate.simulate('xv5_transition', 0, duration=20.0).record
 
@@ -176,7 +176,7 @@ def test_a_publisher_that_disappears_and_comes_back(flight, rig, spawn, finish, 
 def test_sigterm_in_the_middle_of_an_estimate_ends_cleanly(rig, spawn, finish, tmp_path):
     from std_srvs.srv import Trigger
 
-    from flight_state_estimator import simulate
+    from flight_state_estimator.sim import flight as simulate
 
     flight = simulate.simulate('xv5_transition', 1, duration=60.0).record  # an estimate of seconds
     out = tmp_path / 'out'

@@ -29,7 +29,8 @@ DURATION = 20.0  # s of simulated flight
 @pytest.fixture(scope='module')
 def flight(tmp_path_factory):
     """(input bag, output bag, outputs) of a 20-s XV-5 flight estimated in bag mode (the reference)."""
-    from flight_state_estimator import config, pipeline, simulate
+    from flight_state_estimator import config, pipeline
+    from flight_state_estimator.sim import flight as simulate
 
     root = tmp_path_factory.mktemp('live')
     bag, out = root / 'xv5_20s', root / 'reference'

@@ -241,6 +241,7 @@ def test_replay_of_a_missing_bag_is_a_bag_error(tmp_path, capsys):
 
 def test_the_cli_offers_exactly_the_simulator_scenarios():
     """cli keeps its own copy (it must not import the simulator to start fast); they must agree."""
-    from flight_state_estimator import cli, simulate
+    from flight_state_estimator import cli
+    from flight_state_estimator.sim import flight as simulate
 
     assert cli.SCENARIOS == simulate.SCENARIOS

@@ -15,7 +15,7 @@ from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, Po
 from flight_state_estimator.core.records import FlightRecord, ImuSeries
 from flight_state_estimator.core.results import fit_summary
 from flight_state_estimator.errors import EstimationError, InputError
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 CORE = Path(__file__).resolve().parents[2] / 'flight_state_estimator' / 'core'
 

@@ -24,7 +24,7 @@ from flight_state_estimator.core.options import PARAMETER_NAMES
 from flight_state_estimator.core.records import AirDataSeries, FlightRecord, ImuSeries, PoseSeries
 from flight_state_estimator.core.repair import repair_record
 from flight_state_estimator.errors import ConfigError, EstimationError, InputError
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 DOCUMENTED = (InputError, EstimationError, ConfigError)
 EXAMPLES = int(os.environ.get('FSE_FUZZ_EXAMPLES', '150'))

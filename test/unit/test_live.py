@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from flight_state_estimator import config, live, simulate
+from flight_state_estimator import config, live
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.errors import BagError, ConfigError
+from flight_state_estimator.sim import flight as simulate
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

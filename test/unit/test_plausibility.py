@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from flight_state_estimator import config, simulate
+from flight_state_estimator import config
 from flight_state_estimator.core import plausibility as pl
 from flight_state_estimator.core.options import (
     AirDataOptions,
@@ -28,6 +28,7 @@ from flight_state_estimator.core.records import (
 )
 from flight_state_estimator.core.repair import repair_record
 from flight_state_estimator.errors import ConfigError, InputError
+from flight_state_estimator.sim import flight as simulate
 
 TOPICS = {'imu': '/imu', 'pose': '/pose', 'air_data': '/air_data'}
 FRAMES = {'imu': 'base_link', 'pose': 'map', 'air_data': 'base_link'}

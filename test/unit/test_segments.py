@@ -17,7 +17,7 @@ from flight_state_estimator.core.estimator import uncertainty as estimator_uncer
 from flight_state_estimator.core.options import EstimatorOptions, SegmentOptions
 from flight_state_estimator.core.problem import build_problem
 from flight_state_estimator.errors import EstimationError
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 def options_with(**segments) -> EstimatorOptions:

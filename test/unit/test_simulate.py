@@ -9,8 +9,6 @@ and noise.
 from __future__ import annotations
 
 import math
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -18,9 +16,19 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, Slerp
 
-from flight_state_estimator import simulate as sim
 from flight_state_estimator.core.options import PARAMETER_NAMES
 from flight_state_estimator.errors import BagError, ConfigError
+from flight_state_estimator.sim import flight as sim
+from flight_state_estimator.sim import jets
+from flight_state_estimator.sim.kinematics import specific_force
+from flight_state_estimator.sim.truth import (
+    SimulatedFlight,
+    Truth,
+    load_truth,
+    load_truth_parameters,
+    save_truth,
+    truth_path,
+)
 
 G = 9.80665
 DEG = math.pi / 180.0
@@ -35,7 +43,7 @@ RATES = {  # scenario: (imu, pose, air data) Hz
 
 
 @pytest.fixture(scope='module')
-def flights() -> dict[str, sim.SimulatedFlight]:
+def flights() -> dict[str, SimulatedFlight]:
     # long_flight: 2 min of it here (the IMU integration check below is second order at 100 Hz)
     return {name: sim.simulate(name, seed=0, duration=120.0 if name == 'long_flight' else None)
             for name in WITH_POSE}
@@ -47,11 +55,11 @@ WITH_POSE = (*PAPER_SCENARIOS, *CALIBRATION_SCENARIOS, 'long_flight')  # checked
 PLAIN_SENSORS = (*PAPER_SCENARIOS, 'long_flight')  # biases and noise only: no scale factors, delays
 
 
-def _tau(t: np.ndarray, truth: sim.Truth) -> np.ndarray:
+def _tau(t: np.ndarray, truth: Truth) -> np.ndarray:
     return t - truth.t[0]
 
 
-def _truth_at(truth: sim.Truth, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rotation]:
+def _truth_at(truth: Truth, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, Rotation]:
     """Truth position, ENU velocity (linear interpolation) and attitude (slerp) at times t."""
     tau, tau_s = _tau(t, truth), _tau(truth.t, truth)
     position = np.column_stack([np.interp(tau, tau_s, truth.position[:, i]) for i in range(3)])
@@ -92,7 +100,7 @@ def test_bad_duration(duration: object) -> None:
         sim.simulate('wake_vortex', duration=duration)  # type: ignore[arg-type]
 
 
-def test_record_shapes(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_record_shapes(flights: dict[str, SimulatedFlight]) -> None:
     for name, flight in flights.items():
         rec, truth = flight.record, flight.truth
         n = rec.imu.t.size
@@ -111,7 +119,7 @@ def test_record_shapes(flights: dict[str, sim.SimulatedFlight]) -> None:
         assert set(truth.parameters) <= set(PARAMETER_NAMES)
 
 
-def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_parameter_sets(flights: dict[str, SimulatedFlight]) -> None:
     off = ('xy', 'xz', 'yx', 'yz', 'zx', 'zy')
     accel = {*(f'accel_bias_{a}' for a in 'xyz'), *(f'accel_scale_{a}' for a in 'xyz'),
              *(f'accel_misalignment_{e}' for e in off)}
@@ -141,38 +149,38 @@ def test_parameter_sets(flights: dict[str, sim.SimulatedFlight]) -> None:
 
 def test_jet_derivatives_match_closed_forms() -> None:
     t = np.linspace(0.1, 2.0, 7)
-    tj = sim._time_jet(t)
+    tj = jets.time_jet(t)
     e = np.exp(t)
-    product = sim._sin(tj) * sim._exp(tj)  # e^t sin t
+    product = jets.sin(tj) * jets.exp(tj)  # e^t sin t
     sin, cos = np.sin(t), np.cos(t)
     expected = [e * sin, e * (sin + cos), 2 * e * cos, 2 * e * (cos - sin)]
     np.testing.assert_allclose(product.c, expected, rtol=1e-13, atol=1e-13)
-    angle = sim._atan2(3.0 * sim._sin(tj), 3.0 * sim._cos(tj))  # = t
+    angle = jets.atan2(3.0 * jets.sin(tj), 3.0 * jets.cos(tj))  # = t
     np.testing.assert_allclose(angle.c, [t, 1 + 0 * t, 0 * t, 0 * t], atol=1e-13)
-    recip = 1.0 / sim._exp(tj)  # e^-t
+    recip = 1.0 / jets.exp(tj)  # e^-t
     np.testing.assert_allclose(recip.c, [(-1) ** k / e for k in range(4)], rtol=1e-13)
-    root = sim._sqrt(tj * tj + 1.0)
+    root = jets.sqrt(tj * tj + 1.0)
     s = np.sqrt(t * t + 1)
     np.testing.assert_allclose(root.c[:3], [s, t / s, s ** -3], rtol=1e-13)
     th = np.tanh(t)
-    np.testing.assert_allclose(sim._logcosh(tj).c[:3], [np.log(np.cosh(t)), th, 1 - th ** 2], rtol=1e-13)
-    np.testing.assert_allclose(sim._tanh(tj).c[2], -2 * th * (1 - th ** 2), rtol=1e-12)
+    np.testing.assert_allclose(jets.logcosh(tj).c[:3], [np.log(np.cosh(t)), th, 1 - th ** 2], rtol=1e-13)
+    np.testing.assert_allclose(jets.tanh(tj).c[2], -2 * th * (1 - th ** 2), rtol=1e-12)
 
 
 def test_level_at_rest_specific_force_is_plus_g() -> None:
     at_rest = np.zeros((1, 3))
-    np.testing.assert_allclose(sim._specific_force(Rotation.identity(1), at_rest), [[0, 0, G]], atol=1e-12)
+    np.testing.assert_allclose(specific_force(Rotation.identity(1), at_rest), [[0, 0, G]], atol=1e-12)
     rolled_right = Rotation.from_euler('ZYX', [[0.0, 0.0, 90 * DEG]])  # left wing up
-    np.testing.assert_allclose(sim._specific_force(rolled_right, at_rest), [[0, G, 0]], atol=1e-12)
+    np.testing.assert_allclose(specific_force(rolled_right, at_rest), [[0, G, 0]], atol=1e-12)
     nose_down = Rotation.from_euler('ZYX', [[0.0, 90 * DEG, 0.0]])  # ROS pitch > 0 = nose down
-    np.testing.assert_allclose(sim._specific_force(nose_down, at_rest), [[-G, 0, 0]], atol=1e-12)
+    np.testing.assert_allclose(specific_force(nose_down, at_rest), [[-G, 0, 0]], atol=1e-12)
     hover = sim.simulate('xv5_transition', duration=60.0).truth  # 20 s of hover after the transition
     f_end = hover.specific_force[-1]
     assert np.linalg.norm(f_end) == pytest.approx(G, abs=1e-3)
     assert f_end[2] > 0.99 * G and abs(f_end[1]) < 0.05
 
 
-def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
+def _integrate_imu(truth: Truth) -> tuple[np.ndarray, Rotation]:
     """Strapdown integration of the true IMU from the true initial state (solve_ivp, DOP853)."""
     tau = _tau(truth.t, truth)
     force, rate = CubicSpline(tau, truth.specific_force), CubicSpline(tau, truth.angular_velocity)
@@ -191,7 +199,7 @@ def _integrate_imu(truth: sim.Truth) -> tuple[np.ndarray, Rotation]:
 
 
 @pytest.mark.parametrize('scenario', WITH_POSE)
-def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
+def test_truth_is_kinematically_exact(flights: dict[str, SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     position, attitude = _integrate_imu(truth)
     position_error = np.linalg.norm(position - truth.position, axis=1).max()
@@ -203,7 +211,7 @@ def test_truth_is_kinematically_exact(flights: dict[str, sim.SimulatedFlight], s
 
 
 @pytest.mark.parametrize('scenario', WITH_POSE)
-def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
+def test_initial_conditions_match_parameters(flights: dict[str, SimulatedFlight], scenario: str) -> None:
     truth = flights[scenario].truth
     p = truth.parameters
     roll, pitch, yaw = _rpy(truth.orientation[:1])[0]
@@ -216,7 +224,7 @@ def test_initial_conditions_match_parameters(flights: dict[str, sim.SimulatedFli
 # ---------------------------------------------------------------------------------------------- sensors
 
 @pytest.mark.parametrize('scenario', WITH_POSE)
-def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
+def test_stream_rates_and_asynchronous_stamps(flights: dict[str, SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     imu_rate, pose_rate, air_rate = RATES[scenario]
     assert 1.7e9 < rec.imu.t[0] < 1.7e9 + 60
@@ -233,7 +241,7 @@ def test_stream_rates_and_asynchronous_stamps(flights: dict[str, sim.SimulatedFl
 
 
 @pytest.mark.parametrize('scenario', PLAIN_SENSORS)
-def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight], scenario: str) -> None:
+def test_imu_bias_is_measured_minus_true(flights: dict[str, SimulatedFlight], scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
     rate = RATES[scenario][0]
@@ -246,7 +254,7 @@ def test_imu_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight]
         np.testing.assert_allclose(residual.std(axis=0), sigma, rtol=0.05)
 
 
-def test_imu_biases_are_in_the_stated_ranges(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_imu_biases_are_in_the_stated_ranges(flights: dict[str, SimulatedFlight]) -> None:
     for name, (accel, gyro) in {'xv5_transition': ((0.05, 0.15), (0.1, 0.3)),
                                 'gnss_ahrs': ((0.05, 0.2), (0.2, 0.5))}.items():
         p = flights[name].truth.parameters
@@ -258,7 +266,7 @@ def test_imu_biases_are_in_the_stated_ranges(flights: dict[str, sim.SimulatedFli
 
 
 @pytest.mark.parametrize('scenario', ['xv5_transition', 'wake_vortex'])
-def test_vertical_gyro_bias_is_measured_minus_true(flights: dict[str, sim.SimulatedFlight],
+def test_vertical_gyro_bias_is_measured_minus_true(flights: dict[str, SimulatedFlight],
                                                    scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     p, noise = truth.parameters, truth.noise
@@ -276,7 +284,7 @@ def test_vertical_gyro_bias_is_measured_minus_true(flights: dict[str, sim.Simula
     assert p['pose_roll_bias'] > 0.3 * DEG and p['pose_pitch_bias'] < -0.2 * DEG
 
 
-def test_pose_positions(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_pose_positions(flights: dict[str, SimulatedFlight]) -> None:
     np.testing.assert_array_equal(flights['wake_vortex'].record.pose.position, 0.0)
     for name, sigma in (('xv5_transition', (0.6, 0.6, 0.6)), ('gnss_ahrs', (1.5, 1.5, 2.5))):
         rec, truth = flights[name].record, flights[name].truth
@@ -289,7 +297,7 @@ def test_pose_positions(flights: dict[str, sim.SimulatedFlight]) -> None:
         assert [truth.noise[f'pose_position_sigma_{a}'] for a in 'xyz'] == list(sigma)
 
 
-def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, SimulatedFlight]) -> None:
     rec, truth = flights['gnss_ahrs'].record, flights['gnss_ahrs'].truth
     _, _, attitude = _truth_at(truth, rec.pose.t)
     # R_measured = R_true Exp(b) Exp(n): the body-frame rotation vector b + n
@@ -303,7 +311,7 @@ def test_ahrs_misalignment_is_body_rotation_vector(flights: dict[str, sim.Simula
 
 
 @pytest.mark.parametrize('scenario', PLAIN_SENSORS)
-def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.SimulatedFlight],
+def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, SimulatedFlight],
                                                     scenario: str) -> None:
     rec, truth = flights[scenario].record, flights[scenario].truth
     _, velocity, attitude = _truth_at(truth, rec.air_data.t)
@@ -323,12 +331,12 @@ def test_air_data_is_relative_velocity_in_body_axes(flights: dict[str, sim.Simul
 
 # ---------------------------------------------------------------------------------------------- scenarios
 
-def _assert_hover_at_3m(truth: sim.Truth) -> None:
+def _assert_hover_at_3m(truth: Truth) -> None:
     assert truth.position[-1, 2] == pytest.approx(3.0, abs=1.0)
     assert np.linalg.norm(truth.velocity_enu[-1]) < 1.0
 
 
-def test_xv5_transition_shape(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_xv5_transition_shape(flights: dict[str, SimulatedFlight]) -> None:
     truth = flights['xv5_transition'].truth
     rpy = _rpy(truth.orientation) / DEG
     assert np.linalg.norm(truth.velocity_enu[0, :2]) == pytest.approx(25.0, abs=1.5)
@@ -350,13 +358,13 @@ def test_xv5_other_durations_still_end_in_hover(duration: float) -> None:
     _assert_hover_at_3m(truth)
 
 
-def _wake_inside(truth: sim.Truth, t: np.ndarray) -> np.ndarray:
+def _wake_inside(truth: Truth, t: np.ndarray) -> np.ndarray:
     tau = _tau(t, truth)
     return np.any([(tau >= a) & (tau <= b) for a, b in truth.wake_windows], axis=0)
 
 
 @pytest.mark.parametrize('duration', [None, 45.0])
-def test_wake_crossing(flights: dict[str, sim.SimulatedFlight], duration: float | None) -> None:
+def test_wake_crossing(flights: dict[str, SimulatedFlight], duration: float | None) -> None:
     truth = flights['wake_vortex'].truth if duration is None else sim.simulate(
         'wake_vortex', 2, duration=duration).truth
     (start, end), = truth.wake_windows
@@ -373,7 +381,7 @@ def test_wake_crossing(flights: dict[str, sim.SimulatedFlight], duration: float 
     assert truth.position[:, 2] == pytest.approx(3000.0, abs=10.0)
 
 
-def test_gnss_ahrs_shape(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_gnss_ahrs_shape(flights: dict[str, SimulatedFlight]) -> None:
     truth = flights['gnss_ahrs'].truth
     rpy = _rpy(truth.orientation) / DEG
     assert 25.0 < np.abs(rpy[:, 0]).max() < 35.0  # banked turns
@@ -402,7 +410,7 @@ def test_deterministic_per_seed_and_varied_across_seeds() -> None:
 
 # ---------------------------------------------------------------------------------------------- files
 
-def _assert_same_truth(loaded: sim.Truth, truth: sim.Truth) -> None:
+def _assert_same_truth(loaded: Truth, truth: Truth) -> None:
     for name in ('t', 'position', 'orientation', 'velocity', 'velocity_enu', 'angular_velocity',
                  'specific_force', 'wind', 'wind_t', 'wind_at_air_data'):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(truth, name), err_msg=name)
@@ -412,41 +420,39 @@ def _assert_same_truth(loaded: sim.Truth, truth: sim.Truth) -> None:
     assert loaded.attitude_model == truth.attitude_model
 
 
-def test_truth_round_trip(tmp_path, flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_truth_round_trip(tmp_path, flights: dict[str, SimulatedFlight]) -> None:
     bag = tmp_path / 'flight'
-    assert sim.load_truth(bag) is None
-    written = sim.save_truth(bag, flights['wake_vortex'])
-    assert written == tmp_path / 'flight.truth.npz' == sim.truth_path(bag)
-    _assert_same_truth(sim.load_truth(bag), flights['wake_vortex'].truth)
+    assert load_truth(bag) is None
+    written = save_truth(bag, flights['wake_vortex'])
+    assert written == tmp_path / 'flight.truth.npz' == truth_path(bag)
+    _assert_same_truth(load_truth(bag), flights['wake_vortex'].truth)
     with pytest.raises(BagError, match='exists'):
-        sim.save_truth(bag, flights['gnss_ahrs'])
-    sim.save_truth(bag, flights['gnss_ahrs'], overwrite=True)
-    _assert_same_truth(sim.load_truth(str(bag)), flights['gnss_ahrs'].truth)
-    assert sim.load_truth_parameters(bag) == flights['gnss_ahrs'].truth.parameters
+        save_truth(bag, flights['gnss_ahrs'])
+    save_truth(bag, flights['gnss_ahrs'], overwrite=True)
+    _assert_same_truth(load_truth(str(bag)), flights['gnss_ahrs'].truth)
+    assert load_truth_parameters(bag) == flights['gnss_ahrs'].truth.parameters
     assert sorted(p.name for p in tmp_path.iterdir()) == ['flight.truth.npz']  # no temporary left
 
 
 def test_corrupt_truth_is_a_bag_error(tmp_path) -> None:
-    sim.truth_path(tmp_path / 'flight').write_bytes(b'not a zip file')
+    truth_path(tmp_path / 'flight').write_bytes(b'not a zip file')
     with pytest.raises(BagError, match='flight.truth.npz'):
-        sim.load_truth(tmp_path / 'flight')
+        load_truth(tmp_path / 'flight')
     with pytest.raises(BagError, match='flight.truth.npz'):
-        sim.load_truth_parameters(tmp_path / 'flight')
-    assert sim.load_truth_parameters(tmp_path / 'other') is None
+        load_truth_parameters(tmp_path / 'flight')
+    assert load_truth_parameters(tmp_path / 'other') is None
 
 
-def test_write_simulation_wiring(tmp_path, monkeypatch, flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_write_simulation_wiring(tmp_path, monkeypatch, flights: dict[str, SimulatedFlight]) -> None:
     calls = []
-    fake = types.ModuleType('flight_state_estimator.bagio')
-    fake.write_input_bag = lambda path, record, **kw: calls.append((path, record, kw))
-    monkeypatch.setitem(sys.modules, 'flight_state_estimator.bagio', fake)
+    monkeypatch.setattr(sim, 'write_input_bag', lambda path, record, **kw: calls.append((path, record, kw)))
     flight = flights['xv5_transition']
     bag = tmp_path / 'xv5'
-    assert sim.write_simulation(bag, flight, storage='sqlite3') == sim.truth_path(bag)
+    assert sim.write_simulation(bag, flight, storage='sqlite3') == truth_path(bag)
     staged = calls[0][2].pop('staged')  # written into a temporary, renamed into place with the truth
     assert staged.name == bag.name and staged.parent.parent == tmp_path and not staged.exists()
     assert calls == [(bag, flight.record, {'storage': 'sqlite3', 'overwrite': False})]
-    _assert_same_truth(sim.load_truth(bag), flight.truth)
+    _assert_same_truth(load_truth(bag), flight.truth)
     with pytest.raises(BagError, match='exists'):  # refused before the bag is touched
         sim.write_simulation(bag, flight)
     assert len(calls) == 1
@@ -468,12 +474,12 @@ def test_write_simulation_bag_round_trip(tmp_path) -> None:
         np.testing.assert_allclose(theirs.t, mine.t, atol=1e-6, rtol=0)
         for name in fields:
             np.testing.assert_allclose(getattr(theirs, name), getattr(mine, name), atol=1e-12, err_msg=name)
-    _assert_same_truth(sim.load_truth(bag), flight.truth)
+    _assert_same_truth(load_truth(bag), flight.truth)
 
 
 # ---------------------------------------------------------------------------------------------- calibration
 
-def test_calibration_imu_reads_scaled_true_inputs(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_calibration_imu_reads_scaled_true_inputs(flights: dict[str, SimulatedFlight]) -> None:
     rec, truth = flights['calibration'].record, flights['calibration'].truth
     p, noise = truth.parameters, truth.noise
     S = np.diag([p[f'gyro_scale_{a}'] for a in 'xyz'])
@@ -489,7 +495,7 @@ def test_calibration_imu_reads_scaled_true_inputs(flights: dict[str, sim.Simulat
 
 
 def test_calibration_streams_are_late_and_air_data_are_airspeed_and_vane_angles(
-        flights: dict[str, sim.SimulatedFlight]) -> None:
+        flights: dict[str, SimulatedFlight]) -> None:
     rec, truth = flights['calibration'].record, flights['calibration'].truth
     p = truth.parameters
     assert p['pose_delay'] == 0.1 and p['air_data_delay'] == 0.15
@@ -516,7 +522,7 @@ def test_calibration_streams_are_late_and_air_data_are_airspeed_and_vane_angles(
     np.testing.assert_allclose(truth.wind_at_air_data - mean_wind, 0.0, atol=1e-12)
 
 
-def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.SimulatedFlight]) -> None:
+def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, SimulatedFlight]) -> None:
     rec, truth = flights['platform'].record, flights['platform'].truth
     p = truth.parameters
     np.testing.assert_array_equal(rec.imu.angular_velocity, 0.0)
@@ -526,7 +532,7 @@ def test_platform_rates_are_not_measured_and_it_drifts(flights: dict[str, sim.Si
 
 
 def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean(
-        flights: dict[str, sim.SimulatedFlight], tmp_path) -> None:
+        flights: dict[str, SimulatedFlight], tmp_path) -> None:
     flight = flights['long_flight']
     rec, truth = flight.record, flight.truth
     assert all(flights[name].truth.gyro_bias is None for name in PAPER_SCENARIOS)
@@ -539,8 +545,8 @@ def test_long_flight_gyro_bias_drifts_as_a_random_walk_and_its_truth_is_the_mean
     sigma = truth.noise['gyro_noise_density'] * 10.0
     np.testing.assert_allclose(white.mean(axis=0), 0.0, atol=4 * sigma / math.sqrt(len(white)))
     path = tmp_path / 'long'
-    sim.save_truth(path, flight)
-    np.testing.assert_array_equal(sim.load_truth(path).gyro_bias, bias)
+    save_truth(path, flight)
+    np.testing.assert_array_equal(load_truth(path).gyro_bias, bias)
 
 
 def test_long_flight_runs_for_hours_other_scenarios_up_to_one() -> None:

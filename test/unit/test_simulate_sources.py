@@ -10,16 +10,22 @@ import pymap3d
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from flight_state_estimator import simulate as sim
 from flight_state_estimator.core.atmosphere import pressure_altitude
+from flight_state_estimator.sim import flight as sim
+from flight_state_estimator.sim.sensors import (
+    MULTI_SOURCE_ORIGIN,
+    MULTI_SOURCE_ORIGIN_ALTITUDE,
+    MULTI_SOURCE_QNH,
+)
+from flight_state_estimator.sim.truth import SimulatedFlight, Truth, load_truth, save_truth
 
 
 @pytest.fixture(scope='module')
-def flight() -> sim.SimulatedFlight:
+def flight() -> SimulatedFlight:
     return sim.simulate('multi_source', seed=0)
 
 
-def truth_at(truth: sim.Truth, t: np.ndarray, lever_flu=(0.0, 0.0, 0.0)) -> np.ndarray:
+def truth_at(truth: Truth, t: np.ndarray, lever_flu=(0.0, 0.0, 0.0)) -> np.ndarray:
     """ENU position of a body point (FLU lever arm) at times t, from the truth at the IMU samples."""
     tau, tau_s = t - truth.t[0], truth.t - truth.t[0]
     position = np.column_stack([np.interp(tau, tau_s, truth.position[:, i]) for i in range(3)])
@@ -68,8 +74,8 @@ def test_radar_is_range_azimuth_elevation_about_its_site(flight):
 
 def test_baro_is_static_pressure_of_the_qnh_altitude(flight):
     s, truth = flight.record.source_named('baro'), flight.truth
-    altitude = pressure_altitude(s.data['fluid_pressure'], sim.MULTI_SOURCE_QNH)
-    residual = altitude - (truth_at(truth, s.t)[:, 2] + sim.MULTI_SOURCE_ORIGIN_ALTITUDE)
+    altitude = pressure_altitude(s.data['fluid_pressure'], MULTI_SOURCE_QNH)
+    residual = altitude - (truth_at(truth, s.t)[:, 2] + MULTI_SOURCE_ORIGIN_ALTITUDE)
     residual_check(residual, truth.parameters['baro_altitude_bias'], truth.noise['baro_sigma_altitude'])
     assert 90_000 < s.data['fluid_pressure'].min() < s.data['fluid_pressure'].max() < 100_000
 
@@ -83,7 +89,7 @@ def test_radio_altimeter_is_the_antenna_height(flight):
 def test_gnss_is_the_antenna_in_wgs84_about_the_map_origin(flight):
     s, truth = flight.record.source_named('gnss'), flight.truth
     e, n, u = pymap3d.geodetic2enu(
-        s.data['latitude'], s.data['longitude'], s.data['altitude'], *sim.MULTI_SOURCE_ORIGIN
+        s.data['latitude'], s.data['longitude'], s.data['altitude'], *MULTI_SOURCE_ORIGIN
     )
     residual = np.column_stack([e, n, u]) - truth_at(truth, s.t, (0.3, 0.0, 0.25))
     for i, axis in enumerate('xyz'):
@@ -104,8 +110,8 @@ def test_ahrs_in_the_imu_messages_is_misaligned(flight):
 
 
 def test_truth_file_round_trip_keeps_the_source_biases(flight, tmp_path):
-    truth = sim.save_truth(tmp_path / 'bag', flight)
+    truth = save_truth(tmp_path / 'bag', flight)
     assert truth.exists()
-    loaded = sim.load_truth(tmp_path / 'bag')
+    loaded = load_truth(tmp_path / 'bag')
     assert loaded.parameters == flight.truth.parameters
     assert 'radar_b_elevation_bias' in loaded.parameters and 'gnss_position_bias_x' in loaded.parameters

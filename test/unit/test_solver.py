@@ -12,7 +12,7 @@ from flight_state_estimator.core import estimator, segments
 from flight_state_estimator.core.options import SolverOptions
 from flight_state_estimator.core.problem import build_problem
 from flight_state_estimator.core.solver import CONVERGED, DIVERGED, NOT_CONVERGED, Point, iterate
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 class Exponential:
