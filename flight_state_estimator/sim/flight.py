@@ -41,7 +41,6 @@ mean wind), and ``simulate(..., errors=SensorErrors(...))`` adds such errors to 
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -189,8 +188,7 @@ def _check_arguments(scenario: object, seed: object, duration: object) -> float:
 
 def _check_outliers(fraction: object, magnitude: object, burst: object) -> tuple[float, float, float, int]:
     """Validate the outlier arguments; returns (fraction, smallest, largest, burst) in (1, m, m, samples)."""
-    ok = isinstance(fraction, (int, float)) and not isinstance(fraction, bool) and 0.0 <= fraction <= 0.5
-    if not ok:
+    if not (isinstance(fraction, (int, float)) and not isinstance(fraction, bool) and 0.0 <= fraction <= 0.5):
         raise ConfigError(f'outlier_fraction: must be a number in [0, 0.5], got {fraction!r}')
     if not (isinstance(magnitude, (tuple, list)) and len(magnitude) == 2
             and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in magnitude)
@@ -264,7 +262,7 @@ def simulate(scenario: str, seed: int = 0, *, duration: float | None = None,
     if scenario == 'multi_source':
         rng_sources = np.random.default_rng(streams[5])
         _add_sources(record, truth, world, imu, sensors, biases, duration_s, rng_sources)
-    if fraction > 0.0 and any(sg > 0.0 for sg in sensors.position_sigma):
+    if fraction > 0.0 and record.pose is not None and any(sg > 0.0 for sg in sensors.position_sigma):
         truth.position_outliers = _add_position_outliers(record.pose, sensors, fraction, smallest, largest,
                                                          burst, np.random.default_rng(streams[6]))
     return SimulatedFlight(record=record, truth=truth, scenario=scenario, seed=int(seed))
@@ -298,7 +296,7 @@ def _add_sources(record: FlightRecord, truth: Truth, world: World, imu: State, s
 # Files
 # ----------------------------------------------------------------------------------------------
 
-def write_simulation(path: str | os.PathLike[str], flight: SimulatedFlight, *, storage: str = 'mcap',
+def write_simulation(path: str | Path, flight: SimulatedFlight, *, storage: str = 'mcap',
                      overwrite: bool = False) -> Path:
     """Write the recorded streams as a rosbag2 bag at ``path`` and the truth beside it, both or neither.
 

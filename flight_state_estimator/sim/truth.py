@@ -117,7 +117,7 @@ def write_truth_file(path: Path, flight: SimulatedFlight) -> None:
         arrays['gyro_bias'] = np.asarray(truth.gyro_bias)
     try:
         with path.open('xb') as handle:
-            np.savez(handle, meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(handle, allow_pickle=False, meta=np.array(json.dumps(meta)), **arrays)
     except OSError as err:
         raise BagError(f'Writing {path}: {err}') from err
 
