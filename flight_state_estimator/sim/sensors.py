@@ -3,9 +3,10 @@
 The sensors add constant biases (bias = measured - true, drawn around nominal values per seed) and
 white noise (per-sample sigma = density * sqrt(rate)); pose and air data are sampled at their own
 rates, a few ms off the IMU clock. Air data = R^T (v_n - wind_n) + bias + noise. ``SensorErrors`` adds
-scale factors, misalignments, air-data encodings and delays. ``SENSORS`` and ``ERRORS`` hold every
-scenario's numbers (1-sigma), ``MULTI_SOURCES`` the further sources of ``multi_source``; the functions
-turn a true ``sim.kinematics.State`` into the ``core.records`` series a bag holds (ROS frames).
+scale factors, misalignments, air-data encodings and delays. ``SENSORS`` holds every scenario's
+numbers (1-sigma), ``ERRORS`` the further errors a scenario simulates by default, ``MULTI_SOURCES`` the
+additional sources of ``multi_source``; the functions turn a true ``sim.kinematics.State`` into the
+``core.records`` series a bag holds (ROS frames).
 """
 
 from __future__ import annotations
