@@ -38,6 +38,8 @@ from .geodesy import add_geodetic, localize
 from .params import Settings, check_runnable
 from .progress import Progress
 from .sensor_frames import to_base_link
+from .sim.truth import load_truth as read_truth
+from .sim.truth import load_truth_parameters, truth_path
 
 __all__ = ['EXIT_CODES', 'EXIT_DIVERGED', 'EXIT_NOT_CONVERGED', 'EXIT_POOR_FIT', 'RunResult',
            'check_finite_outputs', 'compare_references', 'input_paths', 'load_truth', 'load_truth_flight',
@@ -240,8 +242,6 @@ def output_targets(settings: Settings, report_pdf: bool = False) -> list[Any]:
 
 def input_paths(input_bag: str | Path) -> list[str]:
     """What a run reads: the bag, and the truth file of a simulated flight beside it when there is one."""
-    from .simulate import truth_path
-
     truth = truth_path(input_bag)
     return [str(input_bag)] + ([str(truth)] if truth.exists() else [])
 
@@ -365,11 +365,9 @@ def _check_paths(settings: Settings, targets: list[Any], inputs: list[str]) -> N
 
 
 def load_truth_flight(input_bag: str | Path) -> Any:
-    """The ``simulate.Truth`` of a simulated flight (truth file next to the bag), else None."""
-    from . import simulate
-
+    """The ``sim.truth.Truth`` of a simulated flight (truth file next to the bag), else None."""
     try:
-        return simulate.load_truth(input_bag)
+        return read_truth(input_bag)
     except FseError as err:
         log.warning('ignoring the truth file of %s: %s', input_bag, err)
         return None
@@ -377,10 +375,8 @@ def load_truth_flight(input_bag: str | Path) -> Any:
 
 def load_truth(input_bag: str | Path) -> dict[str, float] | None:
     """True parameter values of a simulated flight (truth file next to the bag), else None."""
-    from . import simulate
-
     try:
-        return simulate.load_truth_parameters(input_bag)
+        return load_truth_parameters(input_bag)
     except FseError as err:
         log.warning('ignoring the truth file of %s: %s', input_bag, err)
         return None

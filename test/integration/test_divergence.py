@@ -10,11 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from flight_state_estimator import bagio, pipeline, simulate
+from flight_state_estimator import bagio, pipeline
 from flight_state_estimator import params as config
 from flight_state_estimator.core import estimate, estimator, evaluation, single
 from flight_state_estimator.core.segments import shooting
 from flight_state_estimator.errors import EstimationError
+from flight_state_estimator.sim import flight as simulate
 
 
 @pytest.fixture(scope='module')

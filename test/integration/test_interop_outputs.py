@@ -15,7 +15,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
-from flight_state_estimator import bagio, cli, export, geodesy, pipeline, simulate
+from flight_state_estimator import bagio, cli, export, geodesy, pipeline
 from flight_state_estimator import params as config
 from flight_state_estimator.bagio import messages as m
 from flight_state_estimator.bagio import writer as bag_writer
@@ -23,6 +23,7 @@ from flight_state_estimator.bagio.stamps import seconds_to_ns
 from flight_state_estimator.core.records import OdometrySeries
 from flight_state_estimator.errors import BagError
 from flight_state_estimator.params.names import FrameNames
+from flight_state_estimator.sim import flight as simulate
 
 LATCHED = {'/fse/bias/accel', '/fse/bias/gyro', '/fse/bias/attitude', '/fse/bias/imu', '/fse/path',
            '/fse/parameters'}

@@ -19,7 +19,7 @@ from flight_state_estimator.core.holdout import (
 )
 from flight_state_estimator.core.problem import build_problem
 from flight_state_estimator.params import load_settings
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 @functools.lru_cache(maxsize=None)

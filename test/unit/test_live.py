@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from flight_state_estimator import params as config
-from flight_state_estimator import simulate
 from flight_state_estimator.bagio import stamps as m
 from flight_state_estimator.errors import BagError, ConfigError
 from flight_state_estimator.live import buffers as intake
@@ -21,6 +20,7 @@ from flight_state_estimator.live.estimating import (
     run_estimate,
 )
 from flight_state_estimator.params.names import FrameNames, TopicNames
+from flight_state_estimator.sim import flight as simulate
 
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

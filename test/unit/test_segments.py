@@ -20,7 +20,7 @@ from flight_state_estimator.core.segments import plan as seg_plan
 from flight_state_estimator.core.segments import shooting
 from flight_state_estimator.core.segments import uncertainty as seg_uncertainty
 from flight_state_estimator.errors import EstimationError
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 def options_with(**segments) -> EstimatorOptions:

@@ -13,7 +13,7 @@ from flight_state_estimator.core.options import SolverOptions
 from flight_state_estimator.core.problem import build_problem, initial_values
 from flight_state_estimator.core.segments import shooting
 from flight_state_estimator.core.solver import CONVERGED, DIVERGED, NOT_CONVERGED, Point, iterate
-from flight_state_estimator.simulate import simulate
+from flight_state_estimator.sim.flight import simulate
 
 
 class Exponential:
