@@ -19,24 +19,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from .cluster import exit_code, run
 from .planning import FleetPlan, FlightJob, check_outputs, expand_inputs, output_for, plan, stem
 
 __all__ = ['FleetPlan', 'FlightJob', 'check_outputs', 'exit_code', 'expand_inputs', 'format_summary',
            'output_for', 'plan', 'run', 'stem']
-
-
-def run(fleet: FleetPlan, **kwargs: Any) -> Any:
-    """``cluster.run``: estimate the plan on Dask, write the table (imports Dask now)."""
-    from .cluster import run as run_on_dask
-
-    return run_on_dask(fleet, **kwargs)
-
-
-def exit_code(rows: Sequence[Mapping[str, Any]]) -> int:
-    """``cluster.exit_code``: the exit code of a batch."""
-    from .cluster import exit_code as batch_code
-
-    return batch_code(rows)
 
 
 def format_summary(rows: Sequence[Mapping[str, Any]]) -> str:

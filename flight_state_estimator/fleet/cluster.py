@@ -12,7 +12,7 @@ The client claims every output of the batch (``outputs.Claim``: a lock beside ea
 the table, for the whole batch; two batches cannot write one flight or one table) and checks the
 output rules again under it; the workers write under that claim. When the batch ends, also on Ctrl-C
 or SIGTERM, the table is rebuilt: OUTDIR's table and every row in the journal
-(``planning.journal_dir``), this batch's flights in input order after the flights it did not touch;
+(``layout.journal_dir``), this batch's flights in input order after the flights it did not touch;
 then, the cluster closed, taking the claim once more removes the temporaries of workers that died.
 """
 
@@ -23,12 +23,12 @@ import importlib
 import importlib.util
 import logging
 import os
+import resource
 import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 from .. import __version__
@@ -36,27 +36,17 @@ from .. import outputs as output_files
 from ..errors import BagError, FseError
 from ..progress import Progress
 from . import planning, table
+from .extras import require
 from .flight import LINES, SKIPPED, run_flight
 from .planning import FleetPlan, FlightJob
 
-__all__ = ['INSTALL_HINT', 'BatchResult', 'open_client', 'require', 'run']
+__all__ = ['BatchResult', 'open_client', 'run']
 
-INSTALL_HINT = ('pip install ".[fleet]" in the package source (or: pip install dask distributed pyarrow); '
-                'estimating one flight at a time needs none of it')
 _WORKER_WAIT = 60.0  # s to wait for a first worker on a scheduler that has none
 _POLL = 0.2  # s between two looks at the futures
 _RUNNING_EVERY = 1.0  # s between two questions to the scheduler: how many flights run
 
 _log = logging.getLogger('flight_state_estimator')
-
-
-def require(module: str) -> ModuleType:
-    """Import one of the fleet's optional modules; FseError saying how to install it when missing."""
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        raise FseError(f'many flights run on Dask and write a Parquet table, and {err.name or module} is not '
-                       f'installed: {INSTALL_HINT}') from err
 
 
 @dataclass
@@ -102,7 +92,7 @@ def _without_malloc_trim() -> Iterator[None]:
     default: fixed, it also turns off glibc's adaptive mmap threshold, so every large numpy array is
     mapped and unmapped again; a flight took about 1.5 times as long here, benchmarks/fleet.py).
     The BLAS thread limits stay; a value in this process's environment is the user's, and kept."""
-    import dask
+    import dask  # the optional fleet extra (run() has required it): never imported at module level
 
     key = 'distributed.nanny.pre-spawn-environ'
     environ = {k: v for k, v in dask.config.get(key, {}).items() if k != 'MALLOC_TRIM_THRESHOLD_'}
@@ -194,8 +184,6 @@ def _remove_leftovers(targets: Sequence[output_files.Target]) -> None:
 def _allow_open_files(locks: int) -> None:
     """Room for one lock file per output (a season is thousands of flights): the soft open-file limit
     raised towards the hard one; BagError when even that is too small."""
-    import resource
-
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     need = locks + 512  # Dask's own sockets and files besides
     if need <= soft:

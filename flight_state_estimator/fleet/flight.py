@@ -34,11 +34,15 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from .. import __version__
+import numpy as np
+
+from .. import __version__, autoconfig, config, pipeline
 from ..errors import FseError
 from ..pipeline import EXIT_CODES
+from ..progress import Progress
 from .identity import fetch_input, log_facts, utc_from_stamp
-from .planning import ESTIMATED, Batch, FlightJob, journal_dir, staging_dir
+from .layout import journal_dir, staging_dir
+from .planning import ESTIMATED, Batch, FlightJob
 
 __all__ = ['SKIPPED', 'fit_columns', 'flight_status', 'run_flight', 'wind_columns']
 
@@ -81,9 +85,6 @@ def run_flight(job: FlightJob, batch: Batch, done: Mapping[str, str]) -> dict[st
 def _estimate(job: FlightJob, batch: Batch, done: Mapping[str, str], staging: Path,
               row: dict[str, Any]) -> bool:
     """Fill ``row`` with the estimate (or the error); whether the output bag was written."""
-    from .. import pipeline
-    from ..progress import Progress
-
     try:
         local, digest, size = fetch_input(job.input, staging)
         row.update(input_sha256=digest, input_bytes=size)
@@ -110,8 +111,6 @@ def _estimate(job: FlightJob, batch: Batch, done: Mapping[str, str], staging: Pa
 
 def _settings(batch: Batch, local: Path, output: str) -> Any:
     """The flight's settings: the batch's values, or the config generated from its input (no -c)."""
-    from .. import autoconfig, config
-
     io = {'input_bag': str(local), 'output_bag': output, 'overwrite': True, 'report': ''}
     if not batch.generated:
         return config.build_settings(dict(batch.values, **io))
@@ -199,8 +198,6 @@ def fit_columns(summary: Mapping[str, Any]) -> dict[str, Any]:
 
 def wind_columns(wind: Any) -> dict[str, float]:
     """``table.WIND_COLUMNS`` of a ``WindSeries`` (air-data samples, ENU); {} without air data."""
-    import numpy as np
-
     if wind is None or len(wind.t) == 0:
         return {}
     v = np.asarray(wind.velocity, dtype=np.float64)
@@ -253,7 +250,7 @@ def _peak_memory_mib(exact: bool) -> float:
 def _worker_name() -> str:
     """The Dask worker's address, or the host name outside a worker."""
     with contextlib.suppress(ImportError, ValueError):
-        from distributed import get_worker
+        from distributed import get_worker  # the optional fleet extra; a flight also runs without it
 
         return str(get_worker().address)
     return socket.gethostname()

@@ -11,7 +11,7 @@ Digest of an input: for a file, the sha256 of its bytes (what ``sha256sum`` prin
 JSON, without the keys that name files or steer the node (``IO_KEYS``, ``live.*``), so that moving
 the logs or the outputs does not change it.
 
-Standard library at import time (fsspec, pyulog and the bag metadata reader are imported when needed).
+Standard library at import time (fsspec, optional, and pyulog are imported when an input needs them).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from ..bagio.metadata import bag_metadata
 from ..errors import BagError
 
 __all__ = ['IO_KEYS', 'LogFacts', 'fetch_input', 'input_digest', 'is_url', 'log_facts', 'settings_digest',
@@ -89,7 +90,7 @@ def fetch_input(name: str, staging: Path) -> tuple[Path, str, int]:
         digest, size = input_digest(name)
         return Path(name), digest, size
     try:
-        import fsspec
+        import fsspec  # optional (the fleet extra): only URL inputs need it
         fs, root = fsspec.core.url_to_fs(name)
         if not fs.exists(root):
             raise BagError(f'{name}: no such bag or log at that URL')
@@ -139,8 +140,6 @@ def utc_from_stamp(seconds: float | None) -> datetime.datetime | None:
 
 
 def _bag_facts(path: Path) -> LogFacts:
-    from ..bagio.metadata import bag_metadata
-
     meta = bag_metadata(path)
     labelled = [meta.info.get('custom_data') or {}, *meta.records.values()]
     vehicle = next((str(d[k]) for d in labelled if isinstance(d, dict) for k in VEHICLE_KEYS if d.get(k)),
@@ -152,7 +151,7 @@ def _bag_facts(path: Path) -> LogFacts:
 
 def _ulog_facts(path: Path) -> LogFacts:
     try:
-        from pyulog import ULog
+        from pyulog import ULog  # numpy-heavy, for ULog inputs only; a worker without it still digests
     except ImportError:
         return LogFacts()
     header = ULog(str(path), [], parse_header_only=True)

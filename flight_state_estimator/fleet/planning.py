@@ -6,10 +6,8 @@ files (``--from-list FILE``: one input per line, ``#`` comments; a ``.csv`` list
 inside one stands for its folder) and files ending in ``LOG_SUFFIXES``. Flight ``IN`` is written to
 ``OUTDIR/<stem of IN>_estimate``; the stem is the flight's key in the table.
 
-What OUTDIR holds: ``flights.parquet`` / ``flights.csv`` (the table), and, while a batch runs or
-after one stopped, ``.fse-fleet/`` with ``staging/<flight>/`` (a flight being worked on; left behind
-only when its worker died) and ``rows/<flight>.json`` (rows finished but not yet in the table; the
-table is written when a batch ends). ``check_outputs`` holds every rule about the output paths, in
+What OUTDIR holds is laid out in ``layout`` (the table, the staging and journal folders; the table
+is written when a batch ends). ``check_outputs`` holds every rule about the output paths, in
 one place, on the rules of ``outputs`` (every output's path resolved; none on, inside or around an
 input or another output; only our own replaced); ``targets`` are what the batch claims
 (``outputs.Claim``: one lock per output, held by the client for the whole batch).
@@ -27,19 +25,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import config
 from .. import outputs as output_files
 from ..errors import BagError, ConfigError
+from ..pipeline import input_paths
+from . import table
 from .identity import is_url, settings_digest
+from .layout import CSV_NAME, TABLE_NAME, staging_dir
 
-__all__ = ['CSV_NAME', 'ESTIMATED', 'GENERATED', 'LOG_SUFFIXES', 'TABLE_NAME', 'Batch', 'FleetPlan',
-           'FlightJob', 'check_outputs', 'expand_inputs', 'journal_dir', 'output_for', 'plan',
-           'staging_dir', 'stem', 'targets']
+__all__ = ['ESTIMATED', 'GENERATED', 'LOG_SUFFIXES', 'Batch', 'FleetPlan', 'FlightJob', 'check_outputs',
+           'expand_inputs', 'output_for', 'plan', 'stem', 'targets']
 
-TABLE_NAME = 'flights.parquet'
 #: The ``config`` column of a flight estimated with the config generated from its input (no -c).
 GENERATED = '(generated)'
-CSV_NAME = 'flights.csv'
-STATE_DIR = '.fse-fleet'
 #: File endings a glob keeps (besides rosbag2 folders): bags, PX4 ULog, ArduPilot DataFlash.
 LOG_SUFFIXES = ('.mcap', '.db3', '.bag', '.ulg', '.bin')
 #: Statuses of a flight whose estimate was written (the rest: 'failed').
@@ -111,16 +109,6 @@ def output_for(input_name: str, out_dir: str | Path) -> Path:
     return Path(out_dir) / f'{stem(input_name)}_estimate'
 
 
-def staging_dir(out_dir: str | Path, flight: str) -> Path:
-    """Where the worker writes flight ``flight`` before renaming it into place."""
-    return Path(out_dir) / STATE_DIR / 'staging' / flight
-
-
-def journal_dir(out_dir: str | Path) -> Path:
-    """Where finished rows wait (one JSON file per flight) until the table is written."""
-    return Path(out_dir) / STATE_DIR / 'rows'
-
-
 def expand_inputs(names: Sequence[str], list_file: str | None = None) -> list[tuple[str, str | None]]:
     """(input, vehicle from the list file or None) for every path, glob and list-file line, in order.
 
@@ -177,7 +165,7 @@ def _read_list(list_file: str) -> list[tuple[str, str | None]]:
 def _glob(pattern: str) -> list[str]:
     """Matches of a pattern that look like flights: rosbag2 folders and ``LOG_SUFFIXES`` files."""
     if is_url(pattern):
-        import fsspec
+        import fsspec  # optional (the fleet extra): only URL inputs need it
 
         fs, root = fsspec.core.url_to_fs(pattern)
         return sorted(fs.unstrip_protocol(p) for p in fs.glob(root) if p.lower().endswith(LOG_SUFFIXES))
@@ -199,9 +187,6 @@ def plan(inputs: Sequence[str], out_dir: str | None, config_name: str | None, se
     The settings are validated once here; OUTDIR is created; the rows it already holds are read. Without
     ``config_name`` each flight's config is generated from its input on its worker (``Batch.generated``).
     """
-    from .. import config
-    from . import table
-
     if not out_dir:
         raise ConfigError('with several inputs (or --workers, --scheduler) give -o OUTDIR: the folder the '
                           'outputs and flights.parquet go to (OUTDIR/<input stem>_estimate)')
@@ -256,8 +241,6 @@ def check_outputs(jobs: Sequence[FlightJob], out_dir: Path, previous: Mapping[st
     ``overwrite``; and, in every case, only when this tool wrote it (``outputs.is_ours``). The table's
     files are replaced only when they are ours too.
     """
-    from ..pipeline import input_paths
-
     seen: dict[str, FlightJob] = {}
     for job in jobs:
         if job.flight in seen:

@@ -23,7 +23,8 @@ from typing import Any
 from .. import __version__
 from .. import outputs as output_files
 from ..errors import BagError
-from .planning import CSV_NAME, TABLE_NAME, journal_dir
+from .extras import require
+from .layout import CSV_NAME, TABLE_NAME, journal_dir
 
 __all__ = ['COLUMNS', 'WIND_COLUMNS', 'clear_journal', 'journal_rows', 'previous_rows', 'read_rows',
            'read_table', 'to_arrow', 'write_table']
@@ -73,8 +74,6 @@ _FIXED = {name: (kind, unit) for name, kind, unit in COLUMNS}
 
 
 def _pa() -> Any:
-    from .cluster import require
-
     return require('pyarrow')
 
 

@@ -26,7 +26,7 @@ from flight_state_estimator import cli, fleet, simulate
 from flight_state_estimator.bagio import read_output, write_input_bag
 from flight_state_estimator.errors import BagError
 from flight_state_estimator.fleet import cluster as fleet_cluster
-from flight_state_estimator.fleet import identity, planning, table
+from flight_state_estimator.fleet import identity, layout, planning, table
 
 pytest.importorskip('distributed')
 REALDATA = Path(__file__).resolve().parents[2] / '..' / 'shared' / 'realdata'
@@ -162,10 +162,10 @@ def test_resume_a_stopped_batch_then_append(flights, cluster, tmp_path):
     # f1's here, a bag of ours) and a rerun of it killed writing the bag (its temporary beside it).
     rows = table.read_rows(out / 'flights.parquet')
     table.write_table(out, rows[:1])
-    journal = planning.journal_dir(out)
+    journal = layout.journal_dir(out)
     journal.mkdir(parents=True, exist_ok=True)
     (journal / 'f2.json').write_text(json.dumps(rows[1], default=str))
-    planning.staging_dir(out, 'f3').mkdir(parents=True)
+    layout.staging_dir(out, 'f3').mkdir(parents=True)
     shutil.copytree(out / 'f1_estimate', out / 'f3_estimate')
     half = out / '.f3_estimate.fse-dead0001.partial' / 'f3_estimate'
     half.mkdir(parents=True)
@@ -182,7 +182,7 @@ def test_resume_a_stopped_batch_then_append(flights, cluster, tmp_path):
     assert [r['flight'] for r in stored] == ['f1', 'f2', 'f3']
     for row in stored[:2]:  # untouched: the rows of the first batch
         assert row['finished_at'] == datetime.datetime.fromisoformat(first[row['flight']]['finished_at'])
-    assert not journal.exists() and not planning.staging_dir(out, 'f3').exists()
+    assert not journal.exists() and not layout.staging_dir(out, 'f3').exists()
 
     f4 = tmp_path / 'day2' / 'f4.mcap'
     f4.parent.mkdir()
@@ -310,7 +310,7 @@ def test_a_worker_killed_mid_flight_is_rerun_and_leaves_no_partial_output(flight
     while killed is None and time.monotonic() < deadline:
         for worker, keys in client.processing().items():
             running = [j.flight for j in plan.jobs for k in keys if k.startswith(f'fse-flight-{j.flight}-')]
-            if running and planning.staging_dir(out, running[0]).exists():  # the flight has started there
+            if running and layout.staging_dir(out, running[0]).exists():  # the flight has started there
                 os.kill(pids[worker], signal.SIGKILL)
                 killed = (worker, running[0])
                 break

@@ -15,7 +15,7 @@ import pytest
 from flight_state_estimator import cli
 from flight_state_estimator.bagio.metadata import BagMetadata, bag_metadata
 from flight_state_estimator.errors import BagError, ConfigError, FseError
-from flight_state_estimator.fleet import cluster, flight, identity, planning, table
+from flight_state_estimator.fleet import cluster, flight, identity, layout, planning, table
 from flight_state_estimator.report import trends
 
 UTC = datetime.timezone.utc
@@ -115,7 +115,7 @@ def test_output_rules(tmp_path):
         planning.check_outputs([twin], out, own, 'S', overwrite=False)
     Path(a.input).unlink()  # moved: twin may be the same flight (the worker compares the digests)
     planning.check_outputs([twin], out, own, 'S', overwrite=False)
-    planning.staging_dir(out, 'a').mkdir(parents=True)  # a worker died writing it: its own, may be replaced
+    layout.staging_dir(out, 'a').mkdir(parents=True)  # a worker died writing it: its own, may be replaced
     planning.check_outputs([a], out, {}, 'S', overwrite=False)
 
 
@@ -394,7 +394,7 @@ def test_table_round_trip_with_units_and_nulls(tmp_path):
 
 def test_rows_in_the_journal_update_the_table(tmp_path):
     table.write_table(tmp_path, [_row('a'), _row('b', status='failed')])
-    journal = planning.journal_dir(tmp_path)
+    journal = layout.journal_dir(tmp_path)
     journal.mkdir(parents=True)
     (journal / 'b.json').write_text(json.dumps(_row('b', iterations=4)))
     (journal / 'c.json').write_text(json.dumps(_row('c')))
