@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from scipy import special
@@ -445,12 +446,18 @@ def _defect_tests(defects: np.ndarray, leverage: np.ndarray | None, out: dict, t
                               'estimated)'))
 
 
-def attitude_f_test(now, then) -> tuple[float, float, float]:
+class FittedSources(Protocol):
+    """What ``attitude_f_test`` reads of an estimate (``results.Estimate``, which imports this module)."""
+
+    def _fitted_sources(self) -> Sequence[SourceResiduals]: ...
+
+
+def attitude_f_test(now: FittedSources, then: FittedSources) -> tuple[float, float, float]:
     """(p-value that ``then`` fits the /pose attitude better than ``now``, the mean squares of both):
     the F test of the attitude residuals' mean squares in configured sigmas, each with the effective
     sample size of its own autocorrelation (``results.Estimate`` arguments)."""
 
-    def mean_square(est) -> tuple[float, float]:
+    def mean_square(est: FittedSources) -> tuple[float, float]:
         total, n_eff = 0.0, 0.0
         for src in est._fitted_sources():
             if src.measurement.name != 'pose' or src.measurement.kind == 'position':

@@ -18,6 +18,7 @@ Attitude errors are left (navigation-frame) rotation vectors: R_true = Exp(dphi_
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     'FLU_FROM_FRD',
@@ -44,7 +45,7 @@ FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0])
 ENU_FROM_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
+def wrap_angle(a: ArrayLike) -> np.ndarray:
     """Angle(s) wrapped into [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -179,7 +180,7 @@ def ros_quaternion_from_R_nb(R_nb: np.ndarray) -> np.ndarray:
     return quaternion_from_R(ENU_FROM_NED @ R_nb @ FLU_FROM_FRD)
 
 
-def R_from_euler(theta: np.ndarray, phi: np.ndarray, psi: np.ndarray) -> np.ndarray:
+def R_from_euler(theta: ArrayLike, phi: ArrayLike, psi: ArrayLike) -> np.ndarray:
     """R_nb = Rz(psi) Ry(theta) Rx(phi) for the paper's pitch theta, roll phi, heading psi (rad)."""
     theta, phi, psi = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (theta, phi, psi)))
     ct, st, cf, sf, cp, sp = np.cos(theta), np.sin(theta), np.cos(phi), np.sin(phi), np.cos(psi), np.sin(psi)

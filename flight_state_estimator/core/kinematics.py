@@ -43,6 +43,7 @@ enters through C^-1 = I - S + ...; with |S| of a few per cent that factor is lef
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,7 +116,7 @@ class ImuCalibration:
         return len(self.terms)
 
 
-def imu_calibration(blocks: dict[str, np.ndarray], keys=()) -> ImuCalibration:
+def imu_calibration(blocks: dict[str, np.ndarray], keys: Sequence[str] = ()) -> ImuCalibration:
     """The calibration held by the blocks ``keys`` (``IMU_CALIBRATION_BLOCKS``), columns in that order."""
     S = {'accel': np.zeros((3, 3)), 'gyro': np.zeros((3, 3))}
     terms = []
@@ -221,7 +222,7 @@ def _input_sensitivities(triad: str, calibration: ImuCalibration, c_inv: np.ndar
 
 
 def _add_sensitivities(traj: Trajectory, dt: np.ndarray, a: np.ndarray, R0: np.ndarray, v0: np.ndarray,
-                       calibration: ImuCalibration, c_inv: tuple[np.ndarray, np.ndarray]):
+                       calibration: ImuCalibration, c_inv: tuple[np.ndarray, np.ndarray]) -> None:
     """d(phi, v, p)/d(kinematic parameters) by the recursions of ``propagate``, differentiated.
 
     Only the columns that move the specific force in nav axes (initial attitude, gyro and accelerometer
@@ -301,7 +302,8 @@ def states_at(traj: Trajectory, t_m: np.ndarray) -> StatesAt:
     rates = np.concatenate([np.einsum('mij,mj->mi', R, traj.rotvec[k]), traj.v[k + 1] - traj.v[k],
                             traj.p[k + 1] - traj.p[k]], axis=1) / dt_k
     dphi = dv = dp = None
-    if traj.dphi is not None:
+    if (traj.dphi is not None and traj.dv is not None and traj.dp is not None
+            and traj.drotvec is not None):  # all four are set together, by propagate
         w0, w1 = w0[:, :, None], w1[:, :, None]
         dv = w0 * traj.dv[k] + w1 * traj.dv[k + 1]
         dp = w0 * traj.dp[k] + w1 * traj.dp[k + 1]

@@ -31,8 +31,9 @@ Models:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 import numpy as np
 
@@ -75,6 +76,9 @@ MAX_EULER_PITCH = np.deg2rad(85.0)  # the Euler model is singular at +/-90 deg p
 #: s: with a delay estimated, samples this close to either end of the window get no weight (their
 #: shifted times must stay inside the IMU span); delays up to this size are supported.
 DELAY_GUARD = 0.5
+Windows = Sequence[tuple[float, float]]  # (start, end) s: spans whose samples get no weight
+Flags3 = Sequence[bool]  # one per component (x, y, z or the encoding's)
+Sigmas = Sequence[float] | np.ndarray  # one sigma per component
 
 
 @dataclass
@@ -118,12 +122,17 @@ class Measurement:
         Hb (M, d, k) = d eps / d theta at the interpolated ``states`` (at ``sample_times``)."""
         if not self.delay:
             return self.model(states, theta)
+        if states.rates is None:  # states_at always fills them; a hand-made StatesAt may not
+            raise ValueError('a measurement with a delay needs the states\' rates (kinematics.states_at)')
         r, H, Hb = self.model(states, theta[:-1])
         d_tau = -np.einsum('mij,mj->mi', H, states.rates)  # eps(t - tau): d/d tau = -H x_dot
         return r, H, np.concatenate([Hb, d_tau[:, :, None]], axis=2)
 
     def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError  # pragma: no cover
+
+
+AnyMeasurement = TypeVar('AnyMeasurement', bound=Measurement)
 
 
 def _jacobians(m: int, d: int, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +145,7 @@ class PositionMeasurement(Measurement):
 
     kind = 'position'
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         H, Hb = _jacobians(self.t.size, 3, 3)
         H[:, :, POS] = -np.eye(3)
         return self.value - states.p - theta, H, Hb
@@ -155,7 +164,7 @@ class AirDataMeasurement(Measurement):
         """(M, 3) air-relative body velocity (FRD) from calibrated measured components g (M, d)."""
         return g
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d = self.value.shape[1]
         b, k, w = theta[:d], theta[d:2 * d], theta[2 * d:2 * d + 3]
         Rt = np.swapaxes(states.R, 1, 2)
@@ -174,7 +183,7 @@ class AirDataMeasurement(Measurement):
     def _wrap(self, r: np.ndarray) -> np.ndarray:
         return r
 
-    def air_velocity(self, states, theta: np.ndarray) -> np.ndarray:
+    def air_velocity(self, states: StatesAt | None, theta: np.ndarray) -> np.ndarray:
         """(M, 3) the measured air-relative velocity, body FRD, with the scale and bias removed
         (airspeed alone: along the predicted airflow direction)."""
         d = self.value.shape[1]
@@ -189,7 +198,7 @@ class AirspeedAnglesMeasurement(AirDataMeasurement):
 
     kind = 'airspeed_angles'
 
-    def components(self, u):
+    def components(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         V = np.linalg.norm(u, axis=1)
         uw2 = u[:, 0] ** 2 + u[:, 2] ** 2
         g = np.column_stack([V, np.arctan2(u[:, 2], u[:, 0]), np.arcsin(np.clip(u[:, 1] / V, -1.0, 1.0))])
@@ -199,12 +208,12 @@ class AirspeedAnglesMeasurement(AirDataMeasurement):
         D[:, 2] = (np.eye(3)[1] - u[:, 1, None] * u / (V ** 2)[:, None]) / np.sqrt(uw2)[:, None]
         return g, D
 
-    def body_velocity(self, g, u_predicted):
+    def body_velocity(self, g: np.ndarray, u_predicted: np.ndarray | None) -> np.ndarray:
         V, alpha, beta = g.T
         return np.column_stack([V * np.cos(beta) * np.cos(alpha), V * np.sin(beta),
                                 V * np.cos(beta) * np.sin(alpha)])
 
-    def _wrap(self, r):
+    def _wrap(self, r: np.ndarray) -> np.ndarray:
         r[:, 1] = wrap_angle(r[:, 1])
         return r
 
@@ -214,11 +223,11 @@ class AirspeedMeasurement(AirDataMeasurement):
 
     kind = 'airspeed'
 
-    def components(self, u):
+    def components(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         V = np.linalg.norm(u, axis=1)
         return V[:, None], (u / V[:, None])[:, None, :]
 
-    def body_velocity(self, g, u_predicted):
+    def body_velocity(self, g: np.ndarray, u_predicted: np.ndarray | None) -> np.ndarray:
         if u_predicted is None:  # no direction known: along the body x axis
             return g * np.eye(3)[0]
         return g * u_predicted / np.linalg.norm(u_predicted, axis=1, keepdims=True)
@@ -229,7 +238,7 @@ class EulerMeasurement(Measurement):
 
     kind = 'euler'
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         H, Hb = _jacobians(self.t.size, 3, 3)
         euler = euler_from_R(states.R)
         r = self.value - euler - theta
@@ -244,7 +253,7 @@ class MisalignmentMeasurement(Measurement):
 
     kind = 'misalignment'
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         H = np.zeros((self.t.size, 3, 9))
         Rt = np.swapaxes(states.R, 1, 2)
         r = log_so3(exp_so3(-theta) @ Rt @ self.value)
@@ -260,7 +269,7 @@ def delay_block(source: str) -> ParameterBlock:
     return ParameterBlock(f'{source}_delay', (f'{source}_delay',), ('s',), (0,), (1.0,))
 
 
-def with_delay(m: Measurement, source: str, t_end: float) -> Measurement:
+def with_delay(m: AnyMeasurement, source: str, t_end: float) -> AnyMeasurement:
     """``m`` with its source's delay estimated: the delay block appended (shared by the source's
     measurements), no weight within ``DELAY_GUARD`` of the IMU span [0, t_end] s."""
     weight = m.weight.copy()
@@ -268,7 +277,7 @@ def with_delay(m: Measurement, source: str, t_end: float) -> Measurement:
     return replace(m, weight=weight, blocks=m.blocks + (delay_block(source),), delay=True)
 
 
-def weights_from_sigma(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
+def weights_from_sigma(t: np.ndarray, sigma: Sigmas, windows: Windows) -> np.ndarray:
     """(M, d) weights 1/sigma^2, zero for sigma 0 and inside any (start, end) window (s)."""
     sigma = np.asarray(sigma, dtype=float)
     w = np.where(sigma > 0.0, 1.0 / np.where(sigma > 0.0, sigma, 1.0) ** 2, 0.0)
@@ -278,8 +287,8 @@ def weights_from_sigma(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
     return weight
 
 
-def position_measurement(t, position_enu, sigma_enu, windows, topic,
-                         estimate_bias=(False, False, False)) -> Measurement:
+def position_measurement(t: np.ndarray, position_enu: np.ndarray, sigma_enu: Sigmas, windows: Windows,
+                         topic: str, estimate_bias: Flags3 = (False, False, False)) -> Measurement:
     """PoseStamped positions (ENU) as NED, sigma (east, north, up) m; bias ENU (``pose_position_bias``)."""
     value = position_enu @ ENU_FROM_NED.T
     sigma = np.abs(ENU_FROM_NED @ np.asarray(sigma_enu, dtype=float))
@@ -291,8 +300,9 @@ def position_measurement(t, position_enu, sigma_enu, windows, topic,
                                (block,), (1.0, 1.0, -1.0), 'pose')
 
 
-def attitude_measurement(t, quat_enu_flu, sigma_rpy, model, windows, topic,
-                         estimate_bias=(True, True, True)) -> Measurement:
+def attitude_measurement(t: np.ndarray, quat_enu_flu: np.ndarray, sigma_rpy: Sigmas, model: str,
+                         windows: Windows, topic: str,
+                         estimate_bias: Flags3 = (True, True, True)) -> Measurement:
     """PoseStamped orientations as R_nb; sigma ROS (roll, pitch, yaw) rad.
 
     euler: internal order (theta, phi, psi) with sigmas (pitch, roll, yaw); samples beyond 85 deg pitch
@@ -334,9 +344,10 @@ _AIR_NAMES = {  # encoding: (class, labels, bias names, scale names, public sign
 }
 
 
-def air_data_measurement(t, vector, sigma, windows, topic, estimate_bias=(False, False, False), *,
-                         encoding: str = 'velocity', estimate_scale=(False, False, False),
-                         estimate_wind=(False, False, False)) -> Measurement:
+def air_data_measurement(t: np.ndarray, vector: np.ndarray, sigma: Sigmas, windows: Windows, topic: str,
+                         estimate_bias: Flags3 = (False, False, False), *, encoding: str = 'velocity',
+                         estimate_scale: Flags3 = (False, False, False),
+                         estimate_wind: Flags3 = (False, False, False)) -> AirDataMeasurement:
     """Air data from Vector3Stamped ``vector`` (M, 3) in one of ``AIR_DATA_ENCODINGS``:
 
     velocity: body FLU m/s (converted to FRD); airspeed_angles: x = true airspeed m/s, y = angle of
@@ -346,9 +357,9 @@ def air_data_measurement(t, vector, sigma, windows, topic, estimate_bias=(False,
     """
     cls, labels, bias_names, scale_names, signs = _AIR_NAMES[encoding]
     d = len(labels)
-    sigma = np.abs(np.asarray(sigma, dtype=float))[:d]  # FLU -> FRD flips signs only
+    sigma_d = np.abs(np.asarray(sigma, dtype=float))[:d]  # FLU -> FRD flips signs only
     value = vector @ FLU_FROM_FRD.T if encoding == 'velocity' else np.asarray(vector, dtype=float)[:, :d]
-    fitted = sigma > 0
+    fitted = sigma_d > 0
     mapping = tuple((j, 1.0) for j in range(d))
     bias_map = FRD_AS_FLU if encoding == 'velocity' else mapping
     blocks = (
@@ -357,5 +368,5 @@ def air_data_measurement(t, vector, sigma, windows, topic, estimate_bias=(False,
         vector_block('wind', ('wind_x', 'wind_y', 'wind_z'), NED_AS_ENU,
                      np.asarray(estimate_wind, bool) & fitted.any()),
     )
-    weight = weights_from_sigma(t, sigma, windows)
-    return cls(t, value, weight, labels, topic, sigma, blocks, signs, 'air_data')
+    weight = weights_from_sigma(t, sigma_d, windows)
+    return cls(t, value, weight, labels, topic, sigma_d, blocks, signs, 'air_data')

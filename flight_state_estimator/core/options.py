@@ -8,6 +8,7 @@ ENU world, rad, m, s); attitude sigmas and biases are ROS roll, pitch, yaw.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 __all__ = [
     'AirDataOptions',
@@ -159,7 +160,17 @@ class SourceKind:
         return self.bias_units + tuple(u for _, u in self.extra_parameters)
 
 
-_POSITION = dict(components=('x', 'y', 'z'), units=('m', 'm', 'm'),
+
+class _KindFields(TypedDict):
+    """The ``SourceKind`` fields that every position source shares."""
+
+    components: tuple[str, ...]
+    units: tuple[str, ...]
+    biases: tuple[str, ...]
+    bias_units: tuple[str, ...]
+
+
+_POSITION: _KindFields = dict(components=('x', 'y', 'z'), units=('m', 'm', 'm'),
                  biases=('position_bias_x', 'position_bias_y', 'position_bias_z'), bias_units=('m', 'm', 'm'))
 
 #: Every source type, by config name.

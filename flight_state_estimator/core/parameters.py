@@ -17,6 +17,7 @@ vertical; at level attitude these are exactly roll, pitch and yaw).
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -30,6 +31,7 @@ from .frames import (
     ros_rpy_from_paper_euler,
     wrap_angle,
 )
+from .kinematics import IMU_CALIBRATION_BLOCKS
 from .options import PARAMETER_UNITS
 
 __all__ = [
@@ -69,17 +71,19 @@ class ParameterBlock:
     def present(self, j: int) -> bool:
         return self.exists is None or bool(self.exists[j])
 
-    def with_exists(self, exists) -> ParameterBlock:
+    def with_exists(self, exists: Iterable[object]) -> ParameterBlock:
         return replace(self, exists=tuple(bool(e) for e in exists))
 
 
 # Public (component, sign) per ROS axis: public = sign * internal.
+Mapping3 = Sequence[tuple[int, float]]  # per public component: (internal component, sign)
 NED_AS_ENU = ((1, 1.0), (0, 1.0), (2, -1.0))  # public x (east), y (north), z (up)
 FRD_AS_FLU = ((0, 1.0), (1, -1.0), (2, -1.0))
 _IDENTITY = ((0, 1.0), (1, 1.0), (2, 1.0))
 
 
-def vector_block(key: str, names: tuple[str, ...], mapping=_IDENTITY, exists=None) -> ParameterBlock:
+def vector_block(key: str, names: tuple[str, ...], mapping: Mapping3 = _IDENTITY,
+                 exists: Iterable[object] | None = None) -> ParameterBlock:
     """A block of public names (units from ``PARAMETER_UNITS``); mapping: (internal component, sign)."""
     units = tuple(PARAMETER_UNITS.get(n, '') for n in names)
     components, signs = tuple(c for c, _ in mapping), tuple(s for _, s in mapping)
@@ -101,13 +105,11 @@ _AXIS = 'xyz'
 _FLU_SIGN = (1.0, -1.0, -1.0)  # FLU component = sign * FRD component
 
 
-def imu_calibration_block(key: str, exists=None) -> ParameterBlock:
+def imu_calibration_block(key: str, exists: Iterable[object] | None = None) -> ParameterBlock:
     """The block of ``kinematics.IMU_CALIBRATION_BLOCKS[key]``: scale factors ``<triad>_scale_x`` ...
     or cross-coupling ``<triad>_misalignment_<i><j>`` (measured axis i reading true axis j, body FLU;
     dimensionless). An element S[i, j] changes sign from FRD to FLU when exactly one of i, j is y or z.
     """
-    from .kinematics import IMU_CALIBRATION_BLOCKS  # kinematics does not import this module
-
     triad, elements = IMU_CALIBRATION_BLOCKS[key]
     kind = key.split('_', 1)[1]
     names = tuple(f'{triad}_{kind}_{_AXIS[i]}' if i == j else f'{triad}_{kind}_{_AXIS[i]}{_AXIS[j]}'
@@ -116,7 +118,7 @@ def imu_calibration_block(key: str, exists=None) -> ParameterBlock:
     return vector_block(key, names, mapping, exists)
 
 
-def platform_drift_block(exists=None) -> ParameterBlock:
+def platform_drift_block(exists: Iterable[object] | None = None) -> ParameterBlock:
     """The gyro-bias coordinates as the paper's platform drift rates gamma_p, gamma_q, gamma_r: with no
     rates measured the platform turns at omega = -b_g; public ``platform_drift_x/y/z`` (rad/s, platform
     FLU axes) = that rate."""
@@ -196,8 +198,6 @@ class ParameterLayout:
     """
 
     def __init__(self, blocks: list[ParameterBlock], fixed: set[str]):
-        from .kinematics import IMU_CALIBRATION_BLOCKS  # kinematics does not import this module
-
         self.blocks = list(blocks)
         n_kin = len(KINEMATIC_BLOCKS)  # then the IMU calibration blocks, also kinematic-side
         while n_kin < len(self.blocks) and self.blocks[n_kin].key in IMU_CALIBRATION_BLOCKS:

@@ -69,7 +69,7 @@ def beyond(values: np.ndarray, limit: float, *, inclusive: bool = False) -> np.n
     """(N,) bool: rows of (N, k) ``values`` with a component beyond +-``limit`` (at it, if inclusive)."""
     a = np.abs(np.asarray(values, dtype=np.float64).reshape(len(values), -1))
     with np.errstate(invalid='ignore'):
-        return ((a >= limit) if inclusive else (a > limit)).any(axis=1)
+        return np.asarray(((a >= limit) if inclusive else (a > limit)).any(axis=1))
 
 
 def air_data_implausible(values: np.ndarray, encoding: str, max_speed: float) -> np.ndarray:

@@ -8,6 +8,7 @@ user-facing time (window, zero-weight windows) is seconds from the first IMU sam
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,13 +17,14 @@ from ..errors import InputError
 from .frames import FLU_FROM_FRD, R_from_euler, euler_from_R, wrap_angle
 from .measurements import (
     MAX_EULER_PITCH,
+    AirDataMeasurement,
     Measurement,
     air_data_measurement,
     attitude_measurement,
     position_measurement,
     with_delay,
 )
-from .options import EstimatorOptions
+from .options import EstimatorOptions, Windows
 from .parameters import ParameterLayout, ParameterValues, imu_calibration_block, platform_drift_block
 from .records import FlightRecord, SourceSeries
 from .sources import (
@@ -50,7 +52,7 @@ class Problem:
     gyro: np.ndarray
     accel: np.ndarray
     measurements: list[Measurement]
-    air_data: Measurement | None
+    air_data: AirDataMeasurement | None
     layout: ParameterLayout
     options: EstimatorOptions
     t_shift: float = 0.0  # s from the record's first IMU sample to this problem's first sample
@@ -103,7 +105,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
         gyro = np.zeros_like(gyro)  # the paper's platform: rates not measured, only its drift
     accel = imu.linear_acceleration[keep] @ FLU_FROM_FRD.T
 
-    def rel_windows(windows):
+    def rel_windows(windows: Windows) -> Windows:
         return tuple((a - shift, b - shift) for a, b in windows)
 
     def inside(ts: np.ndarray) -> np.ndarray:
@@ -173,7 +175,7 @@ def build_problem(record: FlightRecord, options: EstimatorOptions) -> Problem:
 
 
 def _source_measurements(record: FlightRecord, options: EstimatorOptions, t_origin: float, t_end: float,
-                         t_rec0: float, rel_windows) -> list[Measurement]:
+                         t_rec0: float, rel_windows: Callable[[Windows], Windows]) -> list[Measurement]:
     """One Measurement per configured additional source (``options.sources``), in config order."""
     out = []
     for so in options.sources:
@@ -262,7 +264,7 @@ def initial_values(problem: Problem) -> ParameterValues:
     if att is None:  # the IMU's own orientation (AHRS source), if any
         att = next((m for m in problem.measurements
                     if isinstance(m, ImuOrientationMeasurement) and m.t.size), None)
-        attitude_sigma = tuple(att.sigma) if att is not None else attitude_sigma
+        attitude_sigma = tuple(att.sigma) if att is not None and att.sigma is not None else attitude_sigma
     if att is not None:
         e = euler_from_R(att.value[0]) if att.kind != 'euler' else att.value[0]
         sr, sp, sy = attitude_sigma
@@ -298,7 +300,7 @@ def initial_values(problem: Problem) -> ParameterValues:
         theta = np.zeros(sum(b.size for b in air.blocks))
         u0 = air.air_velocity(None, theta)[0]  # calm air assumed for the first guess
     values = problem.layout.initial(p0, u0, R0)
-    if field is not None:  # the earth field as first measured (hard-iron bias 0)
+    if magnetometer is not None and field is not None:  # the earth field as first measured (hard-iron bias 0)
         key = magnetometer.blocks[1].key
         if key in values.blocks:
             values.blocks[key][:] = (np.hypot(field[0], field[1]), field[2])

@@ -30,13 +30,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InputError
 from .atmosphere import TROPOPAUSE_PRESSURE, pressure_altitude
-from .frames import ENU_FROM_NED, FLU_FROM_FRD, R_nb_from_ros_quaternion, skew, wrap_angle
-from .measurements import PHI, POS, VEL, Measurement, MisalignmentMeasurement
+from .frames import ENU_FROM_NED, FLU_FROM_FRD, R_from_euler, R_nb_from_ros_quaternion, skew, wrap_angle
+from .kinematics import StatesAt
+from .measurements import PHI, POS, VEL, Measurement, MisalignmentMeasurement, Windows
 from .options import SOURCE_KINDS, SourceOptions
-from .parameters import FRD_AS_FLU, NED_AS_ENU, ParameterBlock
+from .parameters import FRD_AS_FLU, NED_AS_ENU, Mapping3, ParameterBlock
 from .records import SourceSeries
 
 __all__ = [
@@ -53,7 +55,7 @@ MAX_AZIMUTH_ELEVATION = np.deg2rad(85.0)  # azimuth is singular straight above t
 _NED_ORDER = (1, 0, 2)  # internal (north, east, down) from ROS (east, north, up) components
 
 
-def _antenna(states, lever_arm: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+def _antenna(states: StatesAt, lever_arm: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """(p + R l (M, 3) NED, d(p + R l)/d(phi) = -[R l]x (M, 3, 3))."""
     arm = states.R @ np.asarray(lever_arm, dtype=float)
     return states.p + arm, -skew(arm)
@@ -66,7 +68,7 @@ class LeverArmPositionMeasurement(Measurement):
     kind = 'source_position'
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.t.size
         p_a, dp_dphi = _antenna(states, self.lever_arm)
         H = np.zeros((m, 3, 9))
@@ -88,7 +90,7 @@ class RadarMeasurement(Measurement):
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
     site: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.t.size
         p_a, dp_dphi = _antenna(states, self.lever_arm)
         predicted, G = radar_coordinates(p_a - np.asarray(self.site))
@@ -136,7 +138,7 @@ class HeightMeasurement(Measurement):
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
     offset: float = 0.0  # m
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.t.size
         p_a, dp_dphi = _antenna(states, self.lever_arm)
         r = self.value[:, 0] - (-p_a[:, 2] + self.offset) - theta[0]
@@ -153,7 +155,7 @@ class VelocityMeasurement(Measurement):
     kind = 'velocity'
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body FRD, m (a tuple: not a per-sample array)
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.t.size
         arm = states.R @ np.cross(states.omega, np.asarray(self.lever_arm, dtype=float))[..., None]
         arm = arm[..., 0]
@@ -175,7 +177,7 @@ class MagnetometerMeasurement(Measurement):
         """(d m_n / d H, d m_n / d Z), NED."""
         return np.array([np.cos(self.declination), np.sin(self.declination), 0.0]), np.array([0.0, 0.0, 1.0])
 
-    def model(self, states, theta):
+    def model(self, states: StatesAt, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.t.size
         b, horizontal, vertical = theta[:3], theta[3], theta[4]
         d_h, d_z = self.field_direction()
@@ -190,8 +192,6 @@ class MagnetometerMeasurement(Measurement):
     def levelled_field(self, roll: float, pitch: float, samples: float = 1.0) -> np.ndarray:
         """(3,) the mean measured field of the first ``samples`` s (hard-iron bias 0) rotated into the
         heading frame (paper roll phi, pitch theta; FRD): its horizontal angle is D - psi."""
-        from .frames import R_from_euler
-
         first = self.value[(self.t <= self.t[0] + samples) & self.weight.any(axis=1)]
         first = first if first.size else self.value[:1]
         return R_from_euler(pitch, roll, 0.0) @ first.mean(axis=0)
@@ -203,7 +203,7 @@ class ImuOrientationMeasurement(MisalignmentMeasurement):
     kind = 'imu_orientation'
 
 
-def _weights(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
+def _weights(t: np.ndarray, sigma: np.ndarray, windows: Windows) -> np.ndarray:
     """(M, d) 1/sigma^2 from sigma (d,) or (M, d); zero where sigma is 0 and inside the windows (s)."""
     sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (t.size, np.shape(sigma)[-1]))
     weight = np.where(sigma > 0.0, 1.0 / np.where(sigma > 0.0, sigma, 1.0) ** 2, 0.0)
@@ -212,7 +212,7 @@ def _weights(t: np.ndarray, sigma: np.ndarray, windows) -> np.ndarray:
     return weight
 
 
-def _bias_block(opts: SourceOptions, key: str, mapping) -> ParameterBlock:
+def _bias_block(opts: SourceOptions, key: str, mapping: Mapping3) -> ParameterBlock:
     spec = opts.spec
     exists = tuple(bool(s > 0 and e) for s, e in zip(opts.sigma, opts.estimate_bias, strict=True))
     return ParameterBlock(
@@ -226,10 +226,15 @@ def _bias_block(opts: SourceOptions, key: str, mapping) -> ParameterBlock:
 
 
 def _lever_arm(opts: SourceOptions) -> tuple[float, float, float]:
-    return tuple(float(x) for x in FLU_FROM_FRD @ np.asarray(opts.lever_arm, dtype=float))  # FLU <-> FRD
+    return _triple(FLU_FROM_FRD @ np.asarray(opts.lever_arm, dtype=float))  # FLU <-> FRD
 
 
-def _enu_to_ned(x: np.ndarray) -> np.ndarray:
+def _triple(x: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector as a tuple of floats (a dataclass field that is not a per-sample array)."""
+    return float(x[0]), float(x[1]), float(x[2])
+
+
+def _enu_to_ned(x: ArrayLike) -> np.ndarray:
     return np.asarray(x, dtype=float) @ ENU_FROM_NED.T
 
 
@@ -250,7 +255,7 @@ def _position_sigma(series: SourceSeries, opts: SourceOptions, sel: np.ndarray,
 
 
 def source_measurement(
-    series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray, windows
+    series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray, windows: Windows
 ) -> Measurement:
     """The Measurement of one source: its samples ``sel`` at times ``t`` (s from the window start);
     windows: zero-weight (start, end) s on the same clock."""
@@ -273,7 +278,8 @@ def _labels(opts: SourceOptions, components: tuple[str, ...]) -> tuple[str, ...]
     return tuple(f'{opts.name}.{c}' for c in components)
 
 
-def _position(series, opts, t, sel, windows) -> Measurement:
+def _position(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+              windows: Windows) -> Measurement:
     if 'position' not in series.data:
         raise InputError(
             f'source {opts.name}: its fixes are not in the map frame yet; convert them first '
@@ -296,7 +302,8 @@ def _position(series, opts, t, sel, windows) -> Measurement:
     )
 
 
-def _radar(series, opts, t, sel, windows) -> Measurement:
+def _radar(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+           windows: Windows) -> Measurement:
     d = series.data
     value = np.column_stack([d['range'][sel], d['azimuth'][sel], d['elevation'][sel]])
     if (value[:, 0] <= 0).any():
@@ -319,11 +326,12 @@ def _radar(series, opts, t, sel, windows) -> Measurement:
         (1.0, 1.0, 1.0),
         opts.name,
         lever_arm=_lever_arm(opts),
-        site=tuple(float(x) for x in _enu_to_ned(opts.site if opts.site is not None else np.zeros(3))),
+        site=_triple(_enu_to_ned(opts.site if opts.site is not None else np.zeros(3))),
     )
 
 
-def _height(series, opts, t, sel, windows) -> Measurement:
+def _height(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+            windows: Windows) -> Measurement:
     if opts.kind == 'baro':
         pressure = series.data['fluid_pressure'][sel]
         if (pressure < TROPOPAUSE_PRESSURE).any() or (pressure <= 0).any():
@@ -354,7 +362,8 @@ def _height(series, opts, t, sel, windows) -> Measurement:
     )
 
 
-def _imu_orientation(series, opts, t, sel, windows) -> Measurement:
+def _imu_orientation(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+                     windows: Windows) -> Measurement:
     R = R_nb_from_ros_quaternion(series.data['orientation'][sel])
     sigma = np.asarray(opts.sigma, dtype=float)  # about body x, y, z: FLU -> FRD flips signs only
     return ImuOrientationMeasurement(
@@ -370,7 +379,8 @@ def _imu_orientation(series, opts, t, sel, windows) -> Measurement:
     )
 
 
-def _velocity(series, opts, t, sel, windows) -> Measurement:
+def _velocity(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+              windows: Windows) -> Measurement:
     sigma_enu = _position_sigma(series, opts, sel, 'velocity_covariance')
     return VelocityMeasurement(
         t,
@@ -386,7 +396,8 @@ def _velocity(series, opts, t, sel, windows) -> Measurement:
     )
 
 
-def _magnetometer(series, opts, t, sel, windows) -> Measurement:
+def _magnetometer(series: SourceSeries, opts: SourceOptions, t: np.ndarray, sel: np.ndarray,
+                  windows: Windows) -> Measurement:
     sigma = _position_sigma(series, opts, sel, 'magnetic_field_covariance')  # FLU -> FRD flips signs only
     field = ParameterBlock(f'{opts.name}.field', (f'{opts.name}_field_horizontal', f'{opts.name}_field_up'),
                            ('T', 'T'), (0, 1), (1.0, -1.0))

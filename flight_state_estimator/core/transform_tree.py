@@ -8,8 +8,10 @@ connected through the tree, in either direction, give ``pose_in(target, frame)``
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .frames import R_from_quaternion
 
@@ -19,7 +21,7 @@ __all__ = ['TransformTree']
 class TransformTree:
     """Frames connected by rigid transforms; ``pose_in(target, frame)`` = (R, t), p_target = R p_frame + t."""
 
-    def __init__(self, edges) -> None:
+    def __init__(self, edges: Iterable[tuple[str, str, ArrayLike, ArrayLike]]) -> None:
         self._links: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {}
         for parent, child, translation, rotation in edges:
             R = R_from_quaternion(np.asarray(rotation, dtype=float))

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .options import SolverOptions
+
 __all__ = [
     'MAD_TO_SIGMA',
     'ROBUST_FUNCTIONS',
@@ -177,8 +179,9 @@ class Reweighting:
         self.updates = 0
 
     @classmethod
-    def from_options(cls, bases: Sequence[np.ndarray], solver, robust: Sequence[bool] | None = None,
-                     times: Sequence[np.ndarray] | None = None):
+    def from_options(cls, bases: Sequence[np.ndarray], solver: SolverOptions,
+                     robust: Sequence[bool] | None = None,
+                     times: Sequence[np.ndarray] | None = None) -> Reweighting:
         """From ``options.SolverOptions`` (robust, robust_tuning, robust_scale, robust_window, noise);
         times (M,) s per source for the window in samples."""
         halves = None
