@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from . import outputs as output_files
 from .core.frames import ros_rpy_covariance
 from .core.records import OutputSeries
 from .errors import ConfigError, ReportError
@@ -77,8 +78,6 @@ def check_targets(targets: Mapping[str, Path], *, overwrite: bool = False,
                   inputs: Sequence[str] = ()) -> None:
     """Refuse, before reading the bag, files that cannot be written: on or inside an input (the bag
     exported), parent folder missing, existing files (without overwrite)."""
-    from . import outputs as output_files
-
     tables_out = [output_files.target(output_files.TABLE, p) for p in targets.values()]
     output_files.check_relations(inputs, tables_out)
     parent = targets['states'].parent
@@ -179,7 +178,7 @@ def _write_csv(path: Path, table: Mapping[str, Any]) -> None:
 
 def _write_parquet(path: Path, table: Mapping[str, Any], units: Mapping[str, str]) -> None:
     try:
-        import pyarrow as pa
+        import pyarrow as pa  # the optional parquet extra, for this format only
         import pyarrow.parquet as pq
     except ImportError as err:
         raise ConfigError(f'--format parquet needs pyarrow ({err}): pip install '

@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Sequence
 
 import numpy as np
 
-from .core.options import EstimatorOptions
+from .core.options import EstimatorOptions, Vec3
 from .core.records import FlightRecord, GeodeticSeries, OdometrySeries, OutputSeries, SourceSeries
 from .errors import ConfigError
 
@@ -37,7 +38,7 @@ def enu_from_geodetic(
     latitude: np.ndarray, longitude: np.ndarray, height: np.ndarray, origin: tuple[float, float, float]
 ) -> np.ndarray:
     """(M, 3) m ENU of WGS-84 points (deg, deg, m above the ellipsoid) about origin (lat, lon, h)."""
-    import pymap3d  # here, not at import: only geodetic sources need it
+    import pymap3d  # here, not at import: only geodetic sources need it (0.3 s to import)
 
     e, n, u = pymap3d.geodetic2enu(
         np.asarray(latitude, dtype=float),
@@ -48,10 +49,15 @@ def enu_from_geodetic(
     return np.column_stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)]).astype(float)
 
 
+def _triple(x: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """Three numbers as a tuple of floats (a dataclass field or an origin, not an array)."""
+    return float(x[0]), float(x[1]), float(x[2])
+
+
 def map_origin_of(record: FlightRecord, options: EstimatorOptions) -> tuple[float, float, float] | None:
     """The map origin: options.map_origin, else the first fix of the first navsatfix source, else None."""
     if options.map_origin is not None:
-        return tuple(float(x) for x in options.map_origin)
+        return _triple(options.map_origin)
     for source in options.sources:
         if source.kind != 'navsatfix':
             continue
@@ -83,7 +89,7 @@ def localize(record: FlightRecord, options: EstimatorOptions) -> tuple[FlightRec
     site_options = tuple(
         dataclasses.replace(
             s,
-            site=tuple(enu_from_geodetic(*np.array(s.site_geodetic)[:, None], origin)[0]),
+            site=_site_enu(s.site_geodetic, origin),
             site_geodetic=None,
         )
         if s.site_geodetic is not None
@@ -94,6 +100,12 @@ def localize(record: FlightRecord, options: EstimatorOptions) -> tuple[FlightRec
         dataclasses.replace(record, sources=sources, map_origin=origin),
         dataclasses.replace(options, sources=site_options),
     )
+
+
+def _site_enu(site: Vec3, origin: Vec3) -> Vec3:
+    """A radar site's (lat deg, lon deg, h m) as map ENU m about ``origin``."""
+    lat, lon, h = np.array(site, dtype=float)[:, None]
+    return _triple(enu_from_geodetic(lat, lon, h, origin)[0])
 
 
 def _localized(series: SourceSeries, origin: tuple[float, float, float]) -> SourceSeries:
@@ -108,7 +120,7 @@ def _localized(series: SourceSeries, origin: tuple[float, float, float]) -> Sour
 def geodetic_from_enu(position: np.ndarray, origin: tuple[float, float, float]
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(latitude deg, longitude deg, height m above the ellipsoid) of (N, 3) m map-ENU points."""
-    import pymap3d
+    import pymap3d  # as in enu_from_geodetic
 
     p = np.asarray(position, dtype=float).reshape(-1, 3)
     lat, lon, h = pymap3d.enu2geodetic(p[:, 0], p[:, 1], p[:, 2], *origin)
@@ -143,7 +155,7 @@ def add_geodetic(outputs: OutputSeries, origin: tuple[float, float, float] | Non
     """Set ``outputs.geodetic`` (and ``summary['map_origin']``) when the map has a geodetic origin."""
     if origin is None:
         return outputs
-    origin = tuple(float(x) for x in origin)
+    origin = _triple(origin)
     outputs.summary.setdefault('map_origin', list(origin))
     outputs.geodetic = geodetic_track(outputs.odometry, origin)  # type: ignore[arg-type]
     return outputs

@@ -124,7 +124,8 @@ def to_base_link(
         elif SOURCE_KINDS[series.kind].lever_arm and tree is not None:
             found = tree.pose_in(base_link, frame.lstrip('/')) if frame else None
             if found is not None:
-                arm = tuple(float(x) for x in np.round(found[1] - t_imu, 9))
+                x, y, z = (float(v) for v in np.round(found[1] - t_imu, 9))
+                arm = (x, y, z)
                 if any(opts.lever_arm) and not np.allclose(opts.lever_arm, arm, atol=1e-3):
                     log.warning(
                         "source %s: sources.%s.lever_arm %s overrides the TF tree's %s (frame %s)",
@@ -144,8 +145,8 @@ def to_base_link(
                     )
         sources.append(series)
     frame_ids = dict(record.frame_ids)  # as recorded, but for the series now rotated into base_link
-    for key, series in (('imu', imu), ('air_data', air)):
-        if series is not None and series.frame_id == base_link and key in frame_ids:
+    for key, rotated in (('imu', imu), ('air_data', air)):
+        if rotated is not None and rotated.frame_id == base_link and key in frame_ids:
             frame_ids[key] = base_link
     record = dataclasses.replace(record, imu=imu, air_data=air, sources=tuple(sources), frame_ids=frame_ids)
     options = dataclasses.replace(options, sources=tuple(source_options[s.name] for s in options.sources))

@@ -26,7 +26,7 @@ import os
 import resource
 import time
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -258,7 +258,7 @@ def _show(row: Mapping[str, Any], k: int, n: int) -> None:
         _log.log(level, '%s: %s', name, text)
     where = f" -> {row['output']}" if row.get('output') else ''
     took = f" in {row['runtime']:.1f} s" if row.get('runtime') is not None else ''
-    status = row.get('status')
+    status = row.get('status') or ''
     if row.get('skipped'):
         same = f" (the same input as {row['same_as']})" if row.get('same_as') else ''
         _log.info('[%d/%d] %s: skipped%s, estimated before with these settings (%s)%s', k, n, name, same,
@@ -274,7 +274,8 @@ def _show(row: Mapping[str, Any], k: int, n: int) -> None:
                      where)
 
 
-def _note(rows: Any, running: int, total: int, elapsed: float, final: bool = False) -> str:
+def _note(rows: Iterable[Mapping[str, Any]], running: int, total: int, elapsed: float,
+          final: bool = False) -> str:
     """'2 failed, 2 running, about 1 min 5 s left' (the rate of the flights estimated so far)."""
     rows = list(rows)
     failed = sum(r.get('status') == 'failed' for r in rows)

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__, autoconfig, config, pipeline
+from ..core.records import WindSeries
 from ..errors import FseError
 from ..pipeline import EXIT_CODES
 from ..progress import Progress
@@ -196,7 +197,7 @@ def fit_columns(summary: Mapping[str, Any]) -> dict[str, Any]:
     return cols
 
 
-def wind_columns(wind: Any) -> dict[str, float]:
+def wind_columns(wind: WindSeries | None) -> dict[str, float]:
     """``table.WIND_COLUMNS`` of a ``WindSeries`` (air-data samples, ENU); {} without air data."""
     if wind is None or len(wind.t) == 0:
         return {}

@@ -102,18 +102,18 @@ def fetch_input(name: str, staging: Path) -> tuple[Path, str, int]:
     if not members:
         raise BagError(f'{name}: the URL names an empty folder')
     local = staging / 'input' / _url_name(name)
-    digest, total = hashlib.sha256(), 0
+    hasher, total = hashlib.sha256(), 0
     try:
         for remote, relative in members:
             target = local / relative if relative else local
             target.parent.mkdir(parents=True, exist_ok=True)
             with fs.open(remote, 'rb') as source, open(target, 'wb') as out:
                 if relative:
-                    digest.update(f'{relative}\0{fs.size(remote)}\0'.encode())
-                total += _feed(source, digest, out)
+                    hasher.update(f'{relative}\0{fs.size(remote)}\0'.encode())
+                total += _feed(source, hasher, out)
     except OSError as err:
         raise BagError(f'{name}: cannot copy the input from its URL: {_one_line(err)}') from err
-    return local, digest.hexdigest(), total
+    return local, hasher.hexdigest(), total
 
 
 def log_facts(path: Path) -> LogFacts:

@@ -264,7 +264,7 @@ def _check_flight_output(job: FlightJob, target: output_files.Target, out_dir: P
             raise BagError(f'{job.output}: OUTDIR already holds flight {job.flight} from {row.get("input")}; '
                            'estimate into another OUTDIR or pass --overwrite to replace it')
         other_settings = row is not None and row.get('settings_sha256') != settings_sha256
-        if other_settings and row.get('status') in ESTIMATED:
+        if other_settings and row is not None and row.get('status') in ESTIMATED:
             raise BagError(f'{job.output}: holds the estimate of {job.input} with other settings; pass '
                            '--overwrite to replace it, or estimate into another OUTDIR to keep both')
     if not exists:
@@ -289,4 +289,6 @@ def _check_table(files: Sequence[output_files.Target], out_dir: Path) -> None:
 
 def _still_there(name: str | None) -> bool:
     """An earlier input still at its place (a URL counts as there): not this flight, moved."""
-    return bool(name) and (is_url(name) or os.path.exists(name))
+    if not name:
+        return False
+    return is_url(name) or os.path.exists(name)

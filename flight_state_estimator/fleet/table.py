@@ -18,6 +18,7 @@ import datetime
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from .. import __version__
@@ -73,7 +74,7 @@ WIND_COLUMNS = {
 _FIXED = {name: (kind, unit) for name, kind, unit in COLUMNS}
 
 
-def _pa() -> Any:
+def _pa() -> ModuleType:
     return require('pyarrow')
 
 
@@ -120,7 +121,7 @@ def write_table(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> list[
     import pyarrow.csv
     import pyarrow.parquet
 
-    units = {}
+    units: dict[str, str] = {}
     for row in rows:
         units.update(row.get('_units') or {})
     table = to_arrow(rows, units)

@@ -8,7 +8,8 @@ window, with that start as bag time (and UTC, with a UTC clock along the top, wh
 times); angles are in degrees; frames are ROS ones (ENU, body FLU). Each caption is written from what
 the flight had (``FigureSpec.caption`` may be a function of the data; ``build`` resolves it).
 
-The only module of the package that imports matplotlib (imported lazily by ``report.writer``).
+One of the three modules that import matplotlib (with ``pdf`` and ``trends``); ``report.writer`` imports
+them when a report is written, ``cli`` imports ``trends`` for `fse fleet report`.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import datetime
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any, cast
 
 import matplotlib
 import numpy as np
@@ -28,9 +30,12 @@ from matplotlib.ticker import FuncFormatter
 from ..core.solver import status_of
 from .data import DEG, Channel, ReportData
 
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType  # matplotlib >= 3.9; only mypy reads it
+
 __all__ = ['FIGURES', 'FigureSpec', 'STYLE', 'build']
 
-STYLE = {
+STYLE: dict[RcKeyType, Any] = {
     'font.size': 8.5, 'axes.titlesize': 9, 'axes.labelsize': 8.5, 'legend.fontsize': 7.5,
     'axes.grid': True, 'grid.alpha': 0.3, 'lines.linewidth': 1.1, 'savefig.dpi': 100,
     'figure.dpi': 100, 'axes.spines.top': False, 'axes.spines.right': False,
@@ -39,10 +44,11 @@ STYLE = {
 WIDTH = 8.0  # in
 _MARKERS = 400  # most measured points drawn per component (every k-th beyond, as the legend says)
 _LINE_POINTS = 20000  # most points of an estimated line
-_EST = dict(color='C0', lw=1.2, label='estimated')
-_MEAS = dict(ls='none', marker='o', ms=2.6, mfc='none', mec='k', mew=0.55, label='measured')
-_SHADE = dict(color='0.85', alpha=0.6, lw=0)
-_BAND = dict(color='C0', alpha=0.22, lw=0, label='+/- 1 sigma')
+# artist keyword sets (matplotlib types each keyword separately; a dict of them is Any to it)
+_EST: dict[str, Any] = dict(color='C0', lw=1.2, label='estimated')
+_MEAS: dict[str, Any] = dict(ls='none', marker='o', ms=2.6, mfc='none', mec='k', mew=0.55, label='measured')
+_SHADE: dict[str, Any] = dict(color='0.85', alpha=0.6, lw=0)
+_BAND: dict[str, Any] = dict(color='C0', alpha=0.22, lw=0, label='+/- 1 sigma')
 _EPOCH_LIKE = 1e9  # s: stamps past 2001 are clock times (UTC); smaller ones a simulation's or a rig's
 
 
@@ -117,8 +123,9 @@ def _time_axis(axes: Sequence[Axes], data: ReportData) -> None:
             data.t0 + x, tz=datetime.timezone.utc).strftime('%H:%M:%S')))
         top.tick_params(labelsize=6.5, pad=1)
         top.set_xlabel('UTC', fontsize=6.5, labelpad=1, loc='right')
-        _room_on_top(axes[0].figure, _UTC_ROOM)
-        above = 1.0 + _UTC_ROOM / (axes[0].get_position().height * axes[0].figure.get_figheight())
+        fig = cast(Figure, axes[0].figure)  # Figure | SubFigure to matplotlib; the report has no subfigures
+        _room_on_top(fig, _UTC_ROOM)
+        above = 1.0 + _UTC_ROOM / (axes[0].get_position().height * fig.get_figheight())
         first = axes[0]
         for title in (first.title, getattr(first, '_left_title', None), getattr(first, '_right_title', None)):
             if title is not None:  # the left and right titles have no public accessor
@@ -156,7 +163,7 @@ def _channel_axes(data: ReportData, channels: list[Channel], what: str, shade: d
         ax.plot(t[line], ch.estimate[line] * ch.scale, **_EST, zorder=3)
         size = _band(ax, t[line], ch.estimate[line], None if ch.sigma is None else ch.sigma[line], ch.scale)
         status = 'estimated only (not measured)'
-        if ch.measured is not None:
+        if ch.measured is not None and ch.meas_t is not None:
             k = _thin(ch.meas_t.size, _MARKERS)
             label = ('measured' if ch.fitted else f'{what} (not fitted)') + _every(k)
             ax.plot(ch.meas_t[k] - data.t0, ch.measured[k] * ch.scale, **{**_MEAS, 'label': label})
@@ -209,7 +216,7 @@ def residuals(data: ReportData) -> Figure | None:
 
 def wind(data: ReportData) -> Figure | None:
     """Wind / turbulence (air-mass velocity over ground, ENU) against time (paper Figs. 4-6)."""
-    if data.wind is None:
+    if data.wind is None or data.wind_t is None:
         return None
     fig, axes = _figure(3, height=1.6)
     spans = _air_data_spans(data)
@@ -219,7 +226,7 @@ def wind(data: ReportData) -> Figure | None:
         ax.plot(t, data.wind[:, j], color='C0', lw=0.8, label='estimated', zorder=3)
         sigma = None if data.wind_sigma is None else data.wind_sigma[:, j]
         size = _band(ax, t, data.wind[:, j], sigma, 1.0)
-        if data.true_wind is not None:
+        if data.true_wind is not None and data.true_wind_t is not None:
             ax.plot(data.true_wind_t - data.t0, data.true_wind[:, j], color='k', lw=0.9, ls='--',
                     label='true (simulation)', zorder=4)
         ax.set_ylabel(f'{name}, m/s')
@@ -240,19 +247,20 @@ def track(data: ReportData) -> Figure:
     """Ground track and altitude profile; above them the wind against the estimated position (Fig. 6)."""
     p = data.position
     along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1])))])
-    has_wind = data.wind is not None
-    heights = ([1.5] if has_wind else []) + [2.6, 1.5]
+    wind = (data.wind_t, data.wind) if data.wind is not None and data.wind_t is not None else None
+    heights = ([1.5] if wind is not None else []) + [2.6, 1.5]
     fig = _new_figure(0.3 + 0.5 + sum(heights) + 0.85 * (len(heights) - 1))
     axes = list(fig.subplots(len(heights), 1, gridspec_kw={'height_ratios': heights}))
     _margins(fig, rows=len(heights), gap=0.85)
     line = _thin(p.shape[0], _LINE_POINTS)
     pos = {ch.key: ch for ch in data.positions}
     rel = ' (relative to the initial guess)' if data.relative_position else ''
-    if has_wind:
+    if wind is not None:
+        wind_t, wind_v = wind
         ax = axes.pop(0)
-        s_wind = np.interp(data.wind_t, data.t, along)
+        s_wind = np.interp(wind_t, data.t, along)
         for j, name in enumerate(('east', 'north', 'up')):
-            ax.plot(s_wind, data.wind[:, j], lw=0.9, label=name)
+            ax.plot(s_wind, wind_v[:, j], lw=0.9, label=name)
         ax.set_title('wind against the estimated position along the track', loc='left')
         ax.set_ylabel('wind, m/s')
         ax.set_xlabel('distance along the estimated ground track, m')
@@ -261,7 +269,7 @@ def track(data: ReportData) -> Figure:
     ax.plot(p[line, 0], p[line, 1], **_EST, zorder=3)
     ax.plot(p[0, 0], p[0, 1], 'o', color='C0', ms=5, label='start')
     x, y = pos['pose.x'], pos['pose.y']
-    if x.measured is not None and y.measured is not None:
+    if x.measured is not None and y.measured is not None and x.meas_t is not None:
         k = _thin(x.meas_t.size, _MARKERS)
         ax.plot(x.measured[k], y.measured[k], **{**_MEAS, 'label': 'measured' + _every(k)})
     ax.set_aspect('equal', adjustable='datalim')
@@ -272,7 +280,7 @@ def track(data: ReportData) -> Figure:
     ax = axes[1]
     ax.plot(along[line], p[line, 2], **_EST, zorder=3)
     z = pos['pose.z']
-    if z.measured is not None:
+    if z.measured is not None and z.meas_t is not None:
         k = _thin(z.meas_t.size, _MARKERS)
         s_z = np.interp(z.meas_t, data.t, along)
         ax.plot(s_z[k], z.measured[k], **{**_MEAS, 'label': 'measured' + _every(k)})

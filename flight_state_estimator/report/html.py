@@ -6,10 +6,13 @@ import base64
 import math
 from collections.abc import Mapping, Sequence
 from html import escape
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core.solver import status_of
 from .data import ReportData
+
+if TYPE_CHECKING:
+    from .figures import FigureSpec  # imports matplotlib; the page needs only the specs' text
 
 __all__ = ['FLAG_LEGEND', 'fit_lines', 'provenance_lines', 'render_html', 'topic_rows']
 
@@ -148,18 +151,19 @@ def _correlations(data: ReportData) -> str:
                   ['name', 'text'])
 
 
-def _figures(figures: Sequence[tuple[Any, bytes]]) -> str:
+def _figures(figures: Sequence[tuple[FigureSpec, bytes]], report: ReportData) -> str:
     out = []
     for i, (spec, png) in enumerate(figures, 1):
         data = base64.b64encode(png).decode('ascii')
-        title = escape(spec.title)
+        title, caption = escape(spec.title), escape(spec.caption_for(report))
         out.append(f'<figure id="{spec.name}"><img src="data:image/png;base64,{data}" alt="{title}" '
                    'style="width: 100%">'
-                   f'<figcaption><b>Fig. {i}. {title}.</b> {escape(spec.caption)}</figcaption></figure>')
+                   f'<figcaption><b>Fig. {i}. {title}.</b> {caption}</figcaption></figure>')
     return '\n'.join(out)
 
 
-def render_html(data: ReportData, figures: Sequence[tuple[Any, bytes]], sources: Mapping[str, str]) -> str:
+def render_html(data: ReportData, figures: Sequence[tuple[FigureSpec, bytes]],
+                sources: Mapping[str, str]) -> str:
     """The whole page; ``figures``: (FigureSpec, PNG bytes) in order; ``sources``: label -> text."""
     meta = ' &middot; '.join(f'{escape(k)}: <code>{escape(v)}</code>' for k, v in sources.items())
     fit = _table(['', ''], fit_lines(data), ['name', 'text'])
@@ -185,6 +189,6 @@ def render_html(data: ReportData, figures: Sequence[tuple[Any, bytes]], sources:
 <h2 id="provenance">Provenance</h2>
 {_provenance(data)}
 <h2 id="figures">Figures</h2>
-{_figures(figures)}
+{_figures(figures, data)}
 </body></html>
 """

@@ -6,13 +6,13 @@ import math
 import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
 from .data import ReportData
+from .figures import FigureSpec
 from .html import FLAG_LEGEND, fit_lines, provenance_lines, topic_rows
 
 __all__ = ['text_lines', 'write_pdf']
@@ -92,7 +92,7 @@ def _text_page(lines: Sequence[str]) -> Figure:
     return fig
 
 
-def write_pdf(path: Path, data: ReportData, figures: Sequence[tuple[Any, Figure]],
+def write_pdf(path: Path, data: ReportData, figures: Sequence[tuple[FigureSpec, Figure]],
               sources: Mapping[str, str]) -> int:
     """Write the PDF to ``path`` (the caller renames it into place); returns the number of pages."""
     lines = text_lines(data, sources)

@@ -13,7 +13,9 @@ the flights' order in the table instead of the date.
 
 from __future__ import annotations
 
+import base64
 import datetime
+import functools
 import math
 import os
 import re
@@ -23,8 +25,17 @@ from html import escape
 from pathlib import Path
 from typing import Any
 
+import matplotlib
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
 from .. import outputs as output_files
 from ..errors import ConfigError, ReportError
+from ..fleet.table import read_rows
+from ..progress import Progress
+from .figures import STYLE, WIDTH
+from .html import _CSS, _table
 from .writer import HTML_SUFFIXES, _png, figure_dir
 
 __all__ = ['GROUPS', 'TrendData', 'collect', 'write_trends']
@@ -68,8 +79,8 @@ class TrendData:
 
 def collect(rows: Sequence[Mapping[str, Any]]) -> TrendData:
     """Sort the flights by date (or keep the table order), find the instrument parameters estimated."""
-    rows = [dict(r) for r in rows]
-    estimated = [r for r in rows if r.get('status') in ESTIMATED]
+    flights = [dict(r) for r in rows]
+    estimated = [r for r in flights if r.get('status') in ESTIMATED]
     starts = [r.get('start_time') for r in estimated]
     by_date = bool(estimated) and None not in starts and len(set(starts)) == len(starts)
     if by_date:
@@ -91,7 +102,7 @@ def collect(rows: Sequence[Mapping[str, Any]]) -> TrendData:
     for i in range(0, len(rest), 6):
         groups.append((f'other_{i // 6 + 1}', 'Other instrument parameters', rest[i:i + 6]))
     vehicles = sorted({_vehicle(r) for r in estimated})
-    data = TrendData(rows, estimated, x, by_date, vehicles, groups, units)
+    data = TrendData(flights, estimated, x, by_date, vehicles, groups, units)
     data.notes = _notes(data)
     return data
 
@@ -145,14 +156,11 @@ class TrendFigure:
 
 
 def build(data: TrendData,
-          progress: Callable[[int, int], None] | None = None) -> list[tuple[TrendFigure, Any]]:
-    """Every figure, in page order (matplotlib imported here)."""
-    import matplotlib
-
-    from .figures import STYLE
-
-    makers = [(key, lambda d, k=key, t=title, n=names: _parameters(d, k, t, n)) for key, title, names in
-              data.groups]
+          progress: Callable[[int, int], None] | None = None) -> list[tuple[TrendFigure, Figure]]:
+    """Every figure, in page order."""
+    makers: list[tuple[str, Callable[[TrendData], tuple[TrendFigure, Figure] | None]]] = [
+        (key, functools.partial(_parameters, key=key, title=title, names=names))
+        for key, title, names in data.groups]
     makers += [('fit', _fit), ('wind', _wind)]
     out = []
     with matplotlib.rc_context(STYLE):
@@ -165,12 +173,7 @@ def build(data: TrendData,
     return out
 
 
-def _figure(rows: int, height: float = 1.7) -> tuple[Any, list[Any]]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from .figures import WIDTH
-
+def _figure(rows: int, height: float = 1.7) -> tuple[Figure, list[Axes]]:
     fig = Figure(figsize=(WIDTH, 1.25 + height * rows))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -179,7 +182,7 @@ def _figure(rows: int, height: float = 1.7) -> tuple[Any, list[Any]]:
     return fig, list(axes)
 
 
-def _x_axis(data: TrendData, ax: Any) -> None:
+def _x_axis(data: TrendData, ax: Axes) -> None:
     if data.by_date:
         ax.set_xlabel('flight start, UTC')
         for label in ax.get_xticklabels():
@@ -196,13 +199,13 @@ def _per_vehicle(data: TrendData) -> list[tuple[str, list[int]]]:
     return [(v, [i for i, r in enumerate(data.estimated) if _vehicle(r) == v]) for v in data.vehicles]
 
 
-def _legend(ax: Any) -> None:
+def _legend(ax: Axes) -> None:
     handles, labels = ax.get_legend_handles_labels()
     if handles:
         ax.legend(handles[:12], labels[:12], loc='upper left', bbox_to_anchor=(1.01, 1.0), frameon=False)
 
 
-def _parameters(data: TrendData, key: str, title: str, names: list[str]) -> tuple[TrendFigure, Any]:
+def _parameters(data: TrendData, key: str, title: str, names: list[str]) -> tuple[TrendFigure, Figure]:
     """One axis per parameter: value +/- standard error per flight, a line per vehicle."""
     fig, axes = _figure(len(names))
     for ax, name in zip(axes, names):
@@ -231,7 +234,7 @@ def _parameters(data: TrendData, key: str, title: str, names: list[str]) -> tupl
     return TrendFigure(key, title, caption), fig
 
 
-def _fit(data: TrendData) -> tuple[TrendFigure, Any] | None:
+def _fit(data: TrendData) -> tuple[TrendFigure, Figure] | None:
     """Residual rms in sigmas per component and flight; the worst marked by status."""
     components = sorted({k[len('fit.'):-len('.rms_sigma')] for r in data.estimated for k in r
                          if _component_rms(k) and r.get(k) is not None})
@@ -243,13 +246,13 @@ def _fit(data: TrendData) -> tuple[TrendFigure, Any] | None:
         pts = [(x, v) for x, v in pts if v is not None]
         ax.plot(*zip(*pts), '.', ms=3, color='0.65')
     for status in ESTIMATED:
-        pts = [(x, _worst(r), r.get('fit_passed')) for x, r in zip(data.x, data.estimated)
-               if r.get('status') == status and _worst(r) is not None]
-        if not pts:
+        marks = [(x, _worst(r), r.get('fit_passed')) for x, r in zip(data.x, data.estimated)
+                 if r.get('status') == status and _worst(r) is not None]
+        if not marks:
             continue
         colour = _STATUS_COLOURS[status]
         for passed, face in ((True, colour), (None, colour), (False, 'none')):
-            chosen = [(x, v) for x, v, p in pts if p is passed]
+            chosen = [(x, v) for x, v, p in marks if p is passed]
             if chosen:
                 gate = {True: ', gate passed', False: ', gate failed', None: ''}[passed]
                 label = status.replace('_', ' ') + gate
@@ -278,7 +281,7 @@ def _worst(row: Mapping[str, Any]) -> float | None:
     return max(values) if values else None
 
 
-def _wind(data: TrendData) -> tuple[TrendFigure, Any] | None:
+def _wind(data: TrendData) -> tuple[TrendFigure, Figure] | None:
     """Mean wind speed (spread as error bar) and direction per flight."""
     if not any(r.get('wind.speed') is not None for r in data.estimated):
         return None
@@ -312,10 +315,8 @@ def _wind(data: TrendData) -> tuple[TrendFigure, Any] | None:
 
 
 def write_trends(table: str | Path, output: str | Path, *, overwrite: bool = False,
-                 progress: Any = None) -> list[Path]:
+                 progress: Progress | None = None) -> list[Path]:
     """Read ``table`` (flights.parquet), write the HTML page ``output`` and its PNGs; returns the paths."""
-    from ..fleet.table import read_rows
-
     if Path(output).suffix.lower() not in HTML_SUFFIXES:
         raise ConfigError(f'{output}: the fleet report is an HTML page: give a path ending in .html')
     targets = [output_files.target(output_files.REPORT, output),
@@ -356,10 +357,6 @@ def write_trends(table: str | Path, output: str | Path, *, overwrite: bool = Fal
 def render_html(data: TrendData, figures: Sequence[tuple[TrendFigure, bytes]],
                 info: Mapping[str, str]) -> str:
     """The page: header, notes, figures, the table of flights."""
-    import base64
-
-    from .html import _CSS, _table
-
     meta = ' &middot; '.join(f'{escape(k)}: <code>{escape(v)}</code>' for k, v in info.items())
     counts = ', '.join(f'{sum(r.get("status") == s for r in data.rows)} {s.replace("_", " ")}'
                        for s in (*ESTIMATED, 'failed'))

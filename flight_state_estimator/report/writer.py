@@ -20,10 +20,15 @@ import logging
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import outputs as output_files
 from ..errors import ConfigError, ReportError
+
+if TYPE_CHECKING:  # importing the report package stays cheap: no numpy, no matplotlib
+    from matplotlib.figure import Figure
+
+    from ..core.records import FlightRecord, OutputSeries
 
 __all__ = ['HTML_SUFFIXES', 'PDF_SUFFIX', 'check_target', 'figure_dir', 'report_targets', 'stage_report',
            'write_report']
@@ -69,8 +74,8 @@ def check_target(path: str | os.PathLike[str], *, overwrite: bool = False, pdf: 
 
 def write_report(
     path: str | os.PathLike[str],
-    outputs: Any,
-    record: Any = None,
+    outputs: OutputSeries,
+    record: FlightRecord | None = None,
     truth: Any = None,
     *,
     pdf: bool = False,
@@ -96,8 +101,9 @@ def write_report(
     return [Path(os.path.abspath(t.given)) for t in written]
 
 
-def stage_report(tx: output_files.Transaction, path: str | os.PathLike[str], outputs: Any, record: Any = None,
-                 truth: Any = None, *, pdf: bool = False, sources: Mapping[str, str] | None = None,
+def stage_report(tx: output_files.Transaction, path: str | os.PathLike[str], outputs: OutputSeries,
+                 record: FlightRecord | None = None, truth: Any = None, *, pdf: bool = False,
+                 sources: Mapping[str, str] | None = None,
                  progress: Callable[[int, int], None] | None = None) -> None:
     """Render the report and write its files into ``tx`` (committed by the caller, with the bag)."""
     targets = {t.kind: t for t in report_targets(path, pdf=pdf)}
@@ -125,14 +131,14 @@ def stage_report(tx: output_files.Transaction, path: str | os.PathLike[str], out
 def _plotting() -> dict[str, Any]:
     """The report's plotting modules; a one-line ReportError when matplotlib is not installed."""
     try:
-        from . import data, figures, html, pdf
+        from . import data, figures, html, pdf  # here: importing report stays cheap (no matplotlib)
     except ImportError as err:
         raise ReportError(f'the report needs matplotlib ({err}); install it: pip install "matplotlib>=3.8,<4"'
                           ) from err
     return {'data': data, 'figures': figures, 'html': html, 'pdf': pdf}
 
 
-def _png(fig: Any) -> bytes:
+def _png(fig: Figure) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=_DPI, metadata={'Software': 'flight_state_estimator (matplotlib)'})
     return buffer.getvalue()
