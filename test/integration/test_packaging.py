@@ -27,7 +27,7 @@ PKG = 'flight_state_estimator'
 EXECUTABLES = ('estimator', 'fse', 'replay')
 LAUNCH_FILES = {'estimator.launch.py', 'estimator_live.launch.py'}
 _IGNORE = shutil.ignore_patterns('.git', '.venv', 'build', 'install', 'log', '__pycache__', '*.egg-info',
-                                 '.pytest_cache', '.ruff_cache', 'demo_output', 'dist')
+                                 '.pytest_cache', '.ruff_cache', '.mypy_cache', 'demo_output', 'dist')
 
 
 def readme_block(title: str) -> str:
@@ -210,6 +210,7 @@ def test_colcon_build_places_the_executables_for_ros2_run(source_copy, tmp_path)
     site = next(prefix.glob('lib/python3*/site-packages'))
     installed = {p.relative_to(site).as_posix() for p in (site / PKG).rglob('*.py')}
     assert source_modules() <= installed, 'a subpackage lacks __init__.py?'
+    assert (site / PKG / 'py.typed').is_file()
     # the installed executable runs in the colcon layout (setup.bash adds its site-packages)
     script = (f'source {install}/setup.bash && {prefix}/lib/{PKG}/estimator --ros-args -p gravity:=-1; '
               f'echo "rc=$?"; {prefix}/lib/{PKG}/fse config --list')
@@ -250,6 +251,7 @@ def test_wheel_carries_scripts_configs_and_the_ament_marker(wheel):
     assert 'ros-jazzy-common-interfaces<6,>=5.3.6' in pins and 'numpy<3,>=1.26.4' in pins
     assert 'matplotlib<4,>=3.6.3' in pins and 'pyarrow<27,>=14.0.2; extra == "parquet"' in pins
     assert source_modules() <= {n for n in names if n.endswith('.py')}
+    assert f'{PKG}/py.typed' in names  # PEP 561 marker: mypy reads the installed package's hints
 
 
 @pytest.mark.slow
