@@ -25,9 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, bagio, importers
+from . import __version__, bagio, importers, params
 from . import outputs as output_files
-from . import params as config
 from .bagio import messages as m
 from .core import estimator
 from .core.reference import compare_with_reference, format_comparison
@@ -127,7 +126,7 @@ def _run(settings: Settings, progress: Progress, report_pdf: bool) -> RunResult:
     outputs.summary = fit.with_geodetic_origin(origin).as_dict()  # the summary with the run's own fields
     check_finite_outputs(outputs)
     add_geodetic(outputs, origin)  # the trajectory also in WGS-84
-    settings = config.with_tf_frames(settings, bagio.has_tf_tree(settings.input_bag))
+    settings = params.with_tf_frames(settings, bagio.has_tf_tree(settings.input_bag))
     written = _write(settings, outputs, record, progress, report_pdf)
     return RunResult(outputs, est.status, str(est.message), settings.output_bag, written,
                      frames=settings.frames)
@@ -144,8 +143,8 @@ def provenance(settings: Settings, record: Any) -> dict[str, Any]:
         except OSError:
             digest = ''
         files.append({'path': str(path), 'sha256': digest})
-    defaults = {e.key: e.default for e in config.SCHEMA}
-    changed = {key: config.to_text(value) for key, value in sorted(settings.values.items())
+    defaults = {e.key: e.default for e in params.SCHEMA}
+    changed = {key: params.to_text(value) for key, value in sorted(settings.values.items())
                if key != 'input_bag' and (key not in defaults or value != defaults[key])}
     topics = [(settings.topics.imu, m.IMU, record.imu)]
     topics += [(settings.topics.pose, m.POSE_STAMPED, record.pose),

@@ -18,12 +18,14 @@ import datetime
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from .. import __version__
 from .. import outputs as output_files
 from ..errors import BagError
-from .planning import CSV_NAME, TABLE_NAME, journal_dir
+from .extras import require
+from .layout import CSV_NAME, TABLE_NAME, journal_dir
 
 __all__ = ['COLUMNS', 'WIND_COLUMNS', 'clear_journal', 'journal_rows', 'previous_rows', 'read_rows',
            'read_table', 'to_arrow', 'write_table']
@@ -72,9 +74,7 @@ WIND_COLUMNS = {
 _FIXED = {name: (kind, unit) for name, kind, unit in COLUMNS}
 
 
-def _pa() -> Any:
-    from .cluster import require
-
+def _pa() -> ModuleType:
     return require('pyarrow')
 
 
@@ -121,7 +121,7 @@ def write_table(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> list[
     import pyarrow.csv
     import pyarrow.parquet
 
-    units = {}
+    units: dict[str, str] = {}
     for row in rows:
         units.update(row.get('_units') or {})
     table = to_arrow(rows, units)
