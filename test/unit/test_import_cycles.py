@@ -17,18 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = 'flight_state_estimator'
 
-# TODO(issue 18 merge): the circles the other issue-18 helpers are removing; empty this list after the merge.
-KNOWN_CIRCLES: list[set[str]] = [
-    # TODO(issue 18 merge): node (cli.py <-> replay.py)
-    {'cli', 'replay'},
-    # TODO(issue 18 merge): core (estimator <-> results <-> segments, via a function-level import)
-    {'core.estimator', 'core.results', 'core.segments'},
-    # TODO(issue 18 merge): bagio (importers/__init__ defines ImportedFlight and imports the readers that
-    # build it; bagio.references imports importers)
-    {'bagio', 'bagio.info', 'bagio.px4', 'bagio.reader', 'bagio.references', 'bagio.tf', 'bagio.writer',
-     'importers', 'importers.ardupilot', 'importers.common', 'importers.dataflash', 'importers.px4',
-     'importers.ulog'},
-]
+KNOWN_CIRCLES: list[set[str]] = []  # none: add one here only with the reason it cannot be broken
 
 
 @dataclass
