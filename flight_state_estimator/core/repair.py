@@ -81,10 +81,10 @@ class Repair:
 
 
 class Gap(NamedTuple):
-    """An IMU interval from sample ``index`` (at ``start``) to the next (at ``end``), s; ``interval``:
+    """An IMU interval from sample ``sample`` (at ``start``) to the next (at ``end``), s; ``interval``:
     the local sample interval it was compared with."""
 
-    index: int
+    sample: int  # not ``index``: that would shadow tuple.index
     start: float
     end: float
     interval: float
@@ -124,12 +124,12 @@ def find_imu_gaps(t: np.ndarray, factor: float) -> list[Gap]:
     candidates = np.flatnonzero(dt > factor * smallest)  # necessary for a gap; usually few
     gaps = []
     k = _GAP_NEIGHBOURS
-    for i in candidates:
+    for i in candidates.tolist():  # Python ints: max(0, np.intp) is no slice index to mypy
         before, after = dt[max(0, i - k):i], dt[i + 1:i + 1 + k]
         medians = [float(np.median(side)) for side in (before, after) if side.size]
         interval = max(medians)
         if interval > 0 and dt[i] > factor * interval:
-            gaps.append(Gap(int(i), float(t[i]), float(t[i + 1]), interval))
+            gaps.append(Gap(i, float(t[i]), float(t[i + 1]), interval))
     return gaps
 
 
@@ -472,7 +472,7 @@ def _bridge(imu: Any, gaps: list[Gap], topic: str, opts: RepairOptions) -> tuple
         for name, parts in pieces.items():
             a = parts[0]
             frac = ((inserted - g.start) / g.length)[:, None]
-            parts.append(a[g.index] + frac * (a[g.index + 1] - a[g.index]))
+            parts.append(a[g.sample] + frac * (a[g.sample + 1] - a[g.sample]))
     t_all = np.concatenate(pieces_t)
     order = np.argsort(t_all, kind='stable')
     changes = {name: np.concatenate(parts)[order] for name, parts in pieces.items()}
@@ -490,7 +490,7 @@ def _bridge(imu: Any, gaps: list[Gap], topic: str, opts: RepairOptions) -> tuple
 def _split(imu: Any, gaps: list[Gap], topic: str) -> tuple[Any, list[Repair]]:
     """The longest gap-free part of the IMU."""
     t = np.asarray(imu.t, dtype=np.float64)
-    bounds = [0] + [g.index + 1 for g in gaps] + [t.size]
+    bounds = [0] + [g.sample + 1 for g in gaps] + [t.size]
     parts = [(bounds[i], bounds[i + 1]) for i in range(len(bounds) - 1)]
     a, b = max(parts, key=lambda p: t[p[1] - 1] - t[p[0]])
     kept = _take(imu, np.arange(a, b))

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import cast
 
 import numpy as np
 
@@ -279,7 +278,6 @@ class Estimate:
         air = self.problem.air_data
         if air is None:
             return None
-        air = cast(AirDataMeasurement, air)  # always one: measurements.air_data_measurement
         theta = np.concatenate([self.values.blocks.get(b.key, np.zeros(b.size)) for b in air.blocks])
         t_s = np.clip(air.sample_times(theta), self.problem.t[0], self.problem.t[-1])
         st = states_at(self.trajectory, t_s)

@@ -169,7 +169,8 @@ def _predicted(point: Point, step: np.ndarray) -> float:
     return float(-(point.gradient @ step) - 0.5 * step @ (point.normal @ step))
 
 
-def _trial(problem: Linearized, point: Point, damping: float, weights: Any):
+def _trial(problem: Linearized, point: Point, damping: float,
+           weights: Any) -> tuple[np.ndarray, Point, float, float]:
     """The (damped) Gauss-Newton step, shortened along its direction while the cost rises.
 
     Returns (step, candidate, predicted decrease, actual decrease); accepted when both are positive.

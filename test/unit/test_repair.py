@@ -42,7 +42,7 @@ def kinds(result) -> dict[str, int]:
 def test_a_gap_is_found_with_its_start_end_and_local_interval():
     t = np.concatenate([np.arange(0, 1, 0.01), np.arange(1.5, 2.5, 0.01)])
     (gap,) = find_imu_gaps(t, 5.0)
-    assert gap.index == 99 and gap.start == pytest.approx(0.99) and gap.end == pytest.approx(1.5)
+    assert gap.sample == 99 and gap.start == pytest.approx(0.99) and gap.end == pytest.approx(1.5)
     assert gap.interval == pytest.approx(0.01) and gap.length == pytest.approx(0.51)
 
 

@@ -4,6 +4,7 @@ share, and the IMU noise their continuity defects are weighted with."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -44,7 +45,7 @@ class SegmentPlan:
 def _runs_of(t: np.ndarray, keep: np.ndarray, gap_factor: float) -> list[tuple[int, int]]:
     """Index ranges [a, b] of consecutive kept samples without an IMU gap (``find_imu_gaps``) inside."""
     gap = np.zeros(max(t.size - 1, 0), dtype=bool)
-    gap[[g.index for g in find_imu_gaps(t, gap_factor)]] = True
+    gap[[g.sample for g in find_imu_gaps(t, gap_factor)]] = True
     breaks = ~keep[1:] | ~keep[:-1] | gap  # the interval k, k+1 is not inside a run
     first = keep & np.concatenate([[True], breaks])
     last = keep & np.concatenate([breaks, [True]])
@@ -83,7 +84,10 @@ def plan_segments(t: np.ndarray, options: EstimatorOptions, t_shift: float = 0.0
     return SegmentPlan(tuple(starts), tuple(stops), tuple(linked))
 
 
-def _slice_measurement(m: Measurement, sel: np.ndarray, t0: float) -> Measurement:
+_M = TypeVar('_M', bound=Measurement)
+
+
+def _slice_measurement(m: _M, sel: np.ndarray, t0: float) -> _M:
     """The samples ``sel`` of a measurement (its ``per_sample`` fields), times from ``t0``."""
     cut = {name: getattr(m, name)[sel] for name in m.per_sample}
     cut['t'] = m.t[sel] - t0
