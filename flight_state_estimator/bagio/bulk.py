@@ -26,6 +26,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from flight_state_estimator.core.records import GeodeticSeries, ImuSeries, OdometrySeries, PoseSeries
 from flight_state_estimator.params.names import FrameNames
@@ -51,7 +52,7 @@ class Field(NamedTuple):
 
     kind: str
     name: str
-    count: int = 1
+    elements: int = 1  # not ``count``: that would shadow tuple.count
 
 
 _HEADER = (Field('i4', 'sec'), Field('u4', 'nanosec'), Field('string', 'frame_id'))
@@ -97,7 +98,8 @@ def _layout(msgtype: str, string_lengths: tuple[int, ...]) -> np.dtype:
     key = (msgtype, string_lengths)
     if key in _DTYPES:
         return _DTYPES[key]
-    names, formats, offsets = ['encapsulation'], [('u1', 4)], [0]
+    names, offsets = ['encapsulation'], [0]
+    formats: list[npt.DTypeLike] = [('u1', 4)]
     lengths = iter(string_lengths)
     body = 0
     for f in SCHEMAS[msgtype]:
@@ -112,9 +114,9 @@ def _layout(msgtype: str, string_lengths: tuple[int, ...]) -> np.dtype:
             body = _align(body, _SIZE[f.kind])
             names.append(f.name)
             kind = f.kind if f.kind in ('i1', 'u1') else f'<{f.kind}'
-            formats.append((kind, (f.count,)) if f.count > 1 else kind)
+            formats.append((kind, (f.elements,)) if f.elements > 1 else kind)
             offsets.append(4 + body)
-            body += _SIZE[f.kind] * f.count
+            body += _SIZE[f.kind] * f.elements
     dtype = np.dtype({'names': names, 'formats': formats, 'offsets': offsets, 'itemsize': 4 + body})
     _DTYPES[key] = dtype
     return dtype
@@ -145,7 +147,7 @@ def _string_lengths(msgtype: str, buf: np.ndarray, starts: np.ndarray,
             body = body + 4 + length
         else:
             size = _SIZE[f.kind]
-            body = ((body + size - 1) & ~(size - 1)) + size * f.count
+            body = ((body + size - 1) & ~(size - 1)) + size * f.elements
     if np.any(4 + body != lengths):  # trailing bytes or too short: not this layout
         return None
     return np.column_stack(columns)
@@ -210,7 +212,8 @@ def decode_cdr(msgtype: str, payloads: Sequence[bytes | memoryview]) -> dict[str
         records = buf.view(_layout(msgtype, tuple(int(x) for x in strings[0])))
         return {f.name: np.array(records[f.name]) for f in fields}
     groups, inverse = np.unique(strings, axis=0, return_inverse=True)
-    out = {f.name: np.empty((n, f.count) if f.count > 1 else n, dtype=np.dtype(f.kind).newbyteorder('<'))
+    out = {f.name: np.empty((n, f.elements) if f.elements > 1 else n,
+                            dtype=np.dtype(f.kind).newbyteorder('<'))
            for f in fields}
     inverse = inverse.reshape(-1)
     for g, key in enumerate(groups):
@@ -342,7 +345,7 @@ class EncodedStream:
         n, size = len(self), self.itemsize
         for begin in range(0, n, ENCODE_CHUNK):
             end = min(n, begin + ENCODE_CHUNK)
-            flat = memoryview(self.records(begin, end)).cast('B')
+            flat = self.records(begin, end).data.cast('B')
             stamps = self.stamps_ns[begin:end].tolist()
             yield from zip(stamps, (flat[i:i + size] for i in range(0, len(flat), size)), strict=True)
 

@@ -304,8 +304,9 @@ class _Output:
         """Write parts in order; returns the offset of the first."""
         start = self.pos
         for part in parts:
-            self.fh.write(part)
-            self.pos += part.nbytes if isinstance(part, np.ndarray) else len(part)
+            view = part.data if isinstance(part, np.ndarray) else memoryview(part)
+            self.fh.write(view)
+            self.pos += view.nbytes
         return start
 
 
@@ -819,10 +820,10 @@ def _read_messages(fh: BinaryIO, summary: Summary, groups: Sequence[Collection[i
         region_start = chunk.offset + chunk.length
         fh.seek(region_start)
         region = fh.read(chunk.index_length)
-        entries = {cid: _index_entries(region, region_start, chunk.index_offsets[cid], cid) for cid in here}
-        if any(e is None for e in entries.values()):
+        listed = {cid: _index_entries(region, region_start, chunk.index_offsets[cid], cid) for cid in here}
+        if any(e is None for e in listed.values()):
             return None
-        entries = {cid: e for cid, e in entries.items() if len(e)}
+        entries = {cid: e for cid, e in listed.items() if e is not None and len(e)}
         if not entries:
             continue
         data = _chunk_data(fh, chunk)
