@@ -168,7 +168,8 @@ def _lost_span(times: np.ndarray, bag_span_ns: tuple[int, int] | None) -> tuple[
                                          f'{format_stamp(start)} to {format_stamp(end)}')
 
 
-def stamps_against_record_times(decoded: dict[str, Decoded], record_ns: dict[str, Sequence[int]],
+def stamps_against_record_times(decoded: dict[str, Decoded],
+                                record_ns: Mapping[str, Sequence[int] | np.ndarray],
                                 topics: dict[str, str], use_record_times: bool, limit: float | None,
                                 repairs: list[Repair]) -> dict[str, Decoded]:
     """Header stamps checked against (or, with ``use_record_times``, replaced by) the record times."""

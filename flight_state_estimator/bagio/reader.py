@@ -195,7 +195,7 @@ def read_flight(
         (AIR_DATA_KIND, topics.air_data, need_air_data),
     ]
     repairs: list[Repair] = []
-    record_ns: dict[str, Sequence[int]] = {}
+    record_ns: dict[str, Sequence[int] | np.ndarray] = {}  # lists, or arrays when read in bulk
     with open_bag(path, repairs) as reader:
         selected: dict[str, tuple[str, TopicKind, list]] = {}
         for kind, topic, required in wanted:

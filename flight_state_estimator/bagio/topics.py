@@ -206,7 +206,7 @@ def bulk_payloads(summary: mcap_bulk.Summary, connections: Sequence[Any], groups
 
 def read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
                 progress: ProgressHook | None = None, *, bulk_ok: bool = True,
-                record_ns: dict[str, Sequence[int]] | None = None,
+                record_ns: dict[str, Sequence[int] | np.ndarray] | None = None,
                 summary: mcap_bulk.Summary | None = None,
                 frame_ids: dict[str, str] | None = None) -> dict[str, Decoded]:
     """Read the raw payloads of every selected topic in one pass, then decode each topic.
@@ -219,7 +219,7 @@ def read_topics(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, lis
     all_connections = list(unique.values())
     listed = sum(c.msgcount for c in all_connections)
     raws: dict[str, Sequence[bytes]] = {}
-    times: dict[str, Sequence[int]] = record_ns if record_ns is not None else {}
+    times: dict[str, Sequence[int] | np.ndarray] = record_ns if record_ns is not None else {}
     found = None
     if summary is not None:
         found = bulk_payloads(summary, all_connections, [conns for _, _, conns in selected.values()],
@@ -261,7 +261,7 @@ def bag_span(reader: AnyReader) -> tuple[int, int] | None:
 
 
 def _read_messages(reader: AnyReader, selected: dict[str, tuple[str, TopicKind, list]],
-                   connections: list[Any], times: dict[str, Sequence[int]],
+                   connections: list[Any], times: dict[str, Sequence[int] | np.ndarray],
                    counter: ReadCounter) -> dict[str, list[bytes]]:
     """The payloads (and, into ``times``, record times) of each key, one message at a time by rosbags."""
     raws: dict[str, list[bytes]] = {key: [] for key in selected}
