@@ -19,6 +19,7 @@ import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -217,7 +218,7 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
         sources: dict[str, set[str]] = {name: set() for name in reader.topics}
         mode: dict[int, str] = {}
         for c in reader.connections:
-            fields = reader.typestore.fielddefs.get(c.msgtype, ((), ()))[1]
+            fields = reader.typestore.fielddefs.get(c.msgtype, ([], []))[1]
             has_header = (
                 bool(fields) and fields[0][0] == 'header' and fields[0][1][1] == 'std_msgs/msg/Header'
             )
@@ -231,7 +232,7 @@ def describe_bag(path: str | Path, topics: TopicNames = DEFAULT_TOPICS,
             how = mode[c.id]
             is_pose = c.topic == topics.pose and c.msgtype == m.POSE_STAMPED
             if is_pose or how == 'deserialize':
-                msg = reader.deserialize(raw, c.msgtype)
+                msg: Any = reader.deserialize(raw, c.msgtype)  # rosbags: object
                 if is_pose:
                     pose_msgs.append(msg)
             if how == 'cdr':

@@ -80,10 +80,11 @@ def bag_topics(path: str | Path, *, verify: bool = False,
     """
     path = Path(path)
     with open_bag(path) as reader:
-        mixed = [name for name, info in reader.topics.items() if not info.msgtype]
-        if mixed:
-            raise BagError(f'Reading {path}: topic {mixed[0]} is recorded with several message types')
-        topics = {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
+        topics: dict[str, tuple[str, int]] = {}
+        for name, info in reader.topics.items():
+            if not info.msgtype:  # None: several types
+                raise BagError(f'Reading {path}: topic {name} is recorded with several message types')
+            topics[name] = (info.msgtype, info.msgcount)
         offered = _offered_durability(reader.connections) if reader.is2 else {}
         if verify and reader.message_count:
             recorded: dict[str, list[int]] = {name: [] for name in topics}

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import overload
 
 import numpy as np
+import numpy.typing as npt
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 
@@ -264,7 +265,7 @@ def _array(name: str, value: object, shape: tuple[int, ...], *, finite: bool = T
     return a
 
 
-def _times(name: str, value: object, *, finite: bool = True) -> np.ndarray:
+def _times(name: str, value: npt.ArrayLike, *, finite: bool = True) -> np.ndarray:
     """A (N,) float64 stamp array; InputError naming the field otherwise."""
     n = np.shape(value)[0] if np.ndim(value) == 1 else -1
     if n < 0:

@@ -244,6 +244,7 @@ def gnss_series(topics: Topics) -> tuple[SourceSeries | None, SourceSeries | Non
 def _geoid_separation(topics: Topics) -> float:
     """m, ellipsoidal minus mean-sea-level height of the first fix (0 when the message has only one)."""
     f = _first(topics, 'vehicle_gps_position', 'sensor_gps')
+    assert f is not None, 'called only with a fix, which gnss_series read from this message'
     fixed = np.flatnonzero(np.asarray(f['fix_type']) >= MIN_FIX_TYPE)
     pairs = (('altitude_ellipsoid_m', 'altitude_msl_m', 1.0), ('alt_ellipsoid', 'alt', 1e-3))
     for ellipsoid, msl, unit in pairs:
