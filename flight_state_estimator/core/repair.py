@@ -25,6 +25,10 @@ The estimated window (``options.window``) is cut here, so gaps and jumps outside
 returned options then have no window and zero-weight windows relative to the first sample kept.
 Stamps are float s on the header clock; messages show them to the microsecond (float s resolve no finer
 at epoch times).
+
+One module of ~690 lines on purpose: it is the one place where recorded data are changed, so that the
+policy above reads top to bottom in one file; every part (the per-topic cleaner, the window, the IMU gap
+policies, the checks of the whole record) makes the same ``Repair`` records from the same sample helpers.
 """
 
 from __future__ import annotations
