@@ -35,6 +35,7 @@ from .core.results import format_parameter_table
 from .errors import BagError, EstimationError, FseError, InputError, ReportError
 from .geodesy import add_geodetic, localize
 from .params import Settings, check_runnable
+from .params.names import FrameNames
 from .progress import Progress
 from .sensor_frames import to_base_link
 from .sim.truth import load_truth as read_truth
@@ -69,7 +70,7 @@ class RunResult:
     message: str
     output_bag: str  # '' when none was written
     report: list[str] = field(default_factory=list)  # report files written
-    frames: Any = None  # bagio.FrameNames written and to publish (tf.child resolved)
+    frames: FrameNames | None = None  # written and to publish (tf.child resolved)
 
     @property
     def converged(self) -> bool:

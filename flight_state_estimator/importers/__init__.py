@@ -84,7 +84,7 @@ def read_log(path: str | Path) -> ImportedFlight:
 
 def record_for(flight: ImportedFlight, topics: Any, sources: Any = ()) -> FlightRecord:
     """The record a config asks of an imported flight: the IMU, /pose and air data on ``topics``
-    (``bagio.TopicNames``) and every configured source (``core.options.SourceOptions``) by its topic,
+    (``params.names.TopicNames``) and every configured source (``core.options.SourceOptions``) by its topic,
     renamed to its config name, as reading the imported bag would give it.
 
     Raises InputError naming the topic when the log has no series there (or one of another type).

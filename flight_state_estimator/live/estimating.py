@@ -120,7 +120,7 @@ class LiveEstimator:
                 names)
             options = replace(options, sources=())
         self.options = options
-        self.topics = topics  # bagio.TopicNames, for the names in repair messages
+        self.topics = topics  # params.names.TopicNames, for the names in repair messages
         self.previous: LiveResult | None = None
 
     def options_for(self, snapshot: Snapshot) -> tuple[EstimatorOptions, tuple[str, ...]]:
@@ -158,7 +158,7 @@ def run_estimate(record: FlightRecord, options: EstimatorOptions, warm: tuple[st
                  names: dict[str, str] | None = None) -> tuple[LiveResult, Batches]:
     """One window's batch estimate (paper Eq. 17 iterations, ``core.estimator.estimate``).
 
-    With ``encode`` = (``bagio.TopicNames``, ``bagio.FrameNames``, topics wanted) the output messages of
+    With ``encode`` = (``params.names.TopicNames``, ``FrameNames``, topics wanted) the output messages of
     those topics come back serialized with their stamps, as the node publishes them; without, only the
     checks run. With ``options.map_origin`` the outputs also hold the geodetic trajectory.
     Raises FseError (InputError, EstimationError) as in bag mode; a non-finite output is an InputError,

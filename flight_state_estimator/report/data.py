@@ -126,7 +126,7 @@ class ReportData:
 
 
 def collect(outputs: OutputSeries, record: FlightRecord | None = None, truth: Any = None) -> ReportData:
-    """ReportData of one estimate; ``truth`` is a ``simulate.Truth`` or None."""
+    """ReportData of one estimate; ``truth`` is a ``sim.truth.Truth`` or None."""
     odo = outputs.odometry
     summary = outputs.summary or {}
     measured = _measured(summary)

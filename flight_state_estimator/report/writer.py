@@ -87,7 +87,7 @@ def write_report(
     """Render the report of ``outputs`` (``core.records.OutputSeries``) and write it; returns the paths.
 
     record: the input ``FlightRecord`` (measured points and residuals; None = estimates only); truth:
-    a ``simulate.Truth`` (true values) or None; sources: label -> text shown in the header (bags).
+    a ``sim.truth.Truth`` (true values) or None; sources: label -> text shown in the header (bags).
     progress(figures done, figures): called while the figures are drawn. ``inputs``: the bags it was
     made from, which it must not touch. Raises ReportError (or BagError for a path on an input).
     """
