@@ -111,7 +111,10 @@ def _estimate_at(problem: Problem, length: float, noise: ImuNoise, previous: Est
     else:
         imu = noise.imu_options(problem.options.imu)
         problem = replace(problem, options=replace(problem.options, imu=imu))
-        values = warm_start(problem, search_heading(problem, initial_values(problem)), progress)
+        if previous is not None and not previous.solution.segment_values:  # one trajectory again (a check)
+            values = previous.values
+        else:
+            values = warm_start(problem, search_heading(problem, initial_values(problem)), progress)
         solution = solve(problem, values, progress)
         say(solution.message)
         # A weak term can drift where the data no longer determine it (an unexcited scale factor grows
