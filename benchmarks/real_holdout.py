@@ -345,7 +345,8 @@ def noise_from_data(flight: Flight) -> dict:
 
 def walk_noise_from_data(flight: Flight) -> dict:
     """Ours with the IMU noise densities left to the data and the biases as the smoother's random walk,
-    segments automatic: a config docs/configuration.md allows, and one the gate has passed wrongly."""
+    segments automatic: a config docs/configuration.md allows, which the gate passed wrongly before its
+    hold-out check."""
     n = flight.smoother
     return {**noise_from_data(flight), 'segments.bias_model': 'random_walk',
             'imu.accel_bias_random_walk': n.accel_bias_random_walk,
