@@ -15,7 +15,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / 'flight_state_estimator'
-SIMULATOR_USERS = {'flight_state_estimator/cli.py'}  # `fse simulate` and `fse demo`
+SIMULATOR_USERS = {'flight_state_estimator/cli/commands.py'}  # `fse simulate` and `fse demo`
 
 
 def imported_modules(path: Path) -> set[str]:
