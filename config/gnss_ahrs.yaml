@@ -313,10 +313,11 @@ estimator:
                                   # config.
       weight_tolerance: 0.001     # With robust weighting or estimated noise: converged when no robust factor
                                   # and no noise variance (relative) changes more than this. Default 0.001.
-      holdout_check: true         # Fit-quality gate: also refit without the position fixes of 5 windows and
+      holdout_check: auto         # Fit-quality gate: also refit without the position fixes of 5 windows and
                                   # judge the predictions there against the error bars (core.holdout); an
-                                  # estimate whose error bars do not hold between fixes is poor_fit. Costs one
-                                  # more fit. Default true.
+                                  # estimate whose error bars do not hold between fixes is poor_fit. It costs
+                                  # one more fit: auto = on for records up to 30 min (on an hour of 100-Hz
+                                  # data it adds about 60 % to the run), on, off. Default auto.
 
     segments:                 # Multiple shooting for long records (core/segments).
       length: 0.0         # Multiple shooting: length of each segment (own initial conditions, continuity

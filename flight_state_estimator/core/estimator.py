@@ -155,6 +155,16 @@ def _confirm_attitude_model(record: FlightRecord, problem: Problem, length: floa
                                'model fits no better: the trajectory drifts', drift=True)
 
 
+#: s: ``solver.holdout_check: auto`` checks records up to this long (beyond, its extra fit costs too much).
+HOLDOUT_AUTO_DURATION = 1800.0
+
+
+def _holdout_wanted(problem: Problem) -> bool:
+    """Whether ``solver.holdout_check`` asks for the hold-out check of this record."""
+    mode = problem.options.solver.holdout_check
+    return mode == 'on' or (mode == 'auto' and float(problem.t[-1] - problem.t[0]) <= HOLDOUT_AUTO_DURATION)
+
+
 def _check_between_fixes(problem: Problem, result: Estimate, length: float, noise: ImuNoise) -> None:
     """The hold-out check (``core.holdout``) of an estimate the gate passed: refitted from it, at the same
     segment length, without the fixes of the withheld windows; its verdict joins the gate's."""
@@ -241,8 +251,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
         if result is None or _good(candidate) or not _good(result):
             result = candidate
         if _good(result) and not result.fit_quality().drift:
-            if refine and problem.options.solver.holdout_check and result.holdout is None \
-                    and result.fit_quality().passed:
+            if refine and _holdout_wanted(problem) and result.holdout is None and result.fit_quality().passed:
                 _check_between_fixes(problem, result, length, noise)
             if not result.fit_quality().drift:
                 break

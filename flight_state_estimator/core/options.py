@@ -261,7 +261,7 @@ class SolverOptions:
     robust_scale: str = 'mad'  # | sigma
     noise: str = 'config'  # | estimated
     weight_tolerance: float = 1e-3  # robust factor / noise variance change
-    holdout_check: bool = True  # refit without the fixes of 5 windows (core.holdout)
+    holdout_check: str = 'auto'  # | on | off: refit without the fixes of 5 windows (core.holdout)
 
 
 GAP_POLICIES = ('bridge', 'error', 'split', 'segment')

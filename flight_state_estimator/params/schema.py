@@ -36,6 +36,7 @@ UNCERTAINTIES = ('process_noise', 'cramer_rao', 'coloured', 'process_noise_colou
 ROBUST_FUNCTIONS = ('none', 'huber', 'tukey')
 ROBUST_SCALES = ('mad', 'sigma')
 NOISE_MODES = ('config', 'estimated')
+HOLDOUT_CHECKS = ('auto', 'on', 'off')
 BIAS_MODELS = ('auto', 'shared', 'random_walk')
 QOS_CHOICES = ('sensor_data', 'reliable')
 IMU_MODES = ('strapdown', 'platform')
@@ -326,9 +327,11 @@ SCHEMA: tuple[Entry, ...] = (
     Entry('solver.weight_tolerance', 'float', 1e-3, '', 'With robust weighting or estimated noise: '
           'converged when no robust factor and no noise variance (relative) changes more than this.',
           minimum=0.0, exclusive=True),
-    Entry('solver.holdout_check', 'bool', True, '', 'Fit-quality gate: also refit without the position '
-          'fixes of 5 windows and judge the predictions there against the error bars (core.holdout); '
-          'an estimate whose error bars do not hold between fixes is poor_fit. Costs one more fit.'),
+    Entry('solver.holdout_check', 'choice', 'auto', '', 'Fit-quality gate: also refit without the position '
+          'fixes of 5 windows and judge the predictions there against the error bars (core.holdout); an '
+          'estimate whose error bars do not hold between fixes is poor_fit. It costs one more fit: auto = '
+          'on for records up to 30 min (on an hour of 100-Hz data it adds about 60 % to the run), on, off.',
+          choices=HOLDOUT_CHECKS),
     Entry('segments.length', 'float', 0.0, 's', 'Multiple shooting: length of each segment (own '
           'initial conditions, continuity defects weighted by the IMU noise); 0 = automatic: one segment '
           '(the paper\'s method) up to segments.auto_single s of data, else segments.auto_length s, then '

@@ -105,3 +105,11 @@ def test_honest_error_bars_pass_and_optimistic_ones_fail_on_a_simulated_flight()
     test, result = _check(wrong, options)
     assert test.p_value < 1e-6 and test.drift and 'error bars' in test.cause, test.cause
     assert result.coverage_h > 2.0
+
+
+@pytest.mark.parametrize('mode, duration, wanted', [('auto', 40.0, True), ('auto', 3600.0, False),
+                                                    ('on', 3600.0, True), ('off', 40.0, False)])
+def test_solver_holdout_check_auto_runs_it_on_records_up_to_30_minutes(mode, duration, wanted):
+    problem = _problem(f'solver.holdout_check={mode}')
+    long_or_short = dataclasses.replace(problem, t=np.linspace(0.0, duration, 11))
+    assert estimator._holdout_wanted(long_or_short) is wanted
