@@ -9,14 +9,14 @@ import numpy as np
 
 from .evaluation import Evaluation
 from .parameters import ParameterValues
-from .solver import CONVERGED, DIVERGED, IterationReport
+from .solver import Ended, IterationReport
 from .weighting import Reweighting
 
 __all__ = ['Solution', 'Uncertainty']
 
 
 @dataclass
-class Solution:
+class Solution(Ended):
     """Where the iteration ended and why: ``status`` one of ``solver.STATUSES`` (the fit-quality gate
     may later turn ``converged`` into ``poor_fit``), a one-line message, the history."""
 
@@ -39,15 +39,6 @@ class Solution:
     imu_noise: dict = field(default_factory=dict)  # the IMU noise used and where it came from (summary)
     #: triad -> (PSD from the defects, its standard error, the samples' own PSD), where estimated
     imu_noise_fit: dict = field(default_factory=dict)
-
-    @property
-    def converged(self) -> bool:
-        return self.status == CONVERGED
-
-    @property
-    def diverged(self) -> bool:
-        """Stopped at the last good estimate: no step could be taken from it."""
-        return self.status == DIVERGED
 
 
 @dataclass

@@ -37,7 +37,7 @@ import numpy as np
 
 from .options import SolverOptions
 
-__all__ = ['CONVERGED', 'DIVERGED', 'NOT_CONVERGED', 'POOR_FIT', 'PROGRESS_RECORD', 'STATUSES',
+__all__ = ['CONVERGED', 'DIVERGED', 'Ended', 'NOT_CONVERGED', 'POOR_FIT', 'PROGRESS_RECORD', 'STATUSES',
            'IterationReport', 'Linearized', 'Point', 'Outcome', 'iterate', 'relaxed_damping', 'status_of']
 
 log = logging.getLogger('flight_state_estimator')
@@ -122,8 +122,23 @@ class Linearized(Protocol):
         ...
 
 
+class Ended:
+    """How an iteration ended, for whatever carries its ``status`` (``Outcome``, ``solution.Solution``)."""
+
+    status: str
+
+    @property
+    def converged(self) -> bool:
+        return self.status == CONVERGED
+
+    @property
+    def diverged(self) -> bool:
+        """Stopped at the last good estimate: no step could be taken from it."""
+        return self.status == DIVERGED
+
+
 @dataclass
-class Outcome:
+class Outcome(Ended):
     """Where the iteration ended: the last (good) point, the status, a one-line message, the history and
     the weights in use (None: the configured ones)."""
 
@@ -132,14 +147,6 @@ class Outcome:
     message: str
     history: list[IterationReport] = field(default_factory=list)
     weights: Any = None
-
-    @property
-    def converged(self) -> bool:
-        return self.status == CONVERGED
-
-    @property
-    def diverged(self) -> bool:
-        return self.status == DIVERGED
 
 
 def status_of(summary: Mapping[str, Any]) -> str:
