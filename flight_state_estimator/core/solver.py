@@ -10,6 +10,10 @@ implement ``Linearized`` and hand it to ``iterate``, so they share one set of ru
   direction (1/2, 1/4, 1/8: far from the solution the full step overshoots along curved valleys, e.g.
   heading against yaw-gyro bias), then damped (Levenberg-Marquardt, D = diag of the normal matrix,
   Nielsen's update of lambda), so a poor first guess converges while a good one converges like the paper.
+- Where the paper's steps creep (each lowers the cost by under 1 %: large residuals on a curved problem,
+  where J^T W J misstates the curvature of the weakest directions and the convergence is only linear),
+  a step in the plane of it and the previous one, at the minimum of the curvatures both measured, is
+  tried and kept if lower (``_accelerated``).
 - Converged: the largest step is below ``solver.step_tolerance`` of its standard error, or the relative
   cost decrease is below ``solver.cost_tolerance``, or no step lowers the cost any more. The standard
   error here is 1 / sqrt(N_ii), the error the coordinate would have if all others were known: never
@@ -69,6 +73,11 @@ def say(message: str, *args: object) -> None:
 
 _DAMPING_LIMIT = 1e10  # damping beyond this: no step lowers the cost, the iteration diverged
 _SHORTENED = (1.0, 0.5, 0.25, 0.125)
+_LONGEST = 8.0  # the longest accelerated step, in full Gauss-Newton steps (and previous steps)
+_LINE_TRIALS = 3  # evaluations along an accelerated step at most
+#: Undamped steps that lower the cost by less than this fraction of it are accelerated: where the
+#: iteration creeps, not far from the solution, where the quadratic models mean little.
+_CREEPING = 0.01
 
 
 @dataclass
@@ -194,6 +203,74 @@ def _trial(problem: Linearized, point: Point, damping: float,
     return step, candidate, predicted, actual
 
 
+@dataclass
+class _Secant:
+    """The last accepted undamped step and the gradient before it: what the true curvature along it
+    was (y = g_new - g_old = H p), for ``_accelerated``."""
+
+    step: np.ndarray
+    gradient: np.ndarray
+
+
+def _accelerated(problem: Linearized, point: Point, step: np.ndarray, candidate: Point, predicted: float,
+                 actual: float, weights: Any, previous: _Secant | None
+                 ) -> tuple[np.ndarray, Point, float, float]:
+    """The full Gauss-Newton step, or a better one in the plane of it and the previous step.
+
+    Where the residuals stay large on a curved problem, J^T W J misstates the curvature of the cost along
+    its weakest directions (on a real fixed wing 4.4x too large along roll against a lateral accelerometer
+    bias): the paper's step then falls short by the same factor every time and the iteration converges
+    only linearly (0.77 a step, 40 iterations where 30 are allowed). The true curvature is measured for
+    free: along the step by the decrease the full step gave (cost(a) = cost - a d + a^2 k / 2), along the
+    previous step by how the gradient changed over it (the secant y = H p). The quadratic model in that
+    plane is minimised and its point tried, then (where the cost rose there: a valley wall the model does
+    not know) points halfway back; the first lower than the full step's is kept.
+    """
+    assert point.gradient is not None  # only linearised points are stepped from
+    directions = [step] if previous is None else [step, previous.step]
+    lengths = _model_lengths(point.gradient, directions, actual, previous)
+    if abs(lengths[0] - 1.0) < 0.25 and np.all(np.abs(lengths[1:]) < 0.25):
+        return step, candidate, predicted, actual
+    better = sum(a * d for a, d in zip(lengths, directions))
+    slope = float(-(point.gradient @ better))
+    if slope <= 0.0:  # no descent along it
+        return step, candidate, predicted, actual
+    scale = 1.0
+    for _ in range(_LINE_TRIALS):
+        trial = problem.evaluate(problem.stepped(point.values, scale * better), problem.trial_with_jacobian,
+                                 weights)
+        gained = point.cost - trial.cost if np.isfinite(trial.cost) else -np.inf
+        if gained > actual:
+            rise = slope * scale - gained  # of the parabola through cost(0), its slope and this point
+            return scale * better, trial, max(scale * slope - 0.5 * rise, gained), gained
+        scale *= 0.5  # a valley wall the model does not know: halfway back
+        if scale * np.abs(lengths).max() <= 1.25:
+            break
+    return step, candidate, predicted, actual
+
+
+def _model_lengths(gradient: np.ndarray, directions: list[np.ndarray], actual: float,
+                   previous: _Secant | None) -> np.ndarray:
+    """Where the quadratic model of the cost in the span of ``directions`` (the full step, the previous
+    step) is least: its coefficients, each within +-``_LONGEST``."""
+    slopes = np.array([-(gradient @ d) for d in directions])
+    curvature = np.empty((len(directions),) * 2)
+    curvature[0, 0] = 2.0 * (slopes[0] - actual)
+    if previous is not None:
+        change = gradient - previous.gradient
+        curvature[0, 1] = curvature[1, 0] = directions[0] @ change
+        curvature[1, 1] = directions[1] @ change
+    lengths = np.zeros(len(directions))
+    try:
+        np.linalg.cholesky(curvature)
+        lengths = np.linalg.solve(curvature, slopes)
+    except np.linalg.LinAlgError:  # not convex in the plane: along the step alone
+        lengths[0] = slopes[0] / curvature[0, 0] if curvature[0, 0] > 0.0 else _LONGEST
+    lengths = np.clip(lengths, -_LONGEST, _LONGEST)
+    lengths[0] = max(lengths[0], 0.0)
+    return lengths
+
+
 def iterate(problem: Linearized, start: Point, options: SolverOptions,
             progress: Callable[[IterationReport], None] | None = None) -> Outcome:
     """Iterate Eq. 17 from the linearised point ``start`` (configured weights) to one of the statuses
@@ -201,16 +278,17 @@ def iterate(problem: Linearized, start: Point, options: SolverOptions,
     point = start
     weights = None  # the configured weights until the fit with them converges
     damping, growth = 0.0, 2.0
+    secant: _Secant | None = None  # the last undamped step, for ``_accelerated``
     history: list[IterationReport] = []
 
     def end(status: str, message: str) -> Outcome:
         return Outcome(point, status, message, history, weights)
 
     def reweight() -> float:
-        nonlocal point, weights, damping, growth
+        nonlocal point, weights, damping, growth, secant
         change, weights, reweighted = problem.reweighted(point, weights)
-        if reweighted is not point:  # another cost function: the damping starts again
-            point, damping, growth = reweighted, 0.0, 2.0
+        if reweighted is not point:  # another cost function: the damping and the secant start again
+            point, damping, growth, secant = reweighted, 0.0, 2.0, None
         return change
 
     for iteration in range(1, options.max_iterations + 1):
@@ -219,6 +297,9 @@ def iterate(problem: Linearized, start: Point, options: SolverOptions,
         while True:
             step, candidate, predicted, actual = _trial(problem, point, damping, weights)
             if actual >= 0.0 and predicted > 0.0:
+                if damping == 0.0 and actual < _CREEPING * point.cost:
+                    step, candidate, predicted, actual = _accelerated(
+                        problem, point, step, candidate, predicted, actual, weights, secant)
                 break
             if predicted <= options.cost_tolerance * max(point.cost, 1e-300):
                 stalled = True
@@ -236,6 +317,7 @@ def iterate(problem: Linearized, start: Point, options: SolverOptions,
         if not problem.finite(accepted):
             return end(DIVERGED, f'diverged: the step of iteration {iteration} gives non-finite influence '
                                  f'functions; stopped at the last good estimate (cost {point.cost:.6g})')
+        secant = _Secant(step, point.gradient) if damping == 0.0 and point.gradient is not None else None
         old_cost, used_damping, point = point.cost, damping, accepted
         sigma_steps = np.abs(step) / se
         worst = int(np.argmax(sigma_steps))

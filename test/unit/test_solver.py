@@ -56,6 +56,38 @@ class Exponential:
         return 0.0, weights, point
 
 
+class LargeResidual(Exponential):
+    """Dennis & Schnabel's r(x) = (x + 1, l x^2 + x - 1): minimal at x = 0 with residuals (1, -1) left,
+    where J^T J = 2 overstates the true curvature 2 - 2 l, so the paper's step falls short by the factor
+    1 - l every time: Gauss-Newton converges only linearly, at the rate l."""
+
+    def __init__(self, curvature_gap: float):
+        self.l = curvature_gap
+        self.full = 0
+        self.poison_after = None
+
+    def evaluate(self, values, jacobian, weights):
+        x = float(values[0])
+        r = np.array([x + 1.0, self.l * x * x + x - 1.0])
+        if not jacobian:
+            return Point(values, 0.5 * float(r @ r), r)
+        self.full += 1
+        J = np.array([[1.0], [2.0 * self.l * x + 1.0]])
+        return Point(values, 0.5 * float(r @ r), (r, J), J.T @ J, J.T @ r)
+
+    def coordinate_name(self, index):
+        return 'x'
+
+
+def test_a_step_that_falls_short_is_lengthened_to_the_minimum_along_it():
+    """At l = 0.9 the paper's iteration stops at the cost tolerance after 56 steps, still 2e-4 off; the
+    step measured against the true curvature along it (its own decrease) takes 8."""
+    problem = LargeResidual(0.9)
+    out = iterate(problem, problem.evaluate(np.array([0.5]), True, None), SolverOptions(max_iterations=30))
+    assert out.status == CONVERGED and len(out.history) <= 12
+    assert out.point.values[0] == pytest.approx(0.0, abs=1e-4)
+
+
 def test_the_driver_converges_from_a_poor_start():
     problem = Exponential()
     start = problem.evaluate(np.array([0.5, 1.0]), True, None)
