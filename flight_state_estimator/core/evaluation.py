@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .kinematics import KIN_ATTITUDE0, Trajectory, imu_calibration, propagate, states_at
+from .kinematics import KIN_ATTITUDE0, KIN_VELOCITY0, Trajectory, imu_calibration, propagate, states_at
 from .measurements import Measurement
 from .parameters import ParameterLayout, ParameterValues, heading_basis
 from .problem import Problem
@@ -58,6 +58,9 @@ def kinematic_jacobian(layout: ParameterLayout, values: ParameterValues, dphi: n
     kinematic-side column (initial conditions, IMU biases, IMU calibration terms)."""
     S = np.concatenate([dphi, dv, dp], axis=1)
     S[:, :, KIN_ATTITUDE0] = S[:, :, KIN_ATTITUDE0] @ heading_basis(values.R0)
+    if layout.world_velocity:  # the coordinates of ``ParameterLayout.stepped``: u0 = R0^T v_n
+        S[:, :, KIN_ATTITUDE0] += S[:, :, KIN_VELOCITY0] @ layout.velocity_turn(values)
+        S[:, :, KIN_VELOCITY0] = S[:, :, KIN_VELOCITY0] @ values.R0.T
     full = np.zeros(S.shape[:2] + (layout.n_full,))
     full[:, :, :layout.n_kinematic] = S
     return full

@@ -29,6 +29,7 @@ from .frames import (
     exp_so3,
     paper_euler_from_ros_rpy,
     ros_rpy_from_paper_euler,
+    skew,
     wrap_angle,
 )
 from .kinematics import IMU_CALIBRATION_BLOCKS
@@ -221,6 +222,14 @@ class ParameterLayout:
         self.by_name = {s.name: s for s in self.specs}
         self.free_specs = [s for s in self.specs if s.name not in fixed]
         self.free = np.array([s.index for s in self.free_specs], dtype=int)
+        #: Whether the velocity coordinates step the velocity over ground (NED) and the attitude
+        #: coordinates turn the body at a fixed velocity over ground (``velocity_turn``): with both
+        #: initial-condition blocks free. In body coordinates a heading step also turns the velocity over
+        #: ground, and with a known track heading and body velocity lie on a circle, along which the
+        #: straight Gauss-Newton steps only creep (a real fixed wing's 5-s segments: 30 iterations, not
+        #: converged).
+        free_blocks = [s.block for s in self.free_specs]
+        self.world_velocity = free_blocks.count('velocity0') == 3 and free_blocks.count('attitude0') == 3
 
     @classmethod
     def build(cls, blocks: list[ParameterBlock], fixed: set[str],
@@ -255,15 +264,22 @@ class ParameterLayout:
         return np.concatenate([values.block(k) for k in keys]) if keys else np.zeros(0)
 
     def stepped(self, values: ParameterValues, step: np.ndarray) -> ParameterValues:
-        """A copy with ``step`` (one per free coordinate) added; R0 multiplicatively."""
+        """A copy with ``step`` (one per free coordinate) added; R0 multiplicatively, and with
+        ``world_velocity`` the velocity over ground (u0 turned with the body)."""
         out = values.copy()
         full = np.zeros(self.n_full)
         full[self.free] = step
         out.R0 = exp_so3(heading_basis(values.R0) @ full[self.span('attitude0')]) @ values.R0
         for b in self.blocks:
-            if b.key != 'attitude0':
+            if b.key != 'attitude0' and not (self.world_velocity and b.key == 'velocity0'):
                 out.block(b.key)[...] += full[self.span(b.key)]
+        if self.world_velocity:
+            out.u0 = out.R0.T @ (values.R0 @ values.u0 + full[self.span('velocity0')])
         return out
+
+    def velocity_turn(self, values: ParameterValues) -> np.ndarray:
+        """(3, 3) d u0 / d(attitude coordinates) at a fixed velocity over ground: R0^T [v_n]x B."""
+        return values.R0.T @ skew(values.R0 @ values.u0) @ heading_basis(values.R0)
 
     def public_values(self, values: ParameterValues) -> dict[str, float]:
         """Every existing parameter's public value (ROS frames and units)."""
@@ -284,10 +300,14 @@ class ParameterLayout:
         with np.errstate(all='ignore'):
             d_euler = np.linalg.solve(euler_rate_matrix(euler), heading_basis(values.R0))
         d_rpy = np.array([d_euler[1], -d_euler[0], -d_euler[2]])
-        att = self.span('attitude0')
+        att, vel = self.span('attitude0'), self.span('velocity0')
+        turn = self.velocity_turn(values) if self.world_velocity else None
         for row, s in enumerate(self.specs):
             if s.block == 'attitude0':
                 T[row, att] = d_rpy[s.component]
+            elif s.block == 'velocity0' and turn is not None:  # u0 = R0^T v_n: d u0 = R0^T dv + turn dc
+                T[row, vel] = s.sign * values.R0.T[s.component]
+                T[row, att] = s.sign * turn[s.component]
             else:
                 T[row, s.index] = s.sign
         return T

@@ -53,7 +53,7 @@ def options(model, prior=None):
 
 @pytest.mark.parametrize('model,pitch', [('euler', 0.1), ('misalignment', 0.1), ('misalignment', 1.5)])
 def test_evaluate_jacobian_matches_central_differences(model, pitch):
-    prior = {'yaw0': (0.3, 0.1), 'gyro_bias_x': (0.0, 0.01), 'x0': (1.0, 2.0)}
+    prior = {'yaw0': (0.3, 0.1), 'gyro_bias_x': (0.0, 0.01), 'x0': (1.0, 2.0), 'vy0': (0.5, 1.0)}
     problem = build_problem(synthetic_record(pitch), options(model, prior))
     values = initial_values(problem)
     values.pose_attitude_bias[:] = [0.004, -0.003, 0.006]
@@ -69,6 +69,45 @@ def test_evaluate_jacobian_matches_central_differences(model, pitch):
         fd = (rp - rm) / (2 * h)
         scale = np.abs(fd).max()
         assert np.abs(fd - ev.J[:, c]).max() <= 1e-6 * scale + 1e-9, problem.layout.free_names[c]
+
+
+def test_an_attitude_step_keeps_the_velocity_over_ground():
+    """The velocity coordinates are the velocity over ground (NED): turning the body turns u0 with it."""
+    problem = build_problem(synthetic_record(), options('euler'))
+    layout, values = problem.layout, initial_values(problem)
+    assert layout.world_velocity and np.linalg.norm(values.u0) > 10.0
+    step = np.zeros(layout.free.size)
+    step[layout.free_names.index('yaw0')] = 0.4
+    turned = layout.stepped(values, step)
+    assert not np.allclose(turned.u0, values.u0)
+    assert turned.R0 @ turned.u0 == pytest.approx(values.R0 @ values.u0, abs=1e-12)
+    step[:] = 0.0
+    step[layout.free_names.index('vx0')] = 1.5
+    moved = layout.stepped(values, step)
+    assert moved.R0 @ moved.u0 == pytest.approx(values.R0 @ values.u0 + [1.5, 0, 0], abs=1e-12)
+
+
+def test_the_public_covariance_does_not_depend_on_the_internal_velocity_coordinates():
+    """The same information in body or over-ground velocity coordinates gives the same public error bars
+    (``public_jacobian`` follows the coordinates)."""
+    # the priors (public rows) separate the position from the pose's position bias
+    problem = build_problem(synthetic_record(), options('misalignment', {'x0': (0.0, 1.0), 'z0': (0.0, 1.0)}))
+    layout, values = problem.layout, initial_values(problem)
+
+    def public_covariance():
+        J = evaluate(problem, values).J
+        T = layout.public_jacobian(values)[:, layout.free]
+        return T @ np.linalg.inv(J.T @ J) @ T.T
+
+    over_ground = public_covariance()
+    layout.world_velocity = False
+    try:
+        body = public_covariance()
+    finally:
+        layout.world_velocity = True
+    scale = np.sqrt(np.outer(np.diag(body), np.diag(body)))
+    assert np.abs(over_ground - body).max() / scale.max() < 1e-8
+    assert np.abs((over_ground - body) / scale).max() < 1e-6
 
 
 def test_parameter_count_and_names_follow_the_config():

@@ -86,8 +86,11 @@ def _defect(prev: Evaluation, prev_seg: Segment, seg: Segment, values: Parameter
     B = heading_basis(values.R0)
     D_next = np.zeros((9, N_IC))
     D_next[0:3, 6:9] = -right_jacobian_inv(e_phi) @ B  # R0 -> Exp(B c) R0
-    D_next[3:6, 3:6] = -values.R0
-    D_next[3:6, 6:9] = skew(v0) @ B
+    if seg.problem.layout.world_velocity:  # the velocity over ground is the coordinate (``stepped``)
+        D_next[3:6, 3:6] = -np.eye(3)
+    else:
+        D_next[3:6, 3:6] = -values.R0
+        D_next[3:6, 6:9] = skew(v0) @ B
     D_next[6:9, 0:3] = -np.eye(3)
     used = prev_seg.cols >= 0
     cols = np.concatenate([prev_seg.cols[used], seg.cols[IC]])
