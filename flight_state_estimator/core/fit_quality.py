@@ -105,11 +105,14 @@ class FitQuality:
     @property
     def drift(self) -> bool:
         """Whether the failing tests say the trajectory cannot follow the IMU drift, so that shorter
-        segments may help: a drift symptom, and no specific cause (a delay, a wrong attitude model or
-        frame) that shorter segments would only hide."""
+        segments may help: a drift symptom (residuals that wander, defects beyond the IMU noise, a failed
+        hold-out), and no specific cause (a delay, a wrong attitude model or frame) that shorter segments
+        would only hide."""
         failed = self.failed
         specific = any(t.name in ('delay', 'attitude_model', 'imu_biases') for t in failed)
-        return not specific and any(t.drift for t in failed)
+        # white residuals uniformly too large: the sigma is too small, which inflates the defects too
+        sigma_too_small = any(t.name == 'scale' and not t.drift and t.value > 1.0 for t in failed)
+        return not specific and any(t.drift and not (t.name == 'defects' and sigma_too_small) for t in failed)
 
     @property
     def worst(self) -> Test | None:
@@ -440,7 +443,8 @@ def _defect_tests(defects: np.ndarray, leverage: np.ndarray | None, out: dict, t
             tests.append(Test('defects', f'defects.{name}', rms, high,
                               f'the {name} continuity defects are {rms:.3g} times their expected size',
                               f'the IMU noise is larger than {key} says, or its biases drift: raise {key} '
-                              '(or leave it 0 to have it estimated) or set segments.bias_model: random_walk'))
+                              '(or leave it 0 to have it estimated) or set segments.bias_model: random_walk',
+                              drift=True))
         else:
             tests.append(Test('defects', f'defects.{name}', rms, low,
                               f'the {name} continuity defects are only {rms:.3g} of their expected size',

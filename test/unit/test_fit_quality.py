@@ -100,6 +100,10 @@ def test_defects_beyond_their_noise_fail_and_of_their_size_pass():
     failed = {t.subject: t for t in quality.failed}
     assert not quality.passed and {'defects.rotation', 'defects.velocity'} <= set(failed)
     assert 'imu.gyro_noise_density' in failed['defects.rotation'].remedy
+    # defects beyond the IMU noise: shorter segments may follow the drift, unless the residuals are white
+    # and uniformly too large (the sigma is too small, which inflates the defects as well)
+    assert quality.drift
+    assert not assess(position_source(RNG.normal(0.0, 5.0, (300, 3))), defects=3.0 * d).drift
     # with the leverages the fit absorbed, smaller defects are expected
     h = np.full((60, 9), 0.6)
     assert assess(position_source(RNG.normal(0.0, 1.0, (300, 3))), defects=np.sqrt(0.4) * d,
