@@ -340,5 +340,20 @@ def iterate(problem: Linearized, start: Point, options: SolverOptions,
             converged = converged and report.weight_change < options.weight_tolerance
         if converged:
             return end(CONVERGED, f'converged after {iteration} iterations')
-    return end(NOT_CONVERGED, f'not converged after {options.max_iterations} iterations '
-                              '(solver.max_iterations); the last estimate is reported')
+    return end(NOT_CONVERGED, _not_converged(options.max_iterations, history))
+
+
+def _not_converged(limit: int, history: list[IterationReport]) -> str:
+    """What an iteration that reached ``solver.max_iterations`` says: how far it still moved, and the
+    remedy (a real log's fit may creep for 30-45 iterations to its minimum)."""
+    text = f'not converged after {limit} iterations (solver.max_iterations); the last estimate is reported'
+    if len(history) < 2:
+        return text
+    last, before = history[-1], history[max(len(history) - 6, 0)]
+    fall = 100.0 * (before.cost - last.cost) / max(before.cost, 1e-300)
+    span = len(history) - 1 - max(len(history) - 6, 0)
+    remedy = ('raise solver.max_iterations' if fall < 10.0 else
+              'still far from the minimum: check the first guess (initial_guess.*), or raise '
+              'solver.max_iterations')
+    return (f'{text}: the last step still moved {last.largest_step} by {last.max_step_sigma:.3g} standard '
+            f'errors, and the last {span} lowered the cost by {fall:.3g} %; {remedy}')

@@ -102,6 +102,12 @@ def test_the_iteration_limit_is_a_status():
     start = problem.evaluate(np.array([0.5, 1.0]), True, None)
     out = iterate(problem, start, SolverOptions(max_iterations=2))
     assert out.status == NOT_CONVERGED and len(out.history) == 2 and 'solver.max_iterations' in out.message
+    # how far it still moved, so that the user can tell a creeping fit from a lost one
+    assert f'moved {out.history[-1].largest_step} by' in out.message and 'lowered the cost by' in out.message
+    assert out.message.endswith('raise solver.max_iterations') and 'first guess' in out.message  # far off
+    creeping = iterate(LargeResidual(0.9), LargeResidual(0.9).evaluate(np.array([0.01]), True, None),
+                       SolverOptions(max_iterations=3))
+    assert creeping.status == NOT_CONVERGED and 'first guess' not in creeping.message
 
 
 def test_a_non_finite_step_stops_at_the_last_good_point():
