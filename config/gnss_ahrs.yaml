@@ -282,8 +282,7 @@ estimator:
       # gyro_bias_z: [0.0, 0.01]  # gyro_bias_z in rad/s.
 
     solver:                   # The Gauss-Newton (quasi-linearization) solver.
-      max_iterations: 50          # Most quasi-linearization (Gauss-Newton) iterations (real flights whose
-                                  # residuals stay large may creep for 30-45). Default 50.
+      max_iterations: 30          # Most quasi-linearization (Gauss-Newton) iterations. Default 30.
       cost_tolerance: 1.0e-9      # Converged when an iteration lowers the cost by less than this fraction of
                                   # it, or when no step is predicted to lower it by more; either this or
                                   # solver.step_tolerance suffices. Default 1.0e-9.

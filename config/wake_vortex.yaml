@@ -285,8 +285,7 @@ estimator:
       pose_yaw_bias: [0.0, 0.0175]  # pose_yaw_bias in rad. Here: the yaw gyro's offset is within about 1 deg.
 
     solver:                   # The Gauss-Newton (quasi-linearization) solver.
-      max_iterations: 50          # Most quasi-linearization (Gauss-Newton) iterations (real flights whose
-                                  # residuals stay large may creep for 30-45). Default 50.
+      max_iterations: 30          # Most quasi-linearization (Gauss-Newton) iterations. Default 30.
       cost_tolerance: 1.0e-9      # Converged when an iteration lowers the cost by less than this fraction of
                                   # it, or when no step is predicted to lower it by more; either this or
                                   # solver.step_tolerance suffices. Default 1.0e-9.

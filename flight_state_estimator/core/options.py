@@ -249,7 +249,7 @@ class SolverOptions:
     """Gauss-Newton / quasi-linearization control (paper Eq. 17 with Levenberg-Marquardt damping): the
     keys ``solver.<field>`` (``core.solver``)."""
 
-    max_iterations: int = 50
+    max_iterations: int = 30
     cost_tolerance: float = 1e-9  # relative cost decrease (core.solver: this or step_tolerance)
     step_tolerance: float = 1e-6  # largest step, in standard errors
     initial_damping: float = 1e-3  # Levenberg-Marquardt lambda, relative to diag of the information

@@ -220,7 +220,7 @@ def _accelerated(problem: Linearized, point: Point, step: np.ndarray, candidate:
     Where the residuals stay large on a curved problem, J^T W J misstates the curvature of the cost along
     its weakest directions (on a real fixed wing 4.4x too large along roll against a lateral accelerometer
     bias): the paper's step then falls short by the same factor every time and the iteration converges
-    only linearly (0.77 a step, 40 iterations where 30 were allowed). The true curvature is measured for
+    only linearly (0.77 a step, 40 iterations where 30 are allowed). The true curvature is measured for
     free: along the step by the decrease the full step gave (cost(a) = cost - a d + a^2 k / 2), along the
     previous step by how the gradient changed over it (the secant y = H p). The quadratic model in that
     plane is minimised and its point tried, then (where the cost rose there: a valley wall the model does

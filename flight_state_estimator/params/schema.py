@@ -293,8 +293,8 @@ SCHEMA: tuple[Entry, ...] = (
           '[] = the first fix of the first navsatfix source.'),
     Entry('parameters.fixed', 'names', [], '', 'Parameters held at their initial guess instead of '
           'estimated, e.g. [x0, y0, z0] when no position is measured.'),
-    Entry('solver.max_iterations', 'int', 50, '', 'Most quasi-linearization (Gauss-Newton) iterations '
-          '(real flights whose residuals stay large may creep for 30-45).', minimum=1),
+    Entry('solver.max_iterations', 'int', 30, '', 'Most quasi-linearization (Gauss-Newton) iterations.',
+          minimum=1),
     Entry('solver.cost_tolerance', 'float', 1e-9, '', 'Converged when an iteration lowers the cost by less '
           'than this fraction of it, or when no step is predicted to lower it by more; either this or '
           'solver.step_tolerance suffices.', minimum=0.0, exclusive=True),

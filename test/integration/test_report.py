@@ -344,7 +344,7 @@ def test_a_terminal_gets_a_progress_bar(xv5_bag):
     run = run_cli('estimate', xv5_bag, '-c', 'xv5_transition', tty=True)
     assert run.code == 0, run.err
     assert '\r\x1b[Kfse: reading ' in run.err and '\r\x1b[Kfse: iterating [' in run.err
-    assert re.search(r'iterating \[#+\.*\] \d+/50 iterations, cost ', run.err)
+    assert re.search(r'iterating \[#+\.*\] \d+/30 iterations, cost ', run.err)
     assert 'fse: iteration 1: cost' not in run.err  # the bar shows the iterations
     assert re.search(r'fse: reading \S+: \d+ messages in [\d.]+ s\n', run.err)
 

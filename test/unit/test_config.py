@@ -77,7 +77,7 @@ def test_keys_of_the_brief_have_their_defaults():
     assert (v['topics.odometry'], v['topics.bias_gyro'], v['topics.parameters']) == (
         '/fse/odometry', '/fse/bias/gyro', '/fse/parameters')
     assert (v['frames.map'], v['frames.base_link']) == ('map', 'base_link')
-    assert (v['solver.max_iterations'], v['solver.uncertainty']) == (50, 'process_noise')
+    assert (v['solver.max_iterations'], v['solver.uncertainty']) == (30, 'process_noise')
     assert v['gravity'] == 9.80665
     assert v['pose.estimate_attitude_bias'] == [True, True, True]
     assert v['pose.zero_weight_windows'] == [] and v['parameters.fixed'] == []

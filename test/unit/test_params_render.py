@@ -50,8 +50,7 @@ def test_annotate_keeps_values_header_and_notes_and_writes_the_schema_text():
     assert 'Gravity magnitude. Unit m^2' not in flat and 'Gravity magnitude. Unit m/s^2; default 9.80665. ' \
         'Here: measured on the apron.' in flat
     assert 'stale text' not in out and 'whatever was written' not in out
-    assert ('Most quasi-linearization (Gauss-Newton) iterations (real flights whose residuals stay large may '
-            'creep for 30-45). Default 50.') in flat
+    assert 'Most quasi-linearization (Gauss-Newton) iterations. Default 30.' in flat
     assert '# use_sim_time: false' in out and '# initial_guess:' in out and '# prior:' in out
     assert render.annotate(out) == out  # stable
 
