@@ -80,12 +80,17 @@ def _add_estimate(sub: argparse._SubParsersAction, common: argparse.ArgumentPars
     p.set_defaults(func=commands.cmd_estimate)
 
 
+def _add_output_bag_arg(p: argparse.ArgumentParser) -> None:
+    """The positional OUTPUT_BAG of the commands that read what ``fse estimate`` wrote."""
+    p.add_argument('bag', metavar='OUTPUT_BAG', help='an output bag of `fse estimate` (or of the node)')
+
+
 def _add_report(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     p = sub.add_parser('report', parents=[common], help='write the flight-test report of an output bag',
                        description='The paper\'s figures (measured against estimated states, residuals, '
                                    'wind, ground track) and the parameter tables, as one self-contained HTML '
                                    'file (+ the PNGs beside it) or a PDF.')
-    p.add_argument('bag', metavar='OUTPUT_BAG', help='an output bag of `fse estimate` (or of the node)')
+    _add_output_bag_arg(p)
     p.add_argument('--input', metavar='IN', help='its input bag: the measured points and residuals (and the '
                                                  'true values of a simulated flight); without it the report '
                                                  'shows the estimates only')
@@ -103,7 +108,7 @@ def _add_export(sub: argparse._SubParsersAction, common: argparse.ArgumentParser
                                    'FILE_wind and the parameter table to FILE_parameters (same suffix); '
                                    'columns and units: docs/usage.md. Parquet needs pyarrow (the parquet '
                                    'extra).')
-    p.add_argument('bag', metavar='OUTPUT_BAG', help='an output bag of `fse estimate` (or of the node)')
+    _add_output_bag_arg(p)
     p.add_argument('--format', choices=('csv', 'parquet'), default='csv', help='file format (default csv)')
     p.add_argument('-o', '--output', metavar='FILE', required=True, help='the states table, e.g. flight.csv')
     p.add_argument('--overwrite', action='store_true', help='replace existing files')

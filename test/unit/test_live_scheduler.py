@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
+from collections.abc import Iterator
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
@@ -99,24 +101,29 @@ def make(buffers: FakeBuffers | None = None, process: FakeProcess | None = None
     return scheduler, log, published
 
 
-def serve(scheduler: EstimateScheduler) -> threading.Thread:
+@contextlib.contextmanager
+def serving(scheduler: EstimateScheduler) -> Iterator[threading.Thread]:
+    """The scheduler's worker thread, stopped and joined at the end (also when an assertion fails)."""
     worker = threading.Thread(target=scheduler.run, daemon=True)
     worker.start()
-    return worker
+    try:
+        yield worker
+    finally:
+        scheduler.stop()
+        worker.join(10)
 
 
 def test_a_request_is_estimated_published_and_answered():
     scheduler, log, published = make()
-    worker = serve(scheduler)
-    number = scheduler.request(force=False)
-    assert scheduler.wait_for(number, 10) == (True, 'window 0.000-1.000 s: converged')
-    assert published == [[('/fse/odometry', [(1, b'x')])]]
-    assert (scheduler.state.estimates, scheduler.state.failed, scheduler.state.ok) == (1, 0, True)
-    assert scheduler.buffers.min_windows == [5.0]  # not forced: waits for live.min_window
-    assert scheduler.estimator.accepted == [scheduler.state.last]
-    assert log.lines == [('info', 'live: published or queued 1 messages; window 0.000-1.000 s: converged')]
-    scheduler.stop()
-    worker.join(10)
+    with serving(scheduler) as worker:
+        number = scheduler.request(force=False)
+        assert scheduler.wait_for(number, 10) == (True, 'window 0.000-1.000 s: converged')
+        assert published == [[('/fse/odometry', [(1, b'x')])]]
+        assert (scheduler.state.estimates, scheduler.state.failed, scheduler.state.ok) == (1, 0, True)
+        assert scheduler.buffers.min_windows == [5.0]  # not forced: waits for live.min_window
+        assert scheduler.estimator.accepted == [scheduler.state.last]
+        assert log.lines == [('info', 'live: published or queued 1 messages; '
+                                      'window 0.000-1.000 s: converged')]
     assert not worker.is_alive()
 
 
@@ -124,55 +131,48 @@ def test_requests_during_an_estimate_merge_into_the_next_one_and_force_carries_o
     gate = threading.Event()
     process = FakeProcess(gate=gate)
     scheduler, _, _ = make(process=process)
-    worker = serve(scheduler)
-    first = scheduler.request(force=False)
-    while process.calls == 0:  # the first estimate is running
-        threading.Event().wait(0.001)
-    second, third = scheduler.request(force=False), scheduler.request(force=True)
-    gate.set()
-    assert scheduler.wait_for(third, 10)[0]
-    assert scheduler.wait_for(first, 1)[0] and scheduler.wait_for(second, 1)[0]
-    assert process.calls == 2 and scheduler.buffers.min_windows == [5.0, 0.0]
-    scheduler.stop()
-    worker.join(10)
+    with serving(scheduler):
+        first = scheduler.request(force=False)
+        while process.calls == 0:  # the first estimate is running
+            threading.Event().wait(0.001)
+        second, third = scheduler.request(force=False), scheduler.request(force=True)
+        gate.set()
+        assert scheduler.wait_for(third, 10)[0]
+        assert scheduler.wait_for(first, 1)[0] and scheduler.wait_for(second, 1)[0]
+        assert process.calls == 2 and scheduler.buffers.min_windows == [5.0, 0.0]
 
 
 def test_too_little_data_is_waiting_not_a_failure():
     scheduler, _, published = make(buffers=FakeBuffers(ready=False))
-    worker = serve(scheduler)
-    ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
-    assert not ok and message == 'waiting for data: 3 IMU samples over 0.02 s buffered'
-    assert (scheduler.state.failed, scheduler.state.message, published) == (0, message, [])
-    scheduler.stop()
-    worker.join(10)
+    with serving(scheduler):
+        ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
+        assert not ok and message == 'waiting for data: 3 IMU samples over 0.02 s buffered'
+        assert (scheduler.state.failed, scheduler.state.message, published) == (0, message, [])
 
 
 def test_a_failed_estimate_is_counted_and_the_worker_goes_on():
     process = FakeProcess(outcome=InputError('/imu: stamp 3.5 s is not finite'))
     scheduler, log, _ = make(process=process)
-    worker = serve(scheduler)
-    assert scheduler.wait_for(scheduler.request(force=True), 10) == (False, '/imu: stamp 3.5 s is not finite')
-    process.outcome = RuntimeError('a bug')
-    ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
-    assert not ok and message == 'internal error: RuntimeError: a bug'
-    process.outcome = FakeResult()
-    assert scheduler.wait_for(scheduler.request(force=True), 10)[0]  # still serving
-    assert (scheduler.state.failed, scheduler.state.estimates) == (1, 1)
-    assert [level for level, _ in log.lines] == ['warning', 'error', 'info']
-    scheduler.stop()
-    worker.join(10)
+    with serving(scheduler):
+        failed = scheduler.wait_for(scheduler.request(force=True), 10)
+        assert failed == (False, '/imu: stamp 3.5 s is not finite')
+        process.outcome = RuntimeError('a bug')
+        ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
+        assert not ok and message == 'internal error: RuntimeError: a bug'
+        process.outcome = FakeResult()
+        assert scheduler.wait_for(scheduler.request(force=True), 10)[0]  # still serving
+        assert (scheduler.state.failed, scheduler.state.estimates) == (1, 1)
+        assert [level for level, _ in log.lines] == ['warning', 'error', 'info']
 
 
 def test_an_ended_estimating_process_is_restarted():
     process = FakeProcess(outcome=BrokenProcessPool('killed'))
     scheduler, log, _ = make(process=process)
-    worker = serve(scheduler)
-    ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
-    assert not ok and message == 'the estimating process ended; this estimate is lost'
-    assert process.restarts == 1 and scheduler.state.failed == 1
-    assert log.lines[0] == ('error', 'live: the estimating process ended (killed); starting a new one')
-    scheduler.stop()
-    worker.join(10)
+    with serving(scheduler):
+        ok, message = scheduler.wait_for(scheduler.request(force=True), 10)
+        assert not ok and message == 'the estimating process ended; this estimate is lost'
+        assert process.restarts == 1 and scheduler.state.failed == 1
+        assert log.lines[0] == ('error', 'live: the estimating process ended (killed); starting a new one')
 
 
 def test_waiting_requests_end_at_stop_or_timeout():
