@@ -52,4 +52,10 @@ def status_line(result: RunResult, to_log: bool = False) -> int:
         print('fse: warning: ' + ' '.join(str(result.message).split()), file=sys.stderr)
     else:
         print(one_line(f'not converged: {result.message}{where}', 'fse: warning: '), file=sys.stderr)
+    fix = (summary.get('fit_quality') or {}).get('fix')
+    if fix:
+        from ..params import set_arguments
+
+        print(f'fse: warning: the first remedy as settings (add them, or put them in the parameters file): '
+              f'{set_arguments(fix)}', file=sys.stderr)
     return result.exit_code

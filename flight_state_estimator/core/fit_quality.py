@@ -30,6 +30,10 @@ densities off by more than 1.5x, or biases that drift); and the IMU biases again
 
 Every test has a p-value; the fit fails when any is below ``ALPHA`` / (number of tests) (Bonferroni: a
 right fit fails about 1 % of the time). The whole fit's chi-square is reported beside them.
+
+Each failing test names its cause and remedy in words, and where the remedy's first step is a setting,
+also as data (``Test.fix``: flat configuration keys and values); ``remedies.first_fix`` picks the first
+that changes a given configuration, which a user or a script can apply and refit.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from scipy import special
@@ -46,6 +50,7 @@ from .coloured import autocorrelation, truncation_lag
 from .frames import euler_from_R
 from .kinematics import Trajectory, states_at
 from .measurements import Measurement
+from .remedies import NOISE_FIX, WALK_FIX, bias_fix, bias_key, delay_key, sigma_key, subject
 from .weighting import consistency
 
 __all__ = ['ALPHA', 'HONEST_FACTOR', 'FitQuality', 'assess']
@@ -82,6 +87,10 @@ class Test:
     cause: str = ''
     remedy: str = ''
     drift: bool = False  # the residuals wander slowly: the trajectory cannot follow the IMU drift
+    #: the remedy's first step as flat configuration keys and values (flag lists: the components to turn
+    #: on); {} where the remedy needs a person (a frame, a mounting, the source itself)
+    fix: dict[str, Any] = field(default_factory=dict)
+    fallback: dict[str, Any] = field(default_factory=dict)  # the next step where ``fix`` is in effect
 
 
 @dataclass
@@ -125,7 +134,17 @@ class FitQuality:
         test.cause, test.drift = cause, drift
         test.remedy = ('use shorter segments (segments.length) or segments.bias_model: random_walk' if drift
                        else test.remedy)
+        test.fix = dict(WALK_FIX) if drift else test.fix
         test.name = 'scale' if drift else test.name
+
+    @property
+    def fixes(self) -> list[dict[str, Any]]:
+        """The failing tests' fixes and fallbacks (``Test.fix``) in the order of ``failed``, each once."""
+        out: list[dict[str, Any]] = []
+        for fix in (f for t in self.failed for f in (t.fix, t.fallback)):
+            if fix and fix not in out:
+                out.append(dict(fix))
+        return out
 
     def message(self) -> str:
         """One line: passed, or the worst failing test with its cause and remedy."""
@@ -144,6 +163,7 @@ class FitQuality:
             'worst': worst.subject if worst else '',
             'causes': [f'{t.subject}: {t.cause}' for t in self.failed],
             'remedy': worst.remedy if worst else '',
+            'fixes': self.fixes,
             'message': self.message(),
             'threshold': self.threshold,
             'chi2_per_dof': self.chi2_per_dof,
@@ -222,31 +242,6 @@ def _colour(z: np.ndarray, mask: np.ndarray) -> _Colour:
 
 
 # --------------------------------------------------------------------------------------------------
-# Config keys named in remedies
-
-
-def _subject(m: Measurement) -> str:
-    """The measurement as users know it: its source, and for /pose which part."""
-    if m.name == 'pose':
-        return 'pose.position' if m.kind == 'position' else 'pose.attitude'
-    return m.name
-
-
-def _prefix(m: Measurement) -> str:
-    return m.name if m.name in ('pose', 'air_data') else f'sources.{m.name}'
-
-
-def _sigma_key(m: Measurement) -> str:
-    if m.name == 'pose':
-        return 'pose.position_sigma' if m.kind == 'position' else 'pose.attitude_sigma'
-    return f'{_prefix(m)}.sigma'
-
-
-def _delay_key(m: Measurement) -> str:
-    return f'{_prefix(m)}.estimate_delay'
-
-
-# --------------------------------------------------------------------------------------------------
 # The tests
 
 
@@ -290,7 +285,7 @@ def _component_tests(src: SourceResiduals, kappa: float, components: dict, tests
         lag1 = float(colour.rho[0]) if colour.rho.size else 0.0
         components[label] = {'samples': n, 'rms_sigma': rms, 'mean_sigma': mean, 'whiteness': n_eff_mean / n,
                              'lag1': lag1, 'correlation_lag': int(colour.rho.size), 'p_scale': min(high, low)}
-        key = _sigma_key(m)
+        key = sigma_key(m)
         configured = None if src.sigma_config is None else src.sigma_config[:, j]
         if configured is not None and not np.allclose(configured[mask], src.sigma[mask, j]):
             # solver.noise estimated: the configured sigma is what the source was expected to do, so
@@ -304,7 +299,8 @@ def _component_tests(src: SourceResiduals, kappa: float, components: dict, tests
                               f'{label} residuals are {ratio:.3g} times the configured sigma (the estimated '
                               'one follows them)',
                               'the model does not follow the data (or the source is worse than configured): '
-                              'see the other tests; try shorter segments or check the source', drift=True))
+                              'see the other tests; try shorter segments or check the source', drift=True,
+                              fix=dict(WALK_FIX)))
         elif high <= low:
             slow = colour.rho.size > 0 and n_eff_mean < 0.2 * n
             if slow:
@@ -315,17 +311,18 @@ def _component_tests(src: SourceResiduals, kappa: float, components: dict, tests
             else:
                 cause = f'{label} residuals are {rms:.3g} times the sigma the fit assumed'
                 remedy = f'the sigma is too small: raise {key} or set solver.noise: estimated'
-            tests.append(Test('scale', label, rms, high, cause, remedy, drift=slow))
+            tests.append(Test('scale', label, rms, high, cause, remedy, drift=slow,
+                              fix=dict(WALK_FIX if slow else NOISE_FIX)))
         else:
             tests.append(Test('scale', label, rms, low, f'{label} residuals are only {rms:.3g} sigma',
                               f'the sigma is too large (pessimistic error bars, wrong weighting): lower '
-                              f'{key} or set solver.noise: estimated'))
+                              f'{key} or set solver.noise: estimated', fix=dict(NOISE_FIX)))
         t_mean = mean / math.sqrt(max(ms, 1e-300) / n_eff_mean)
         components[label]['p_bias'] = _two_sided(t_mean)
         tests.append(Test('bias', label, mean, _two_sided(t_mean),
                           f'{label} has a mean residual of {mean:+.3g} sigma ({t_mean:+.1f} standard errors)',
-                          f'an unmodelled offset: estimate it ({_prefix(m)}.estimate_bias) or check the '
-                          'lever arm and the frame of the source'))
+                          f'an unmodelled offset: estimate it ({bias_key(m)}) or check the lever arm and '
+                          'the frame of the source', fix=bias_fix(m, j)))
 
 
 
@@ -385,10 +382,11 @@ def _delay_test(src: SourceResiduals, tests: list[Test]) -> None:
     inflation = max(_colour(z[:, j], used[:, j]).mean_factor for j in cols)
     coef, chi2 = _regression(zc, xc[:, None], valid, inflation)
     tau = -float(coef[0])  # r(0) = r(tau) - tau d eps/d tau: the coefficient is minus the delay
-    tests.append(Test('delay', _subject(m), tau, _chi2_sf(chi2, 1),
-                      f'{_subject(m)} residuals follow the state rates: an unmodelled time delay of about '
+    tests.append(Test('delay', subject(m), tau, _chi2_sf(chi2, 1),
+                      f'{subject(m)} residuals follow the state rates: an unmodelled time delay of about '
                       f'{tau:+.3g} s (> 0: the stamps are late)',
-                      f'estimate it ({_delay_key(m)}: true) or correct the stamps'))
+                      f'estimate it ({delay_key(m)}: true) or correct the stamps',
+                      fix={delay_key(m): True}))
 
 
 def _attitude_model_test(src: SourceResiduals, traj: Trajectory, tests: list[Test]) -> None:
@@ -416,11 +414,14 @@ def _attitude_model_test(src: SourceResiduals, traj: Trajectory, tests: list[Tes
     if dof == 0:
         return
     other = 'euler' if m.kind != 'euler' else 'misalignment'
-    key = 'pose.attitude_model' if m.name == 'pose' else f'{_prefix(m)} (the imu_orientation model)'
-    tests.append(Test('attitude_model', _subject(m), chi2_total / dof, _chi2_sf(chi2_total, dof),
-                      f'{_subject(m)} residuals follow the attitude itself',
-                      f'the attitude model does not fit the sensor: try {key}: {other}, or check its '
-                      'mounting'))
+    if m.name == 'pose':
+        remedy, fix = f'try pose.attitude_model: {other}', {'pose.attitude_model': other}
+    else:  # an imu_orientation source has the misalignment model only
+        remedy, fix = 'try it as /pose with pose.attitude_model: euler', {}
+    tests.append(Test('attitude_model', subject(m), chi2_total / dof, _chi2_sf(chi2_total, dof),
+                      f'{subject(m)} residuals follow the attitude itself',
+                      f'the attitude model does not fit the sensor: {remedy}, or check its mounting',
+                      fix=fix))
 
 
 _DEFECT_BLOCKS = (('rotation', slice(0, 3), 'imu.gyro_noise_density'),
@@ -442,14 +443,15 @@ def _defect_tests(defects: np.ndarray, leverage: np.ndarray | None, out: dict, t
         if high <= low:
             tests.append(Test('defects', f'defects.{name}', rms, high,
                               f'the {name} continuity defects are {rms:.3g} times their expected size',
-                              f'the IMU noise is larger than {key} says, or its biases drift: raise {key} '
-                              '(or leave it 0 to have it estimated) or set segments.bias_model: random_walk',
-                              drift=True))
+                              f'the IMU biases drift, or its noise is larger than {key} says: set '
+                              f'segments.bias_model: random_walk, or raise {key} (or leave it 0 to have it '
+                              'estimated)',
+                              drift=True, fix=dict(WALK_FIX), fallback={key: 0.0}))
         else:
             tests.append(Test('defects', f'defects.{name}', rms, low,
                               f'the {name} continuity defects are only {rms:.3g} of their expected size',
                               f'the IMU is quieter than {key} says: lower it (or leave it 0 to have it '
-                              'estimated)'))
+                              'estimated)', fix={key: 0.0}))
 
 
 class FittedSources(Protocol):
@@ -501,7 +503,7 @@ def _imu_noise_tests(fitted: dict[str, tuple[float, float, float]], tests: list[
                           f'({math.sqrt(samples):.3g})',
                           'the IMU errors are not white noise and constant biases: clipping or saturation '
                           f'(imu.{triad}_range), drifting biases (shorter segments, random-walk biases), a '
-                          f'scale or frame error; or give {key}', drift=True))
+                          f'scale or frame error; or give {key}', drift=True, fix=dict(WALK_FIX)))
 
 
 def _imu_bias_test(public: dict[str, float], errors: dict[str, float], tests: list[Test]) -> None:

@@ -30,6 +30,7 @@ from .fit_quality import Test
 from .kinematics import Trajectory
 from .measurements import Measurement
 from .problem import Problem
+from .remedies import WALK_FIX
 from .solution import Solution
 
 __all__ = ['POSITION_KINDS', 'WINDOWS', 'Fit', 'HoldoutResult', 'holdout_test', 'holdout_windows',
@@ -178,7 +179,8 @@ def holdout_test(problem: Problem, refit: Callable[[Problem], Fit | None]
                     'times the error bars the estimate reports',
                     'the IMU model does not hold between fixes: shorter segments (segments.length), '
                     'random-walk biases (segments.bias_model: random_walk) with larger densities, or the '
-                    "IMU's noise densities from its datasheet (imu.*_noise_density)", drift=True), result
+                    "IMU's noise densities from its datasheet (imu.*_noise_density)", drift=True,
+                    fix=dict(WALK_FIX)), result
     return Test('holdout', 'holdout.position', rms, result.p_low,
                 f'with the fixes withheld in {where} the positions predicted there are off by only '
                 f'{rms:.3g} of the error bars the estimate reports',

@@ -11,7 +11,7 @@ attitude sigmas and biases are ROS roll, pitch, yaw.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TypedDict
+from typing import Any, TypedDict
 
 __all__ = [
     'AirDataOptions',
@@ -22,6 +22,7 @@ __all__ = [
     'SIGMA_FLOOR',
     'SOURCE_KINDS',
     'SegmentOptions',
+    'setting',
     'SourceKind',
     'SourceOptions',
     'SolverOptions',
@@ -369,3 +370,17 @@ def plausible_magnitude(name: str) -> float | None:
 def parameter_names_help() -> str:
     """The public parameter names, for error messages and docs/configuration.md."""
     return ', '.join(PARAMETER_NAMES)
+
+
+def setting(options: EstimatorOptions, key: str) -> Any:
+    """The value of the configuration ``key`` (flat, as in docs/configuration.md) in ``options``: the
+    sections imu, pose, air_data, solver, segments by field name, and sources.<name>.<field>; None for any
+    other key (``params.settings`` builds each section from the keys ``<section>.<field>``)."""
+    head, _, rest = key.partition('.')
+    if head == 'sources':
+        name, _, name_field = rest.partition('.')
+        source = next((s for s in options.sources if s.name == name), None)
+        return None if source is None else getattr(source, name_field, None)
+    if head not in ('imu', 'pose', 'air_data', 'solver', 'segments'):
+        return None
+    return getattr(getattr(options, head), rest, None)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -18,11 +19,12 @@ from .holdout import HoldoutResult
 from .kinematics import states_at
 from .linalg import conditioning
 from .measurements import AirDataMeasurement
-from .options import plausible_magnitude
+from .options import plausible_magnitude, setting
 from .problem import Problem
 from .records import BiasEstimate, OdometrySeries, OutputSeries, ParameterRow, WindSeries
+from .remedies import first_fix
 from .solution import Solution, Uncertainty
-from .solver import CONVERGED, POOR_FIT
+from .solver import CONVERGED, CREEPING_FALL, NOT_CONVERGED, POOR_FIT, recent_fall
 from .summary import FitSummary
 from .weighting import Reweighting
 
@@ -327,6 +329,28 @@ class Estimate:
                     out[a, b] = self.public_covariance[i, j]
         return 0.5 * (out + out.T)
 
+    def _fix(self, quality: FitQuality, ident: dict) -> dict[str, Any]:
+        """The first remedy as settings that change this estimate's own (``remedies.first_fix``): for
+        an iteration that ran out creeping, twice the iterations, unless what still moves is a weakly
+        identified parameter (a flat cost it wanders on: its remedy is a prior); else the gate's."""
+        sol, options = self.solution, self.problem.options
+        if sol.status == NOT_CONVERGED:
+            weak = {w['name'] for w in ident['weak_parameters']}
+            moving = sol.history[-1].largest_step.split('@')[0] if sol.history else ''
+            creeping = len(sol.history) >= 2 and recent_fall(sol.history)[0] < CREEPING_FALL
+            return ({'solver.max_iterations': 2 * options.solver.max_iterations}
+                    if creeping and moving not in weak else {})
+        return first_fix(quality.fixes, self._setting)
+
+    def _setting(self, key: str) -> Any:
+        """The configured value of ``key`` behind this estimate: its options, except that an IMU noise
+        density estimated from the data was configured 0 (the options hold the estimate)."""
+        triad = key.removeprefix('imu.').removesuffix('_noise_density')
+        source = self.solution.imu_noise.get(f'{triad}_noise_from', 'config')
+        if key.endswith('_noise_density') and source != 'config':
+            return 0.0
+        return setting(self.problem.options, key)
+
     def fit_summary(self) -> FitSummary:
         """The typed summary of this estimate: what the core knows of it (adapters add their own fields)."""
         sol = self.solution
@@ -339,7 +363,7 @@ class Estimate:
             converged=self.converged,
             solver_converged=sol.converged,
             message=self.message,
-            fit_quality=quality.as_dict(),
+            fit_quality={**quality.as_dict(), 'fix': self._fix(quality, ident)},
             iterations=len(sol.history),
             cost=sol.evaluation.cost,
             cost_history=[h.cost for h in sol.history],

@@ -41,8 +41,9 @@ import numpy as np
 
 from .options import SolverOptions
 
-__all__ = ['CONVERGED', 'DIVERGED', 'Ended', 'NOT_CONVERGED', 'POOR_FIT', 'PROGRESS_RECORD', 'STATUSES',
-           'IterationReport', 'Linearized', 'Point', 'Outcome', 'iterate', 'relaxed_damping', 'status_of']
+__all__ = ['CONVERGED', 'CREEPING_FALL', 'DIVERGED', 'Ended', 'NOT_CONVERGED', 'POOR_FIT', 'PROGRESS_RECORD',
+           'STATUSES', 'IterationReport', 'Linearized', 'Point', 'Outcome', 'iterate', 'recent_fall',
+           'relaxed_damping', 'status_of']
 
 log = logging.getLogger('flight_state_estimator')
 
@@ -349,11 +350,22 @@ def _not_converged(limit: int, history: list[IterationReport]) -> str:
     text = f'not converged after {limit} iterations (solver.max_iterations); the last estimate is reported'
     if len(history) < 2:
         return text
-    last, before = history[-1], history[max(len(history) - 6, 0)]
-    fall = 100.0 * (before.cost - last.cost) / max(before.cost, 1e-300)
-    span = len(history) - 1 - max(len(history) - 6, 0)
-    remedy = ('raise solver.max_iterations' if fall < 10.0 else
+    last = history[-1]
+    fall, span = recent_fall(history)
+    remedy = ('raise solver.max_iterations' if fall < CREEPING_FALL else
               'still far from the minimum: check the first guess (initial_guess.*), or raise '
               'solver.max_iterations')
     return (f'{text}: the last step still moved {last.largest_step} by {last.max_step_sigma:.3g} standard '
             f'errors, and the last {span} lowered the cost by {fall:.3g} %; {remedy}')
+
+
+#: %: an iteration whose last 5 steps lowered the cost by less creeps to its minimum (more iterations get
+#: there); one that still falls faster is far from it.
+CREEPING_FALL = 10.0
+
+
+def recent_fall(history: list[IterationReport], steps: int = 5) -> tuple[float, int]:
+    """(% the cost fell over the last ``steps`` iterations of ``history``, how many there were)."""
+    first = max(len(history) - 1 - steps, 0)
+    before, last = history[first], history[-1]
+    return 100.0 * (before.cost - last.cost) / max(before.cost, 1e-300), len(history) - 1 - first

@@ -41,6 +41,9 @@ def run_bag_mode(node: EstimatorNode, settings: params.Settings) -> int:
         node.get_logger().warning(f'{" ".join(result.message.split())} (published, flagged poor_fit)')
     elif not result.converged:
         node.get_logger().warning(f'not converged: {" ".join(result.message.split())}')
+    fix = (result.outputs.summary or {}).get('fit_quality', {}).get('fix') if not result.diverged else None
+    if fix:
+        node.get_logger().warning(f'the first remedy as parameters: {params.set_arguments(fix, ros=True)}')
     node.wait_delivered()
     try:
         if settings.keep_alive:

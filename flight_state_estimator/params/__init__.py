@@ -12,7 +12,7 @@ names), ``render`` (docs and file comments generated from the schema). This pack
 options and nothing of the bag I/O, the node or the CLI.
 """
 
-from .files import parse_set, read_params_file, resolve_config, shipped_configs, to_params_yaml
+from .files import parse_set, read_params_file, resolve_config, set_arguments, shipped_configs, to_params_yaml
 from .names import NODE_NAME, PACKAGE, FrameNames, TopicNames
 from .render import schema_markdown
 from .schema import DYNAMIC, SCHEMA, SOURCE_FIELDS, DynamicEntry, Entry, SourceField, entry_by_key
@@ -51,6 +51,7 @@ __all__ = [
     'read_params_file',
     'resolve_config',
     'schema_markdown',
+    'set_arguments',
     'shipped_configs',
     'to_params_yaml',
     'to_text',

@@ -271,6 +271,21 @@ def parse_set(items: Sequence[str], source: str = '--set') -> dict[str, Any]:
     return flat
 
 
+def set_arguments(values: Mapping[str, Any], ros: bool = False) -> str:
+    """Flat values as command-line arguments, each value one shell word: ``--set key=value`` (the
+    inverse of ``parse_set``) or, ``ros``, ``-p key:=value`` for ``ros2 run ... --ros-args``."""
+    form = '-p {}:={}' if ros else '--set {}={}'
+    return ' '.join(form.format(key, _word(value)) for key, value in values.items())
+
+
+def _word(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ','.join(_word(v) for v in value) + ']'
+    return repr(value) if isinstance(value, float) else str(value)
+
+
 def _unquote(text: str) -> str:
     if len(text) >= 2 and text[0] == text[-1] and text[0] in '\'"':
         return text[1:-1]

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from flight_state_estimator import bagio
+from flight_state_estimator import params as config
 from flight_state_estimator.params.names import TopicNames
 
 CONTRACT_TOPICS = {
@@ -92,6 +93,9 @@ def test_set_overrides_take_effect(xv5_bag, run_fse, tmp_path):
     # z0 held 5 m below the truth: the fit converges, and the gate says that it does not fit (exit 7).
     assert proc.returncode == 7, proc.stderr
     assert 'poor fit: pose.z residuals' in proc.stderr and 'flagged poor_fit' in proc.stderr
+    # the first remedy also as arguments to add, which read back as settings
+    line = next(x for x in proc.stderr.splitlines() if 'the first remedy as settings' in x)
+    assert config.parse_set(line.split('parameters file): ')[1].split()[1::2])
     assert '/other/odometry' in bag_topics(out) and '/fse/odometry' not in bag_topics(out)
     assert next(out.glob('*.db3'))
     rows = {r.name: r for r in bagio.read_output(out, TopicNames(odometry='/other/odometry')).parameters}

@@ -477,6 +477,16 @@ def test_set_values_use_yaml_syntax():
                     'overwrite': True, 'solver.cost_tolerance': 1e-7}
 
 
+def test_set_arguments_read_back_as_they_were():
+    """The gate's fixes are printed as --set arguments (cli.output) and ROS -p ones (node.main)."""
+    fix = {'sources.gnss.estimate_delay': True, 'segments.bias_model': 'random_walk',
+           'imu.gyro_bias_random_walk': 1e-4, 'solver.max_iterations': 60,
+           'sources.gnss.estimate_bias': [True, False, True]}
+    words = config.set_arguments(fix).split()
+    assert words[::2] == ['--set'] * len(fix) and config.parse_set(words[1::2]) == fix
+    assert config.set_arguments({'solver.noise': 'estimated'}, ros=True) == '-p solver.noise:=estimated'
+
+
 def test_set_strings_are_taken_verbatim():
     flat = config.parse_set(['input_bag=on', 'output_bag="my out"', 'topics.imu=/a/imu', 'output_bag='])
     assert flat == {'input_bag': 'on', 'output_bag': '', 'topics.imu': '/a/imu'}

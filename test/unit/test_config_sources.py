@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from flight_state_estimator import params as config
-from flight_state_estimator.core.options import SourceOptions
+from flight_state_estimator.core.options import SourceOptions, setting
 from flight_state_estimator.errors import ConfigError
 
 RADAR = {
@@ -222,3 +222,15 @@ def test_printed_config_reads_back(tmp_path):
     path = tmp_path / 'printed.yaml'
     path.write_text(config.to_params_yaml(values))
     assert config.validate([('printed', config.read_params_file(path))]) == values
+
+
+def test_a_setting_reads_back_from_the_options_under_its_key():
+    """``options.setting`` (the gate's fixes compare against it) inverts the flat keys, sources too."""
+    values = check({**RADAR, 'sources.radar_a.estimate_delay': True, 'segments.bias_model': 'shared'})
+    options = config.estimator_options(values)
+    for key in ('sources.radar_a.estimate_delay', 'sources.radar_a.estimate_bias', 'segments.bias_model',
+                'solver.noise', 'imu.gyro_noise_density', 'pose.attitude_model', 'air_data.estimate_delay'):
+        value = setting(options, key)
+        assert (list(value) if isinstance(value, tuple) else value) == values[key], key
+    assert setting(options, 'sources.nothing.sigma') is None and setting(options, 'topics.imu') is None
+

@@ -10,7 +10,7 @@ import pytest
 
 from flight_state_estimator.core import estimate
 from flight_state_estimator.core.frames import exp_so3
-from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions
+from flight_state_estimator.core.options import EstimatorOptions, ImuOptions, PoseOptions, SolverOptions
 from flight_state_estimator.core.records import FlightRecord, ImuSeries
 from flight_state_estimator.core.results import fit_summary
 from flight_state_estimator.core.solver import PROGRESS_RECORD
@@ -267,5 +267,18 @@ def test_scale_factor_of_an_axis_that_never_turns_is_named_with_the_remedy(caplo
             return
     assert not est.converged
     assert [w['name'] for w in est.identifiability()['weak_parameters']] == ['gyro_scale_x']
+    # more iterations would only let it wander further: the remedy is a prior, no setting says which
+    assert est.solution.history[-1].largest_step == 'gyro_scale_x'
+    assert est.fit_summary().fit_quality['fix'] == {}
     messages = [r.getMessage() for r in caplog.records]
     assert any('gyro_scale_x is weakly identified' in m and 'prior.gyro_scale_x' in m for m in messages)
+
+
+def test_an_iteration_that_ran_out_creeping_names_more_iterations_as_its_fix():
+    est = estimate(level_flight(), level_options(prior={'gyro_scale_x': (0.0, 0.005)},
+                                                 solver=SolverOptions(max_iterations=2)))
+    assert est.status == 'not_converged' and 'raise solver.max_iterations' in est.message
+    assert est.fit_summary().fit_quality['fix'] == {'solver.max_iterations': 4}
+    assert estimate(level_flight(), level_options(prior={'gyro_scale_x': (0.0, 0.005)},
+                                                  solver=SolverOptions(max_iterations=4))).converged
+

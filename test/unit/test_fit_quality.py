@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from flight_state_estimator.core import fit_quality as fq
+from flight_state_estimator.core import remedies
 from flight_state_estimator.core.measurements import PositionMeasurement
 
 RNG = np.random.default_rng(7)
@@ -47,6 +48,7 @@ def test_residuals_ten_times_the_sigma_fail_naming_the_sigma_key():
     quality = assess(position_source(RNG.normal(0.0, 10.0, (600, 3))))
     assert not quality.passed and quality.worst.name == 'scale'
     assert 'sources.gnss.sigma' in quality.worst.remedy and 'solver.noise: estimated' in quality.worst.remedy
+    assert quality.as_dict()['fixes'][0] == {'solver.noise': 'estimated'}
 
 
 def test_the_leverage_the_fit_absorbed_is_expected():
@@ -62,6 +64,7 @@ def test_slowly_wandering_residuals_are_a_drift_cause():
     quality = assess(position_source(wander, t=t))
     assert not quality.passed and quality.drift
     assert 'wander' in quality.worst.cause and 'segments.length' in quality.worst.remedy
+    assert quality.worst.fix['segments.bias_model'] == 'random_walk'
 
 
 def test_an_unmodelled_delay_is_found_with_its_size():
@@ -74,6 +77,7 @@ def test_an_unmodelled_delay_is_found_with_its_size():
     assert not quality.passed and quality.worst.name == 'delay'
     assert quality.worst.value == pytest.approx(0.3, abs=0.03)
     assert 'sources.gnss.estimate_delay: true' in quality.worst.remedy
+    assert quality.fixes[0] == {'sources.gnss.estimate_delay': True}
 
 
 def test_a_delay_regressor_that_only_drifts_is_no_delay():
@@ -91,6 +95,9 @@ def test_a_mean_offset_is_a_bias_cause():
     quality = assess(position_source(r))
     failed = {(t.name, t.subject) for t in quality.failed}
     assert ('bias', 'gnss.x') in failed and 'estimate_bias' in quality.worst.remedy
+    # the ENU x component, whatever the internal column (north-east-down: gnss.x is column 1)
+    bias = next(t for t in quality.failed if t.name == 'bias')
+    assert bias.fix == {'sources.gnss.estimate_bias': [True, False, False]}
 
 
 def test_defects_beyond_their_noise_fail_and_of_their_size_pass():
@@ -100,6 +107,8 @@ def test_defects_beyond_their_noise_fail_and_of_their_size_pass():
     failed = {t.subject: t for t in quality.failed}
     assert not quality.passed and {'defects.rotation', 'defects.velocity'} <= set(failed)
     assert 'imu.gyro_noise_density' in failed['defects.rotation'].remedy
+    assert failed['defects.rotation'].fix == remedies.WALK_FIX  # then the density from the data
+    assert failed['defects.rotation'].fallback == {'imu.gyro_noise_density': 0.0}
     # defects beyond the IMU noise: shorter segments may follow the drift, unless the residuals are white
     # and uniformly too large (the sigma is too small, which inflates the defects as well)
     assert quality.drift
@@ -114,6 +123,7 @@ def test_implausible_imu_biases_name_the_frame():
     quality = assess(position_source(RNG.normal(0.0, 1.0, (300, 3))), public={'accel_bias_z': 19.6})
     assert not quality.passed and quality.worst.name == 'imu_biases'
     assert 'FLU' in quality.worst.remedy and 'FRD' in quality.worst.remedy
+    assert quality.fixes == []  # a frame is the user's to check: no setting can say which it is
 
 
 def test_defects_that_need_more_imu_noise_than_the_samples_show_fail():
@@ -151,3 +161,27 @@ def test_detrended_removes_a_quadratic_per_piece():
     y = np.where(t < 10, 1 + 2 * t, 5 - t + 0.1 * t ** 2)
     out = fq.detrended(t, y[:, None], np.ones(t.size, dtype=bool), piece=10.0)
     assert np.abs(out).max() < 1e-9
+
+
+def test_the_first_fix_is_the_first_that_changes_the_settings():
+    walk, density = remedies.WALK_FIX, {'imu.gyro_noise_density': 0.0}
+    fixes = [{'sources.gnss.estimate_delay': True}, walk, density]
+    settings = {'sources.gnss.estimate_delay': False, 'segments.bias_model': 'auto',
+                'imu.gyro_noise_density': 0.002, 'imu.accel_bias_random_walk': 0.0,
+                'imu.gyro_bias_random_walk': 3e-5}
+    assert remedies.first_fix(fixes, settings.get) == fixes[0]
+    settings['sources.gnss.estimate_delay'] = True
+    # a walk density that is given stays; the one that is not comes from the MEMS class
+    assert remedies.first_fix(fixes, settings.get) == {'segments.bias_model': 'random_walk',
+                                                'imu.accel_bias_random_walk': 1e-3,
+                                                'imu.gyro_bias_random_walk': 3e-5}
+    settings.update(remedies.first_fix(fixes, settings.get))
+    assert remedies.first_fix(fixes, settings.get) == density
+    settings.update(density)
+    assert remedies.first_fix(fixes, settings.get) == {}
+    # a bias flag turns its component on beside those configured (tuples as the options hold them)
+    flags = {'sources.gnss.estimate_bias': (False, False, True)}
+    assert remedies.first_fix([{'sources.gnss.estimate_bias': [True, False, False]}], flags.get) == {
+        'sources.gnss.estimate_bias': [True, False, True]}
+    assert remedies.first_fix([{'sources.gnss.estimate_bias': [False, False, True]}], flags.get) == {}
+
