@@ -183,6 +183,34 @@ def _check_between_fixes(problem: Problem, result: Estimate, length: float, nois
         log.info('hold-out check: %s (p = %.2g)', test.cause, test.p_value)
 
 
+#: A finer estimate replaces a coarser one the gate passed with IMU noise from its defects if it
+#: predicts the withheld fixes with at most this share of the coarser one's rms error.
+FINER_GAIN = 0.9
+
+
+def _noise_from_defects(result: Estimate) -> bool:
+    """Whether an IMU noise density of this estimate came from its own continuity defects: fitted to
+    them, the defects cannot test it, and a long segment's defects read its drift as white noise (a fit
+    consistent with its error bars, but looser between fixes than shorter segments)."""
+    noise = result.solution.imu_noise
+    return 'continuity defects' in (noise.get('gyro_noise_from'), noise.get('accel_noise_from'))
+
+
+def _predicts_better(problem: Problem, candidate: Estimate, passed: Estimate, length: float,
+                     noise: ImuNoise) -> bool:
+    """Whether ``candidate`` (shorter segments) beats ``passed`` between fixes: converged, passed by the
+    gate and its hold-out check, and at most ``FINER_GAIN`` times ``passed``'s hold-out prediction error
+    (the same windows: a paired comparison, cross-validation of the segment length)."""
+    if not (_good(candidate) and candidate.fit_quality().passed):
+        return False
+    _check_between_fixes(problem, candidate, length, noise)
+    if not (candidate.fit_quality().passed and candidate.holdout and passed.holdout):
+        return False
+    now, before = candidate.holdout[1].error_rms, passed.holdout[1].error_rms
+    log.info('hold-out prediction error %.3g m with segments of %.3g s against %.3g m', now, length, before)
+    return bool(now <= FINER_GAIN * before)
+
+
 def _good(result: Estimate | None) -> Estimate | None:
     """The estimate if it converged (whatever its fit quality), else None: what a finer one starts from."""
     return result if result is not None and result.solution.converged else None
@@ -238,6 +266,7 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
              ', '.join(problem.layout.free_names))
     noise = first_imu_noise(problem)
     result: Estimate | None = None
+    passed: Estimate | None = None  # one the gate passed with noise from its own defects: to beat
     for length in _segment_lengths(problem)[:None if refine else 1]:
         try:
             candidate = _estimate_at(problem, length, noise, _good(result), progress)
@@ -245,15 +274,30 @@ def estimate(record: FlightRecord, options: EstimatorOptions,
             if result is None:
                 raise
             log.warning('segments of %.3g s: %s', length, err)
+            if passed is not None:
+                break
             continue
         if _good(candidate):
             _confirm_attitude_model(record, problem, length, noise, candidate)
+        if passed is not None:
+            if not _predicts_better(problem, candidate, passed, length, noise):
+                result = passed
+                break
+            passed = result = candidate
+            if not _noise_from_defects(candidate):
+                break
+            continue
         if result is None or _good(candidate) or not _good(result):
             result = candidate
         if _good(result) and not result.fit_quality().drift:
             if refine and _holdout_wanted(problem) and result.holdout is None and result.fit_quality().passed:
                 _check_between_fixes(problem, result, length, noise)
             if not result.fit_quality().drift:
+                if result.fit_quality().passed and result.holdout and _noise_from_defects(result):
+                    passed = result  # the gate cannot tell whether shorter segments predict better
+                    log.info('%s, with IMU noise from its own defects: trying shorter segments against '
+                             'it between fixes', result.message)
+                    continue
                 break
         log.info('%s: trying shorter segments', result.message)
     assert result is not None  # the first length either gives one or raises

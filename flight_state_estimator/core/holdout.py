@@ -59,8 +59,10 @@ class Fit(Protocol):
 @dataclass(frozen=True)
 class HoldoutResult:
     """What the check found: windows (s from the window start), the rms of the z-scores horizontally
-    and vertically (1: honest error bars), the statistic per degree of freedom, its degrees of freedom
-    and the p-values of error bars too small (``p_high``) and too large (``p_low``)."""
+    and vertically (1: honest error bars), the statistic per degree of freedom, its degrees of freedom,
+    the p-values of error bars too small (``p_high``) and too large (``p_low``), and the rms of the
+    withheld fixes' prediction errors (m, 3-D, the fixes' own noise included: what the estimate predicts
+    between fixes, for comparing estimates of one record)."""
 
     windows: tuple[tuple[float, float], ...]
     coverage_h: float
@@ -69,11 +71,12 @@ class HoldoutResult:
     dof: int
     p_high: float
     p_low: float
+    error_rms: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return {'windows': [list(w) for w in self.windows], 'coverage_h': self.coverage_h,
                 'coverage_v': self.coverage_v, 'statistic': self.statistic, 'dof': self.dof,
-                'p_high': self.p_high, 'p_low': self.p_low}
+                'p_high': self.p_high, 'p_low': self.p_low, 'error_rms': self.error_rms}
 
 
 def _fixes(m: Measurement) -> bool:
@@ -107,10 +110,11 @@ def withheld_problem(problem: Problem, windows: tuple[tuple[float, float], ...])
 
 
 def prediction_scores(problem: Problem, refit: Fit, windows: tuple[tuple[float, float], ...]
-                      ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per position measurement: (times (Q,) s, z-scores (Q, 3), NaN where the fix had no weight) of the
-    withheld fixes: the refit's residual over the square root of its position variance there plus the
-    fix's own. ``refit``: the ``results.Estimate`` of ``withheld_problem(problem, windows)``."""
+                      ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per position measurement: (times (Q,) s, z-scores (Q, 3), NaN where the fix had no weight, the
+    residuals (Q, 3) m) of the withheld fixes: the z-score is the refit's residual over the square root of
+    its position variance there plus the fix's own. ``refit``: the ``results.Estimate`` of
+    ``withheld_problem(problem, windows)``."""
     sol = refit.solution
     times = sol.sample_times or [m.t for m in problem.measurements]
     P = refit.state_covariance()  # (N, 9, 9) over (phi, v, p) NED at the IMU samples
@@ -127,16 +131,18 @@ def prediction_scores(problem: Problem, refit: Fit, windows: tuple[tuple[float, 
         weight = m.weight[rows]
         variance = np.column_stack([np.interp(t[held], t_grid, P[:, 6 + a, 6 + a]) for a in range(3)])
         sigma2 = np.where(weight > 0, 1.0 / np.where(weight > 0, weight, 1.0), np.nan)
-        z = sol.evaluation.terms[j].r[held] / np.sqrt(np.maximum(variance, 0.0) + sigma2)
-        out.append((t[held], z))
+        r = sol.evaluation.terms[j].r[held]  # NED: the 3-D error is the same in any axes
+        z = r / np.sqrt(np.maximum(variance, 0.0) + sigma2)
+        out.append((t[held], z, np.where(weight > 0, r, np.nan)))
     return out
 
 
-def _judge(scores: list[tuple[np.ndarray, np.ndarray]], windows: tuple[tuple[float, float], ...]
+def _judge(scores: list[tuple[np.ndarray, np.ndarray, np.ndarray]], windows: tuple[tuple[float, float], ...]
            ) -> HoldoutResult | None:
     total, dof = 0.0, 0
-    horizontal, vertical = [], []
-    for t, z in scores:
+    horizontal, vertical, errors = [], [], []
+    for t, z, r in scores:
+        errors.append(np.sum(r * r, axis=1)[np.all(np.isfinite(r), axis=1)])
         for a, b in windows:
             rows = (t >= a) & (t < b)
             for axis in range(3):
@@ -150,10 +156,11 @@ def _judge(scores: list[tuple[np.ndarray, np.ndarray]], windows: tuple[tuple[flo
         vertical.append(z[:, 2][finite[:, 2]])
     if dof == 0:
         return None
-    h, v = np.concatenate(horizontal), np.concatenate(vertical)
+    h, v, e = np.concatenate(horizontal), np.concatenate(vertical), np.concatenate(errors)
     return HoldoutResult(windows, float(np.sqrt(np.mean(h * h))) if h.size else math.nan,
                          float(np.sqrt(np.mean(v * v))) if v.size else math.nan, total / dof, dof,
-                         float(special.chdtrc(dof, total)), float(special.chdtr(dof, total)))
+                         float(special.chdtrc(dof, total)), float(special.chdtr(dof, total)),
+                         float(np.sqrt(np.mean(e))) if e.size else math.nan)
 
 
 def holdout_test(problem: Problem, refit: Callable[[Problem], Fit | None]
