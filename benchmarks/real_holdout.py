@@ -330,7 +330,7 @@ def fit_of(summary: dict) -> dict:
     out: dict[str, Any] = {}
     gate = summary.get('fit_quality')
     if isinstance(gate, dict):
-        out['gate'] = {k: gate.get(k) for k in ('passed', 'worst', 'causes', 'remedy')}
+        out['gate'] = {k: gate.get(k) for k in ('passed', 'worst', 'causes', 'remedy', 'fix')}
     residuals = summary.get('residuals', {})
     out['gnss_rms_sigma'] = {k.split('.', 1)[1]: round(v['rms'] / v['sigma'], 2)
                              for k, v in residuals.items() if k.startswith(f'{GNSS}.') and v.get('sigma')}
@@ -360,6 +360,30 @@ def like_for_like(flight: Flight) -> dict:
     return {'segments.length': 5.0, 'segments.bias_model': 'random_walk',
             'imu.accel_bias_random_walk': n.accel_bias_random_walk,
             'imu.gyro_bias_random_walk': n.gyro_bias_random_walk}
+
+
+#: Refits at most of ``run_following``: each applies the first remedy of the estimate before it.
+FOLLOW_ROUNDS = 4
+
+
+def run_following(flight: Flight) -> Prediction:
+    """Ours as a user who follows the gate would run it: the docs config, then while the estimate is
+    flagged and names a remedy as settings (``summary['fit_quality']['fix']``), that remedy on top of the
+    settings before, at most ``FOLLOW_ROUNDS`` times. The last estimate is scored; ``fit['followed']``
+    lists the remedies applied, ``seconds`` counts every fit."""
+    extra: dict[str, Any] = {}
+    followed: list[dict] = []
+    seconds = 0.0
+    while True:
+        prediction = run_ours(flight, 'ours following the gate', extra)
+        seconds += prediction.seconds
+        fix = (prediction.fit.get('gate') or {}).get('fix') or {}
+        if prediction.status in ('converged', 'error') or not fix or len(followed) == FOLLOW_ROUNDS:
+            break
+        followed.append(fix)
+        extra = {**extra, **fix}
+    prediction.fit['followed'] = followed
+    return dataclasses.replace(prediction, seconds=seconds)
 
 
 def run_gtsam(flight: Flight) -> Prediction:
@@ -581,6 +605,7 @@ def evaluate(flight: Flight, sabotage: bool) -> dict:
         predictions.append(run_ours(flight, 'ours noise from the data', noise_from_data(flight)))
         predictions.append(run_ours(flight, 'ours random walk, noise from the data',
                                     walk_noise_from_data(flight)))
+    predictions.append(run_following(flight))
     predictions.append(run_ours(flight, 'ours like-for-like', like_for_like(flight)))
     predictions.append(run_gtsam(flight))
     predictions += run_bridges(flight)
@@ -615,9 +640,21 @@ def _fit_text(row: dict) -> str:
         parts.append('GNSS rms ' + '/'.join(_f(rms.get(a), 1) for a in 'xyz') + ' sigma')
     if fit.get('segments', 1) > 1:
         parts.append(f"{fit['segments']} segments")
+    if 'followed' in fit:
+        applied = ' + '.join(', '.join(f'{k}: {_setting_text(v)}' for k, v in fix.items())
+                             for fix in fit['followed'])
+        parts.append(f'followed: {applied}' if applied else 'no remedy as settings')
     if row.get('error'):
         parts.append(row['error'][:120])
     return '; '.join(parts)
+
+
+def _setting_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, list):
+        return '[' + ','.join(_setting_text(v) for v in value) + ']'
+    return f'{value:g}' if isinstance(value, float) else str(value)
 
 
 def flight_table(result: dict) -> str:

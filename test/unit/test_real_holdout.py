@@ -116,3 +116,25 @@ def test_the_levelled_start_puts_the_measured_specific_force_on_the_vertical():
     R = gtsam_smoother._levelled(f, 0.4)
     assert R @ f == pytest.approx([0.0, 0.0, 9.8], abs=1e-9)
     assert np.arctan2(R[1, 0], R[0, 0]) == pytest.approx(0.4, abs=0.02)  # the heading asked for
+
+
+def test_following_the_gate_adds_each_fix_until_converged_or_none_is_left(monkeypatch):
+    fixes = [{'sources.gnss.estimate_delay': True}, {'solver.noise': 'estimated'}, {}]
+    calls = []
+
+    def run_ours(flight, method, extra):
+        calls.append(dict(extra))
+        k = len(calls) - 1
+        status = 'poor_fit' if fixes[k] else 'converged'
+        return real_holdout.Prediction(method, np.zeros((1, 3)), None, 2.0, status,
+                                       {'gate': {'fix': fixes[k]}})
+
+    monkeypatch.setattr(real_holdout, 'run_ours', run_ours)
+    prediction = real_holdout.run_following(None)
+    assert calls == [{}, fixes[0], {**fixes[0], **fixes[1]}]
+    assert prediction.status == 'converged' and prediction.fit['followed'] == fixes[:2]
+    assert prediction.seconds == 6.0
+    fixes[:] = [{'solver.max_iterations': 30 * 2 ** k} for k in range(10)]  # a fix every time: at most 4
+    calls.clear()
+    prediction = real_holdout.run_following(None)
+    assert len(calls) == real_holdout.FOLLOW_ROUNDS + 1 and len(prediction.fit['followed']) == 4
