@@ -26,6 +26,7 @@ from ..core.frames import ros_rpy_covariance
 from ..core.records import FlightRecord, OutputSeries, ParameterRow
 from ..core.results import display_value, truth_error
 from ..core.solver import POOR_FIT, status_of
+from ..params import set_arguments
 
 __all__ = ['Channel', 'ParameterLine', 'ReportData', 'Residual', 'collect']
 
@@ -376,10 +377,13 @@ def _notes(data: ReportData, record: FlightRecord | None) -> list[str]:
     if data.relative_position:
         notes.append('x0, y0, z0 were fixed (no position measured): positions are relative to the initial '
                      'guess, as in the paper\'s wake-vortex case.')
+    quality = data.summary.get('fit_quality') or {}
     if status_of(data.summary) == POOR_FIT:
-        quality = data.summary.get('fit_quality') or {}
         notes.append('POOR FIT: the residuals do not fit the noise the estimate assumed, so its standard '
                      f"errors do not hold. {quality.get('message', '')}")
     elif not data.summary.get('converged', True):
         notes.append(f"The estimate did not converge: {data.summary.get('message', '')}")
+    if quality.get('fix'):
+        notes.append('Its first remedy as settings, to add and estimate again: '
+                     f"{set_arguments(quality['fix'])}")
     return notes

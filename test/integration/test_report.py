@@ -379,3 +379,17 @@ def test_tables_show_the_coloured_bound_and_the_robust_counts_when_there_are_any
                                 {'residuals': {'pose.x': {'rms': 1.0, 'sigma': 1.0, 'samples': 90}}}))
     assert 'coloured' not in html._parameters(plain).split('<p')[0]
     assert 'down-weighted' not in html._residuals(plain)
+
+
+def test_a_flagged_estimate_gives_its_first_remedy_as_settings():
+    from types import SimpleNamespace
+
+    from flight_state_estimator.report.data import _notes
+
+    summary = {'status': 'poor_fit', 'converged': False,
+               'fit_quality': {'message': 'poor fit: a delay', 'fix': {'sources.gnss.estimate_delay': True}}}
+    notes = _notes(SimpleNamespace(relative_position=False, summary=summary), object())
+    assert notes[0].startswith('POOR FIT') and 'poor fit: a delay' in notes[0]
+    assert notes[1].endswith('estimate again: --set sources.gnss.estimate_delay=true')
+    summary['fit_quality']['fix'] = {}
+    assert len(_notes(SimpleNamespace(relative_position=False, summary=summary), object())) == 1
